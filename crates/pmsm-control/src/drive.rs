@@ -1,8 +1,9 @@
 //! Everything the controller side runs per sample, at 20 kHz.
 //!
 //! Order within one step at `t_k`:
-//! 1. speed estimate from the encoder angle (feed-forward: `Te*_{k-2} / J`,
-//!    the reference whose vector acted over `[t_{k-1}, t_k]`);
+//! 1. speed estimate from the encoder angle (feed-forward: the torque
+//!    reference whose vector acted over `[t_{k-1}, t_k]`, `Te*_{k-2} / J`
+//!    with one sample of delay, `Te*_{k-3} / J` with two);
 //! 2. speed controller -> torque reference `Te*_k` (limited);
 //! 3. DTC on the sample with `Te*_k` -> vector `v_k`.
 //!
@@ -10,6 +11,7 @@
 //! every fixed-step state advances by exactly one period, so the history
 //! stays aligned with the drive's clock.
 
+use crate::delay::ActuationDelay;
 use crate::dtc::{Dtc, DtcConfig};
 use crate::error::{positive, ConfigError, InputError};
 use crate::limits::{bound, wrap_angle_exact, MAX_CURRENT_A, MAX_DC_BUS_V};
@@ -28,6 +30,10 @@ pub struct DriveConfig {
     pub speed_estimator_torque_feedforward: bool,
     /// Control period, s.
     pub sample_period_s: f64,
+    /// When a decision reaches the motor; the DTC, the speed estimator and
+    /// the speed controller's observers all follow it, and so do the
+    /// runners that schedule the vectors (pmsm-experiment, pmsm-rt).
+    pub actuation_delay: ActuationDelay,
 }
 
 impl Default for DriveConfig {
@@ -38,6 +44,23 @@ impl Default for DriveConfig {
             speed_estimator_bandwidth_rad_s: crate::speed::design::SPEED_ESTIMATOR_BANDWIDTH_RAD_S,
             speed_estimator_torque_feedforward: true,
             sample_period_s: SAMPLE_PERIOD_S,
+            actuation_delay: ActuationDelay::OneSample,
+        }
+    }
+}
+
+impl DriveConfig {
+    /// The defaults for `delay`, with the DTC's delay compensation as
+    /// measured best for it ([`ActuationDelay::default_delay_compensation`]).
+    pub fn for_actuation_delay(delay: ActuationDelay) -> DriveConfig {
+        let d = DriveConfig::default();
+        DriveConfig {
+            actuation_delay: delay,
+            dtc: DtcConfig {
+                delay_compensation: delay.default_delay_compensation(),
+                ..d.dtc
+            },
+            ..d
         }
     }
 }
@@ -52,7 +75,8 @@ pub struct SpeedReference {
 /// What one sample produced.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveOutput {
-    /// Vector to apply during `[t_{k+1}, t_{k+2}]`.
+    /// Vector to apply during `[t_{k+1}, t_{k+2}]` (`[t_{k+2}, t_{k+3}]`
+    /// with [`ActuationDelay::TwoSample`]).
     pub vector: VoltageVector,
     pub torque_ref_nm: f64,
     pub torque_est_nm: f64,
@@ -71,8 +95,9 @@ pub struct DriveController {
     dtc: Dtc,
     speed_estimator: SpeedEstimator,
     speed: AnySpeedController,
-    /// `[Te*_{k-1}, Te*_{k-2}]`: the older one acted over `[t_{k-1}, t_k]`.
-    torque_ref_history_nm: [f64; 2],
+    /// `[Te*_{k-1}, Te*_{k-2}, Te*_{k-3}]`: entry `d` (the delay in
+    /// periods) acted over `[t_{k-1}, t_k]`.
+    torque_ref_history_nm: [f64; 3],
     last_output: DriveOutput,
     /// Bus voltage of the last accepted sample (coasting integrates with it).
     last_dc_bus_v: f64,
@@ -84,7 +109,7 @@ impl DriveController {
     pub fn new(config: DriveConfig, speed: AnySpeedController) -> Result<Self, ConfigError> {
         let h = positive("sample_period_s", config.sample_period_s)?;
         positive("j_kg_m2", config.motor.j_kg_m2)?;
-        let dtc = Dtc::new(config.dtc, &config.motor, h)?;
+        let dtc = Dtc::with_actuation_delay(config.dtc, &config.motor, h, config.actuation_delay)?;
         let speed_estimator = SpeedEstimator::new(
             config.speed_estimator_bandwidth_rad_s,
             h,
@@ -95,12 +120,13 @@ impl DriveController {
             dtc,
             speed_estimator,
             speed,
-            torque_ref_history_nm: [0.0; 2],
+            torque_ref_history_nm: [0.0; 3],
             last_output: Self::idle_output(&config),
             last_dc_bus_v: 0.0,
             rejected_samples: 0,
             coasted_periods: 0,
         };
+        this.speed.set_actuation_delay(config.actuation_delay);
         this.speed.reset();
         Ok(this)
     }
@@ -148,7 +174,7 @@ impl DriveController {
         let theta_m = wrap_angle_exact(sample.theta_m_rad);
         let theta_e = wrap_angle_exact(np * theta_m);
 
-        let accel_ff = self.torque_ref_history_nm[1] / m.j_kg_m2;
+        let accel_ff = self.applied_torque_ref_nm() / m.j_kg_m2;
         let omega_est_rad_s = self.speed_estimator.step(theta_m, accel_ff);
         let torque_ref_nm = self.speed.step(&SpeedLoopInput {
             omega_ref_rad_s: reference.omega_ref_rad_s,
@@ -158,7 +184,7 @@ impl DriveController {
         let dtc = self
             .dtc
             .step(i_ab, theta_e, np * omega_est_rad_s, dc_bus_v, torque_ref_nm);
-        self.torque_ref_history_nm = [torque_ref_nm, self.torque_ref_history_nm[0]];
+        self.push_torque_ref(torque_ref_nm);
         self.last_dc_bus_v = dc_bus_v;
         let out = DriveOutput {
             vector: dtc.vector,
@@ -172,6 +198,16 @@ impl DriveController {
         };
         self.last_output = out;
         Ok(out)
+    }
+
+    /// The torque reference whose vector acted over `[t_{k-1}, t_k]`.
+    fn applied_torque_ref_nm(&self) -> f64 {
+        self.torque_ref_history_nm[self.config.actuation_delay.periods()]
+    }
+
+    fn push_torque_ref(&mut self, torque_ref_nm: f64) {
+        self.torque_ref_history_nm.copy_within(0..2, 1);
+        self.torque_ref_history_nm[0] = torque_ref_nm;
     }
 
     /// One sample, always answering: a refused sample (see
@@ -191,9 +227,10 @@ impl DriveController {
         }
     }
 
-    /// Tells the controller which vector Command k really carried (the drive
-    /// applies it during `[t_k, t_{k+1}]`), before the step or coast of
-    /// period k. Needed when the loop sent something else than the last
+    /// Tells the controller which vector the Command that should carry the
+    /// last decision really carried, before the step or coast of sample k:
+    /// Command k with one sample of delay (the drive applies it during
+    /// `[t_k, t_{k+1}]`), Command k+1 with two. Needed when the loop sent something else than the last
     /// output (V0 after a lost sample, or while disabled): the flux observer
     /// integrates, and the switching table starts from, what the motor got.
     /// When it equals the last output this changes nothing.
@@ -202,8 +239,10 @@ impl DriveController {
     }
 
     /// Period k passed without a sample (lost, or never asked for in an
-    /// overrun); `sent` is the vector the drive applied during
-    /// `[t_k, t_{k+1}]` (Command k's, or the one it held). Every fixed-step
+    /// overrun); `sent` is what the Command carrying the last decision
+    /// really carried, as for [`Self::record_sent`] (one sample of delay:
+    /// the vector the drive applied during `[t_k, t_{k+1}]`, Command k's or
+    /// the one it held; two: Command k+1's). Every fixed-step
     /// state advances by one period: the speed estimator predicts without
     /// correction, the flux observer integrates the vector that acted over
     /// `[t_{k-1}, t_k]` with the last current, `sent` enters the vector
@@ -211,11 +250,11 @@ impl DriveController {
     /// observer predicts with it (PI holds). No allocation.
     pub fn coast(&mut self, sent: VoltageVector) {
         let m = self.config.motor;
-        let accel_ff = self.torque_ref_history_nm[1] / m.j_kg_m2;
+        let accel_ff = self.applied_torque_ref_nm() / m.j_kg_m2;
         let omega_est_rad_s = self.speed_estimator.predict(accel_ff);
         let torque_ref_nm = self.speed.coast();
         self.dtc.coast(sent, self.last_dc_bus_v);
-        self.torque_ref_history_nm = [torque_ref_nm, self.torque_ref_history_nm[0]];
+        self.push_torque_ref(torque_ref_nm);
         self.coasted_periods = self.coasted_periods.saturating_add(1);
         self.last_output = DriveOutput {
             vector: sent,
@@ -239,7 +278,7 @@ impl DriveController {
         self.dtc.reset();
         self.speed_estimator.resync();
         self.speed.reset();
-        self.torque_ref_history_nm = [0.0; 2];
+        self.torque_ref_history_nm = [0.0; 3];
         self.last_output = DriveOutput {
             omega_est_rad_s: self.speed_estimator.omega_rad_s(),
             ..Self::idle_output(&self.config)
@@ -251,7 +290,7 @@ impl DriveController {
         self.dtc.reset();
         self.speed_estimator.reset();
         self.speed.reset();
-        self.torque_ref_history_nm = [0.0; 2];
+        self.torque_ref_history_nm = [0.0; 3];
         self.last_output = Self::idle_output(&self.config);
         self.last_dc_bus_v = 0.0;
         self.rejected_samples = 0;
@@ -438,6 +477,72 @@ mod tests {
         assert_eq!(a, b);
         a.record_sent(VoltageVector::V0);
         assert_eq!(a.dtc().last_vector(), VoltageVector::V0);
+    }
+
+    #[test]
+    fn two_sample_feedforward_uses_the_torque_reference_three_samples_old() {
+        // The drive's speed estimate equals an estimator fed Te*_{k-3}/J by
+        // hand, step by step; fed Te*_{k-2} it would differ.
+        let cfg = DriveConfig::for_actuation_delay(ActuationDelay::TwoSample);
+        assert_eq!(
+            cfg.dtc.delay_compensation,
+            ActuationDelay::TwoSample.default_delay_compensation()
+        );
+        let speed = FtcFtdo::new(FtcFtdoConfig::default(), &cfg.motor).unwrap();
+        let mut d = DriveController::new(cfg, speed.into()).unwrap();
+        assert_eq!(d.dtc().actuation_delay(), ActuationDelay::TwoSample);
+        let h = cfg.sample_period_s;
+        let j = cfg.motor.j_kg_m2;
+        let mut by_hand =
+            SpeedEstimator::new(cfg.speed_estimator_bandwidth_rad_s, h, true).unwrap();
+        let mut wrong = by_hand.clone();
+        let r = SpeedReference {
+            omega_ref_rad_s: 100.0,
+            omega_ref_dot_rad_s2: 0.0,
+        };
+        let mut torque = [0.0f64; 3]; // [Te*_{k-1}, Te*_{k-2}, Te*_{k-3}]
+        let mut differs = false;
+        for k in 0..50 {
+            let theta = 0.5 * 3000.0 * (k as f64 * h).powi(2);
+            let out = d.step(&sample(crate::pmsm_core::units::wrap_angle_rad(theta)), &r);
+            let want = by_hand.step(
+                crate::pmsm_core::units::wrap_angle_rad(theta),
+                torque[2] / j,
+            );
+            let other = wrong.step(
+                crate::pmsm_core::units::wrap_angle_rad(theta),
+                torque[1] / j,
+            );
+            assert_eq!(out.omega_est_rad_s, want, "sample {k}");
+            differs |= other != want;
+            torque = [out.torque_ref_nm, torque[0], torque[1]];
+        }
+        assert!(differs, "the test must tell the delays apart");
+    }
+
+    #[test]
+    fn two_sample_coast_and_resync_keep_the_pipeline_aligned() {
+        let cfg = DriveConfig {
+            actuation_delay: ActuationDelay::TwoSample,
+            ..DriveConfig::default()
+        };
+        let speed = FtcFtdo::new(FtcFtdoConfig::default(), &cfg.motor).unwrap();
+        let mut d = DriveController::new(cfg, speed.into()).unwrap();
+        spin(&mut d, 0.0, 50.0, 300);
+        let [last, before, _] = d.dtc().vector_history();
+        d.record_sent(VoltageVector::V5);
+        d.coast(VoltageVector::V5);
+        assert_eq!(
+            d.dtc().vector_history(),
+            [VoltageVector::V5, VoltageVector::V5, before],
+            "the decision {last:?} was replaced by what its Command carried"
+        );
+        assert_eq!(d.coasted_periods(), 1);
+        d.resync();
+        assert_eq!(d.dtc().vector_history(), [VoltageVector::V0; 3]);
+        assert_eq!(d.dtc().actuation_delay(), ActuationDelay::TwoSample);
+        let out = d.step(&sample(1.0), &SpeedReference::default());
+        assert!(out.torque_ref_nm.is_finite());
     }
 
     #[test]

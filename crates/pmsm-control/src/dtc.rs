@@ -8,7 +8,14 @@
 //! (the paper's controllers) the decision is taken on the state at `t_k`;
 //! with it, flux and current are first predicted to `t_{k+1}` under
 //! `v_{k-1}`, where `v_k` will start acting.
+//!
+//! With [`ActuationDelay::TwoSample`] everything moves one period: `v_k`
+//! acts during `[t_{k+2}, t_{k+3}]`, the observer integrates `v_{k-3}`
+//! (on the motor over `[t_{k-1}, t_k]`), two vectors are in flight
+//! (`v_{k-2}` over `[t_k, t_{k+1}]`, `v_{k-1}` over `[t_{k+1}, t_{k+2}]`)
+//! and compensation predicts through both, to `t_{k+2}`.
 
+use crate::delay::ActuationDelay;
 use crate::error::{positive, ConfigError};
 use crate::flux::{FluxObserver, DEFAULT_CROSSOVER_RAD_S};
 use crate::hysteresis::{FluxComparator, TorqueComparator, TorqueDemand};
@@ -87,17 +94,32 @@ pub struct Dtc {
     observer: FluxObserver,
     flux_comparator: FluxComparator,
     torque_comparator: TorqueComparator,
-    /// `v_{k-1}`: decided last sample, on the motor during `[t_k, t_{k+1}]`.
-    committed_last: VoltageVector,
-    /// `v_{k-2}`: on the motor during `[t_{k-1}, t_k]`.
-    committed_before: VoltageVector,
+    delay: ActuationDelay,
+    /// `[v_{k-1}, v_{k-2}, v_{k-3}]`, newest first: `v_{k-1}` was decided
+    /// last sample; `history[d]` (d = the delay in periods) was on the
+    /// motor during `[t_{k-1}, t_k]`, `history[..d]` are in flight.
+    history: [VoltageVector; HISTORY_LEN],
 }
 
+/// Longest vector history any [`ActuationDelay`] needs.
+const HISTORY_LEN: usize = 3;
+
 impl Dtc {
+    /// A DTC for the one-sample delay.
     pub fn new(
         config: DtcConfig,
         motor: &MotorParams,
         sample_period_s: f64,
+    ) -> Result<Self, ConfigError> {
+        Self::with_actuation_delay(config, motor, sample_period_s, ActuationDelay::OneSample)
+    }
+
+    /// A DTC whose decisions reach the motor `delay` after their sample.
+    pub fn with_actuation_delay(
+        config: DtcConfig,
+        motor: &MotorParams,
+        sample_period_s: f64,
+        delay: ActuationDelay,
     ) -> Result<Self, ConfigError> {
         if let FluxReference::Constant(wb) = config.flux_reference {
             positive("flux_reference", wb)?;
@@ -115,9 +137,25 @@ impl Dtc {
             observer: FluxObserver::new(motor, sample_period_s, config.flux_crossover_rad_s)?,
             flux_comparator: FluxComparator::new(config.flux_band_wb)?,
             torque_comparator: TorqueComparator::new(config.torque_band_nm)?,
-            committed_last: VoltageVector::V0,
-            committed_before: VoltageVector::V0,
+            delay,
+            history: [VoltageVector::V0; HISTORY_LEN],
         })
+    }
+
+    pub fn actuation_delay(&self) -> ActuationDelay {
+        self.delay
+    }
+
+    /// The vector on the motor during `[t_{k-1}, t_k]`, as seen from the
+    /// next sample `t_k`.
+    pub fn applied_last_period(&self) -> VoltageVector {
+        self.history[self.delay.periods()]
+    }
+
+    /// `[v_{k-1}, v_{k-2}, v_{k-3}]` as seen from the next sample, newest
+    /// first (for analysis and tests).
+    pub fn vector_history(&self) -> [VoltageVector; 3] {
+        self.history
     }
 
     /// `|psi_s|*` for a torque reference, Wb.
@@ -145,7 +183,7 @@ impl Dtc {
     ) -> DtcOutput {
         let psi_now = self
             .observer
-            .update(self.committed_before, dc_bus_v, i_ab, theta_e_rad);
+            .update(self.applied_last_period(), dc_bus_v, i_ab, theta_e_rad);
         let (psi, current) = if self.config.delay_compensation {
             self.predict(i_ab, theta_e_rad, omega_e_rad_s, dc_bus_v)
         } else {
@@ -158,7 +196,7 @@ impl Dtc {
         let torque_demand = self.torque_comparator.update(torque_ref_nm - torque_est_nm);
         let sector = sector_of(psi.angle_rad());
         let rotor_angle_rad = if self.config.delay_compensation {
-            theta_e_rad + omega_e_rad_s * self.period_s
+            theta_e_rad + omega_e_rad_s * self.lead_s()
         } else {
             theta_e_rad
         };
@@ -209,12 +247,20 @@ impl Dtc {
         if demand == TorqueDemand::Hold && flux_error_wb > self.config.flux_band_wb {
             return VoltageVector::active_wrapping(i32::from(sector));
         }
-        switching_table_after(self.committed_last, sector, flux_up, demand)
+        switching_table_after(self.history[0], sector, flux_up, demand)
     }
 
-    /// Flux and current at `t_{k+1}` under `v_{k-1}`: flux by one more
-    /// voltage-model step, current by the stator equation
-    /// `Ls di/dt = u - Rs i - j w_e psi_r e^{j theta_e}`.
+    /// Time from the sample to where the new vector starts acting, s.
+    fn lead_s(&self) -> f64 {
+        self.period_s * self.delay.periods() as f64
+    }
+
+    /// Flux and current where the new vector starts (`t_{k+d}`), through
+    /// every vector in flight, oldest first (`v_{k-1}` alone with one
+    /// sample of delay; `v_{k-2}` then `v_{k-1}` with two): flux by
+    /// voltage-model steps, current by the stator equation
+    /// `Ls di/dt = u - Rs i - j w_e psi_r e^{j theta_e}`, the rotor turning
+    /// at `w_e` meanwhile.
     fn predict(
         &self,
         i_ab: AlphaBeta,
@@ -223,35 +269,47 @@ impl Dtc {
         dc_bus_v: f64,
     ) -> (AlphaBeta, AlphaBeta) {
         let m = &self.motor;
-        let u = self.committed_last.alpha_beta_v(dc_bus_v);
-        let psi_next = self.observer.predict(self.committed_last, dc_bus_v, i_ab);
-        let (s, c) = libm::sincos(theta_e_rad);
-        let back_emf = AlphaBeta::new(-s, c) * (omega_e_rad_s * m.psi_r_wb);
-        let di = (u - i_ab * m.rs_ohm - back_emf) * (self.period_s / m.ls_h);
-        (psi_next, i_ab + di)
+        let mut psi = self.observer.flux_wb();
+        let mut current = i_ab;
+        let mut theta = theta_e_rad;
+        for n in (0..self.delay.periods()).rev() {
+            let v = self.history[n];
+            let u = v.alpha_beta_v(dc_bus_v);
+            let psi_next = self.observer.predict_from(psi, v, dc_bus_v, current);
+            let (s, c) = libm::sincos(theta);
+            let back_emf = AlphaBeta::new(-s, c) * (omega_e_rad_s * m.psi_r_wb);
+            let di = (u - current * m.rs_ohm - back_emf) * (self.period_s / m.ls_h);
+            psi = psi_next;
+            current = current + di;
+            theta += omega_e_rad_s * self.period_s;
+        }
+        (psi, current)
     }
 
     /// Record a vector as decided this sample without running the table
     /// (the drive commits V0 when it refuses a sample).
     pub fn commit(&mut self, vector: VoltageVector) {
-        self.committed_before = self.committed_last;
-        self.committed_last = vector;
+        self.history.copy_within(0..HISTORY_LEN - 1, 1);
+        self.history[0] = vector;
     }
 
-    /// The vector the drive really got for `[t_k, t_{k+1}]` (Command k),
-    /// told before the step or coast of period k: it replaces the last
-    /// decision, which the loop may not have sent (disabled, or V0 after a
-    /// lost sample).
+    /// The vector the drive really got in place of the last decision
+    /// (the Command that should have carried it: Command k with one
+    /// sample of delay, Command k+1 with two), told before the step or
+    /// coast of sample k: it replaces the last decision, which the loop may
+    /// not have sent (disabled, or V0 after a lost sample).
     pub fn record_sent(&mut self, sent: VoltageVector) {
-        self.committed_last = sent;
+        self.history[0] = sent;
     }
 
-    /// Period k without a sample: the flux observer integrates the vector
-    /// that acted over `[t_{k-1}, t_k]`, then `sent` (on the motor during
-    /// `[t_k, t_{k+1}]`) enters the history. Comparators hold.
+    /// Sample k missing: the flux observer integrates the vector that
+    /// acted over `[t_{k-1}, t_k]`; `sent` (what the Command carrying the
+    /// last decision really carried, see [`Self::record_sent`]) replaces
+    /// that decision, and stands in for this sample's own, which the loop
+    /// replaces by what it sends next. Comparators hold.
     pub fn coast(&mut self, sent: VoltageVector, dc_bus_v: f64) {
-        self.observer.coast(self.committed_before, dc_bus_v);
-        self.committed_last = sent;
+        self.observer.coast(self.applied_last_period(), dc_bus_v);
+        self.record_sent(sent);
         self.commit(sent);
     }
 
@@ -259,8 +317,7 @@ impl Dtc {
         self.observer.reset();
         self.flux_comparator.reset();
         self.torque_comparator.reset();
-        self.committed_last = VoltageVector::V0;
-        self.committed_before = VoltageVector::V0;
+        self.history = [VoltageVector::V0; HISTORY_LEN];
     }
 
     pub fn observer(&self) -> &FluxObserver {
@@ -273,7 +330,7 @@ impl Dtc {
 
     /// The last vector decided (`v_{k-1}` as seen from the next sample).
     pub fn last_vector(&self) -> VoltageVector {
-        self.committed_last
+        self.history[0]
     }
 }
 
@@ -348,6 +405,128 @@ mod tests {
         let moved = d.observer().flux_wb() - psi0;
         let want = first.vector.alpha_beta_v(311.0) * SAMPLE_PERIOD_S;
         assert!((moved - want).magnitude() < 1e-12);
+    }
+
+    fn two_sample(config: DtcConfig) -> Dtc {
+        Dtc::with_actuation_delay(
+            config,
+            &MotorParams::PAPER_TABLE1,
+            SAMPLE_PERIOD_S,
+            ActuationDelay::TwoSample,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn two_sample_delay_uses_the_vector_applied_three_samples_ago() {
+        // As above, one sample later: the first decision reaches the motor
+        // over [t_2, t_3], so the observer sees it first at t_3.
+        let cfg = DtcConfig {
+            flux_crossover_rad_s: 1e-9,
+            ..DtcConfig::default()
+        };
+        let mut d = two_sample(cfg);
+        let zero = AlphaBeta::default();
+        let first = d.step(zero, 0.0, 0.0, 311.0, 3.0);
+        let psi0 = d.observer().flux_wb();
+        for k in 1..=2 {
+            let out = d.step(zero, 0.0, 0.0, 311.0, 3.0);
+            assert_eq!(d.observer().flux_wb(), psi0, "nothing acted before t_{k}");
+            assert_eq!(d.vector_history()[0], out.vector);
+        }
+        let h = d.vector_history();
+        assert_eq!(d.applied_last_period(), h[2]);
+        assert_eq!(h[2], first.vector, "v_0 acts over [t_2, t_3]");
+        d.step(zero, 0.0, 0.0, 311.0, 3.0);
+        let moved = d.observer().flux_wb() - psi0;
+        let want = first.vector.alpha_beta_v(311.0) * SAMPLE_PERIOD_S;
+        assert!((moved - want).magnitude() < 1e-12);
+    }
+
+    #[test]
+    fn two_sample_compensation_predicts_through_both_vectors_in_flight() {
+        // Turning rotor, a known history: v_{k-2} = V3 acts over
+        // [t_k, t_{k+1}], v_{k-1} = V1 over [t_{k+1}, t_{k+2}]. The first
+        // sample initialises the observer from the current model, so flux
+        // and current at t_k are known exactly and the two explicit steps
+        // can be written out here.
+        let m = MotorParams::PAPER_TABLE1;
+        let cfg = DtcConfig {
+            delay_compensation: true,
+            ..DtcConfig::default()
+        };
+        let (theta, omega_e, vdc) = (0.7, 400.0, 311.0);
+        let i = Dq::new(0.5, 2.0).to_alpha_beta(theta);
+        let mut d = two_sample(cfg);
+        d.commit(VoltageVector::V3);
+        d.commit(VoltageVector::V1);
+        let psi0 = d.observer().current_model(i, theta);
+        let out = d.step(i, theta, omega_e, vdc, 1.5);
+        assert_eq!(d.observer().flux_wb(), psi0);
+        let h = SAMPLE_PERIOD_S;
+        let emf = |th: f64| AlphaBeta::new(-th.sin(), th.cos()) * (omega_e * m.psi_r_wb);
+        let (u1, u2) = (
+            VoltageVector::V3.alpha_beta_v(vdc),
+            VoltageVector::V1.alpha_beta_v(vdc),
+        );
+        let psi1 = psi0 + (u1 - i * m.rs_ohm) * h;
+        let i1 = i + (u1 - i * m.rs_ohm - emf(theta)) * (h / m.ls_h);
+        let psi2 = psi1 + (u2 - i1 * m.rs_ohm) * h;
+        let i2 = i1 + (u2 - i1 * m.rs_ohm - emf(theta + omega_e * h)) * (h / m.ls_h);
+        let want = estimate_torque_nm(psi2, i2, &m);
+        assert!(
+            (out.torque_est_nm - want).abs() < 1e-9,
+            "{} vs {want}",
+            out.torque_est_nm
+        );
+        assert!((out.flux_est_wb - psi2.magnitude()).abs() < 1e-12);
+        // Through V1 alone (what one sample of delay would predict) the
+        // answer is different: both vectors count.
+        let one_step = estimate_torque_nm(
+            psi0 + (u2 - i * m.rs_ohm) * h,
+            i + (u2 - i * m.rs_ohm - emf(theta)) * (h / m.ls_h),
+            &m,
+        );
+        assert!((one_step - want).abs() > 1e-3);
+        // The table continues from the last decision, V1.
+        assert_eq!(d.vector_history()[1], VoltageVector::V1);
+    }
+
+    #[test]
+    fn two_sample_coast_keeps_the_history_aligned() {
+        // Locked rotor, no current, no current-model pull: the flux moves by
+        // exactly the vector the observer integrates.
+        let cfg = DtcConfig {
+            flux_crossover_rad_s: 1e-9,
+            ..DtcConfig::default()
+        };
+        let mut d = two_sample(cfg);
+        let zero = AlphaBeta::default();
+        d.step(zero, 0.0, 0.0, 311.0, 3.0);
+        let a = d.step(zero, 0.0, 0.0, 311.0, 3.0).vector;
+        let b = d.step(zero, 0.0, 0.0, 311.0, 3.0).vector;
+        // Sample 3 is lost; the Command meant for b really carried V4.
+        let [_, older, oldest] = d.vector_history();
+        assert_eq!((older, d.vector_history()[0]), (a, b));
+        let before = d.observer().flux_wb();
+        d.coast(VoltageVector::V4, 311.0);
+        let moved = d.observer().flux_wb() - before;
+        let want = oldest.alpha_beta_v(311.0) * SAMPLE_PERIOD_S;
+        assert!((moved - want).magnitude() < 1e-12, "integrated v_{{k-3}}");
+        assert_eq!(
+            d.vector_history(),
+            [VoltageVector::V4, VoltageVector::V4, a],
+            "sent replaced b and stands in for sample 3's decision"
+        );
+        // The next sample integrates a (on the motor over [t_3, t_4]), the
+        // one after V4.
+        let before = d.observer().flux_wb();
+        d.step(zero, 0.0, 0.0, 311.0, 3.0);
+        let moved = d.observer().flux_wb() - before;
+        assert!((moved - a.alpha_beta_v(311.0) * SAMPLE_PERIOD_S).magnitude() < 1e-12);
+        d.reset();
+        assert_eq!(d.vector_history(), [VoltageVector::V0; 3]);
+        assert_eq!(d.actuation_delay(), ActuationDelay::TwoSample);
     }
 
     #[test]

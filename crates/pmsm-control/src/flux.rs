@@ -120,7 +120,19 @@ impl FluxObserver {
     /// Flux one period ahead, `t_{k+1}`, if `next` is on the motor during
     /// `[t_k, t_{k+1}]` and the current stays near `i_ab` (explicit step).
     pub fn predict(&self, next: VoltageVector, dc_bus_v: f64, i_ab: AlphaBeta) -> AlphaBeta {
-        self.psi_wb + (next.alpha_beta_v(dc_bus_v) - i_ab * self.rs_ohm) * self.period_s
+        self.predict_from(self.psi_wb, next, dc_bus_v, i_ab)
+    }
+
+    /// The same step from a flux `psi_wb` of the caller's (a prediction
+    /// already one period or more ahead).
+    pub fn predict_from(
+        &self,
+        psi_wb: AlphaBeta,
+        next: VoltageVector,
+        dc_bus_v: f64,
+        i_ab: AlphaBeta,
+    ) -> AlphaBeta {
+        psi_wb + (next.alpha_beta_v(dc_bus_v) - i_ab * self.rs_ohm) * self.period_s
     }
 
     /// The estimate, Wb.

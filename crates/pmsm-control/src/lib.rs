@@ -17,6 +17,7 @@ extern crate std;
 
 pub use pmsm_core;
 
+pub mod delay;
 pub mod drive;
 pub mod dtc;
 pub mod error;
@@ -34,6 +35,7 @@ pub mod torque;
 #[cfg(test)]
 mod toy_plant;
 
+pub use delay::ActuationDelay;
 pub use drive::{DriveConfig, DriveController, DriveOutput, SpeedReference};
 pub use dtc::{Dtc, DtcConfig, DtcOutput, FluxReference};
 pub use error::{ConfigError, InputError};

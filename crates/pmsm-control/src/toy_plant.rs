@@ -25,11 +25,26 @@ pub fn run_scenario(
     omega_ref_rad_s: f64,
     load_nm: f64,
 ) -> ScenarioResult {
+    run_scenario_with_delay(ctrl, j_kg_m2, omega_ref_rad_s, load_nm, 1)
+}
+
+/// [`run_scenario`] with the torque computed at `t_k` acting over
+/// `[t_{k+d}, t_{k+d+1}]`, `d` = `delay_periods` (1 or 2).
+pub fn run_scenario_with_delay(
+    ctrl: &mut dyn SpeedController,
+    j_kg_m2: f64,
+    omega_ref_rad_s: f64,
+    load_nm: f64,
+    delay_periods: usize,
+) -> ScenarioResult {
+    assert!((1..=2).contains(&delay_periods));
     let h = SAMPLE_PERIOD_S;
     let n = (0.6 / h) as usize;
     let k_load = (0.3 / h) as usize;
     let mut w = 0.0;
     let mut applied_nm = 0.0;
+    // The torque that acts after `applied_nm` (two-sample delay only).
+    let mut in_flight_nm = 0.0;
     let mut r = ScenarioResult {
         max_abs_torque_nm: 0.0,
         speed_at_load_rad_s: 0.0,
@@ -58,8 +73,13 @@ pub fn run_scenario(
         for _ in 0..SUBSTEPS {
             w += h / SUBSTEPS as f64 * (applied_nm - tl) / j_kg_m2;
         }
-        // te_k acts over [t_{k+1}, t_{k+2}], the next iteration.
-        applied_nm = te;
+        // te_k acts over [t_{k+d}, t_{k+d+1}].
+        if delay_periods == 1 {
+            applied_nm = te;
+        } else {
+            applied_nm = in_flight_nm;
+            in_flight_nm = te;
+        }
     }
     r.final_speed_rad_s = w;
     r

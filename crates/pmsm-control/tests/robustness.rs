@@ -4,9 +4,9 @@
 
 use pmsm_control::pmsm_core::{MotorParams, SensorSample, VoltageVector};
 use pmsm_control::{
-    AnySpeedController, DriveConfig, DriveController, DtcConfig, FluxReference, FtcFtdo,
-    FtcFtdoConfig, FtcFtdoPlus, FtcFtdoPlusConfig, PEso, PEsoConfig, Pi, PiConfig, SpeedController,
-    SpeedLoopInput, SpeedReference,
+    ActuationDelay, AnySpeedController, DriveConfig, DriveController, DtcConfig, FluxReference,
+    FtcFtdo, FtcFtdoConfig, FtcFtdoPlus, FtcFtdoPlusConfig, PEso, PEsoConfig, Pi, PiConfig,
+    SpeedController, SpeedLoopInput, SpeedReference,
 };
 use proptest::prelude::*;
 
@@ -81,6 +81,7 @@ proptest! {
         steps in prop::collection::vec((sample(), reference()), 1..200),
         delay_compensation in any::<bool>(),
         mtpa in any::<bool>(),
+        two_sample in any::<bool>(),
     ) {
         let m = MotorParams::PAPER_TABLE1;
         let dtc = DtcConfig {
@@ -88,7 +89,8 @@ proptest! {
             flux_reference: if mtpa { FluxReference::Mtpa } else { FluxReference::Constant(0.1) },
             ..DtcConfig::default()
         };
-        let cfg = DriveConfig { dtc, ..DriveConfig::default() };
+        let actuation_delay = if two_sample { ActuationDelay::TwoSample } else { ActuationDelay::OneSample };
+        let cfg = DriveConfig { dtc, actuation_delay, ..DriveConfig::default() };
         for speed in controllers(&m) {
             let has_disturbance = speed.disturbance_estimate_rad_s2().is_some();
             let limit = speed.limit().max_nm;

@@ -1,6 +1,7 @@
 //! The paper's composite law: finite-time controller + FTDO (eq. 12).
 
 use super::{SpeedController, SpeedLoopInput, TorqueLimit};
+use crate::delay::ActuationDelay;
 use crate::error::{in_range, positive, ConfigError};
 use crate::ftdo::{Ftdo, FtdoConfig};
 use crate::limits::sig_pow;
@@ -60,8 +61,12 @@ pub struct FtcFtdo {
     /// delay `u_{k-2}` is what acted over `[t_{k-1}, t_k]`; feeding the FTDO
     /// `u_{k-1}` instead would make it "learn" the delay as a disturbance
     /// and, through `- J r2`, close a `z^2 - z + 1` loop: a sustained
-    /// oscillation at one sixth of the sample rate.
-    u_history_rad_s2: [f64; 2],
+    /// oscillation at one sixth of the sample rate. With two samples of
+    /// delay `u_{k-3}` acted (the third entry).
+    u_history_rad_s2: [f64; 3],
+    /// Index of the input that acted over `[t_{k-1}, t_k]`: the delay in
+    /// periods.
+    applied: usize,
     last_torque_nm: f64,
 }
 
@@ -83,7 +88,8 @@ impl FtcFtdo {
             config,
             j_kg_m2: positive("j_kg_m2", motor.j_kg_m2)?,
             ftdo: Ftdo::new(config.ftdo(), sample_period_s)?,
-            u_history_rad_s2: [0.0; 2],
+            u_history_rad_s2: [0.0; 3],
+            applied: ActuationDelay::OneSample.periods(),
             last_torque_nm: 0.0,
         })
     }
@@ -109,17 +115,23 @@ impl FtcFtdo {
             return self.last_torque_nm;
         };
         self.ftdo
-            .update(input.omega_meas_rad_s, self.u_history_rad_s2[1]);
+            .update(input.omega_meas_rad_s, self.u_history_rad_s2[self.applied]);
         let e = input.omega_ref_rad_s - input.omega_meas_rad_s;
         let j = self.j_kg_m2;
         let accel = input.omega_ref_dot_rad_s2
             + self.finite_time_term(e)
             + compensation_sign * self.ftdo.r2_rad_s2();
         let te = self.config.limit.clamp(j * accel);
-        self.u_history_rad_s2 = [te / j, self.u_history_rad_s2[0]];
+        push(&mut self.u_history_rad_s2, te / j);
         self.last_torque_nm = te;
         te
     }
+}
+
+/// Shifts `u` into a newest-first history.
+pub(super) fn push(history: &mut [f64; 3], u: f64) {
+    history.copy_within(0..2, 1);
+    history[0] = u;
 }
 
 impl SpeedController for FtcFtdo {
@@ -128,16 +140,20 @@ impl SpeedController for FtcFtdo {
     }
 
     fn coast(&mut self) -> f64 {
-        self.ftdo.predict(self.u_history_rad_s2[1]);
+        self.ftdo.predict(self.u_history_rad_s2[self.applied]);
         let held = self.last_torque_nm / self.j_kg_m2;
-        self.u_history_rad_s2 = [held, self.u_history_rad_s2[0]];
+        push(&mut self.u_history_rad_s2, held);
         self.last_torque_nm
     }
 
     fn reset(&mut self) {
         self.ftdo.reset();
-        self.u_history_rad_s2 = [0.0; 2];
+        self.u_history_rad_s2 = [0.0; 3];
         self.last_torque_nm = 0.0;
+    }
+
+    fn set_actuation_delay(&mut self, delay: ActuationDelay) {
+        self.applied = delay.periods();
     }
 
     fn name(&self) -> &'static str {

@@ -23,7 +23,9 @@
 //! `Te*_k = sat( J (a*_k + kp e + kf e0 sig(e/e0)^alpha - r2) )`,
 //! `e = w*_{k-lead} - w_k`.
 
+use super::ftc::push;
 use super::{SpeedController, SpeedLoopInput, TorqueLimit};
+use crate::delay::ActuationDelay;
 use crate::error::{in_range, positive, ConfigError};
 use crate::ftdo::{Ftdo, FtdoConfig};
 use crate::limits::sig_pow;
@@ -84,8 +86,13 @@ pub struct FtcFtdoPlus {
     /// Profile speeds of the last `lead + 1` samples, newest first.
     profile_rad_s: [f64; MAX_LEAD_SAMPLES + 1],
     started: bool,
-    /// `[u_{k-1}, u_{k-2}]`, saturated `Te*/J` (the FTDO gets `u_{k-2}`).
-    u_history_rad_s2: [f64; 2],
+    /// `[u_{k-1}, u_{k-2}, u_{k-3}]`, saturated `Te*/J` (the FTDO gets
+    /// the one that acted over `[t_{k-1}, t_k]`: `u_{k-2}` with one sample
+    /// of delay, `u_{k-3}` with two).
+    u_history_rad_s2: [f64; 3],
+    /// The actuation delay in periods: the index of that input, and the
+    /// feed-forward lead's extra samples beyond the first.
+    delay_periods: usize,
     last_torque_nm: f64,
     /// The last reference the shaper was asked to reach (for coasting).
     last_target_rad_s: f64,
@@ -123,7 +130,8 @@ impl FtcFtdoPlus {
             shaper,
             profile_rad_s: [0.0; MAX_LEAD_SAMPLES + 1],
             started: false,
-            u_history_rad_s2: [0.0; 2],
+            u_history_rad_s2: [0.0; 3],
+            delay_periods: ActuationDelay::OneSample.periods(),
             last_torque_nm: 0.0,
             last_target_rad_s: 0.0,
         })
@@ -135,6 +143,12 @@ impl FtcFtdoPlus {
 
     pub fn ftdo(&self) -> &Ftdo {
         &self.ftdo
+    }
+
+    /// The configured lead, which assumes one sample of actuation delay,
+    /// plus each further period of delay (at most [`MAX_LEAD_SAMPLES`]).
+    pub fn lead_samples(&self) -> usize {
+        (self.config.lead_samples + self.delay_periods - 1).min(MAX_LEAD_SAMPLES)
     }
 
     /// `kp e + kf e0 sig(e/e0)^alpha`, rad/s^2.
@@ -161,7 +175,7 @@ impl FtcFtdoPlus {
         // The caller's own dw*/dt (if any) is added: a shaped reference
         // from outside keeps its feed-forward.
         (
-            self.profile_rad_s[self.config.lead_samples],
+            self.profile_rad_s[self.lead_samples()],
             a + input.omega_ref_dot_rad_s2,
         )
     }
@@ -172,22 +186,24 @@ impl SpeedController for FtcFtdoPlus {
         let Some(input) = input.bounded() else {
             return self.last_torque_nm;
         };
-        self.ftdo
-            .update(input.omega_meas_rad_s, self.u_history_rad_s2[1]);
+        self.ftdo.update(
+            input.omega_meas_rad_s,
+            self.u_history_rad_s2[self.delay_periods],
+        );
         let (w_ref, a_ff) = self.reference(&input);
         let e = w_ref - input.omega_meas_rad_s;
         let j = self.j_kg_m2;
         let accel = a_ff + self.feedback(e) - self.ftdo.r2_rad_s2();
         let te = self.config.limit.clamp(j * accel);
-        self.u_history_rad_s2 = [te / j, self.u_history_rad_s2[0]];
+        push(&mut self.u_history_rad_s2, te / j);
         self.last_torque_nm = te;
         te
     }
 
     fn coast(&mut self) -> f64 {
-        self.ftdo.predict(self.u_history_rad_s2[1]);
+        self.ftdo.predict(self.u_history_rad_s2[self.delay_periods]);
         let held = self.last_torque_nm / self.j_kg_m2;
-        self.u_history_rad_s2 = [held, self.u_history_rad_s2[0]];
+        push(&mut self.u_history_rad_s2, held);
         // The profile keeps its pace: time passed for the reference too.
         if let (Some(shaper), true) = (self.shaper.as_mut(), self.started) {
             let (w, _) = shaper.step(self.last_target_rad_s);
@@ -204,9 +220,13 @@ impl SpeedController for FtcFtdoPlus {
         }
         self.profile_rad_s = [0.0; MAX_LEAD_SAMPLES + 1];
         self.started = false;
-        self.u_history_rad_s2 = [0.0; 2];
+        self.u_history_rad_s2 = [0.0; 3];
         self.last_torque_nm = 0.0;
         self.last_target_rad_s = 0.0;
+    }
+
+    fn set_actuation_delay(&mut self, delay: ActuationDelay) {
+        self.delay_periods = delay.periods();
     }
 
     fn name(&self) -> &'static str {

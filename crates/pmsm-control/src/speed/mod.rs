@@ -19,6 +19,7 @@ pub use improved::{FtcFtdoPlus, FtcFtdoPlusConfig, MAX_LEAD_SAMPLES};
 pub use peso::{PEso, PEsoConfig};
 pub use pi::{Pi, PiConfig};
 
+use crate::delay::ActuationDelay;
 use crate::error::{positive, ConfigError};
 use crate::limits::{bound, MAX_ACCEL_RAD_S2, MAX_SPEED_RAD_S};
 
@@ -93,6 +94,12 @@ pub trait SpeedController {
     /// no correction. Returns the held torque reference, N m.
     fn coast(&mut self) -> f64;
     fn reset(&mut self);
+    /// The drive's actuation delay, which observers fed with the torque
+    /// reference must match (what acted over `[t_{k-1}, t_k]` is
+    /// `u_{k-1-d}`). One sample unless told; a change takes effect at
+    /// once, so set it before the first step. No-op for controllers
+    /// without such an observer (PI).
+    fn set_actuation_delay(&mut self, _delay: ActuationDelay) {}
     fn name(&self) -> &'static str;
     /// The controller's estimate of `d` in `dw/dt = Te*/J + d`, rad/s^2.
     fn disturbance_estimate_rad_s2(&self) -> Option<f64> {
@@ -135,6 +142,15 @@ impl SpeedController for AnySpeedController {
             AnySpeedController::PEso(c) => c.reset(),
             AnySpeedController::FtcFtdo(c) => c.reset(),
             AnySpeedController::FtcFtdoPlus(c) => c.reset(),
+        }
+    }
+
+    fn set_actuation_delay(&mut self, delay: ActuationDelay) {
+        match self {
+            AnySpeedController::Pi(c) => c.set_actuation_delay(delay),
+            AnySpeedController::PEso(c) => c.set_actuation_delay(delay),
+            AnySpeedController::FtcFtdo(c) => c.set_actuation_delay(delay),
+            AnySpeedController::FtcFtdoPlus(c) => c.set_actuation_delay(delay),
         }
     }
 
@@ -196,7 +212,7 @@ impl From<FtcFtdo> for AnySpeedController {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::toy_plant::run_scenario;
+    use crate::toy_plant::{run_scenario, run_scenario_with_delay};
     use pmsm_core::units::rpm_to_rad_s;
     use pmsm_core::MotorParams;
 
@@ -218,6 +234,38 @@ mod tests {
             "{name}: the load must be felt: {r:?}"
         );
         assert!(r.final_band_rad_s < 0.005 * w_ref, "{name} recovers: {r:?}");
+    }
+
+    #[test]
+    fn every_controller_told_of_two_samples_of_delay_handles_them() {
+        let m = MotorParams::PAPER_TABLE1;
+        let w_ref = rpm_to_rad_s(1000.0);
+        let ctrls: [AnySpeedController; 4] = [
+            Pi::new(PiConfig::default(), &m).unwrap().into(),
+            PEso::new(PEsoConfig::default(), &m).unwrap().into(),
+            FtcFtdo::new(FtcFtdoConfig::default(), &m).unwrap().into(),
+            FtcFtdoPlus::new(FtcFtdoPlusConfig::default(), &m)
+                .unwrap()
+                .into(),
+        ];
+        for mut ctrl in ctrls {
+            ctrl.set_actuation_delay(ActuationDelay::TwoSample);
+            let r = run_scenario_with_delay(&mut ctrl, m.j_kg_m2, w_ref, 2.0, 2);
+            let name = ctrl.name();
+            std::println!("{name} (two samples): {r:?}");
+            assert!(r.max_abs_torque_nm <= 4.0 + 1e-12, "{name}: {r:?}");
+            assert!(
+                (r.speed_at_load_rad_s - w_ref).abs() < 0.01 * w_ref,
+                "{name} settles: {r:?}"
+            );
+            assert!(r.final_band_rad_s < 0.005 * w_ref, "{name} recovers: {r:?}");
+            // The observers see the 2 N m load as d = -TL/J, with no
+            // share of the delay mistaken for a disturbance.
+            if let Some(d) = ctrl.disturbance_estimate_rad_s2() {
+                let want = -2.0 / m.j_kg_m2;
+                assert!((d - want).abs() < 1e-3 * want.abs(), "{name}: d {d}");
+            }
+        }
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! P controller with a second-order linear extended state observer.
 
 use super::{SpeedController, SpeedLoopInput, TorqueLimit};
+use crate::delay::ActuationDelay;
 use crate::error::{in_range, positive, ConfigError};
 use crate::limits::{bound, MAX_ACCEL_RAD_S2, MAX_SPEED_RAD_S};
 use pmsm_core::{MotorParams, SAMPLE_PERIOD_S};
@@ -30,7 +31,7 @@ impl Default for PEsoConfig {
 /// ```
 ///
 /// (forward Euler: the discrete poles are exactly `1 - p h`, double; `u_{k-1}`
-/// because of the drive's one-sample delay).
+/// because of the drive's one-sample delay, `u_{k-2}` with two samples).
 /// `z1 ~ w`, `z2 ~ +d`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PEso {
@@ -42,9 +43,12 @@ pub struct PEso {
     z1_rad_s: f64,
     z2_rad_s2: f64,
     initialised: bool,
-    /// `u_{k-1}`: with the one-sample delay, the input acting over
-    /// `[t_k, t_{k+1}]`, the interval the observer predicts across.
-    last_u_rad_s2: f64,
+    /// `[u_{k-1}, u_{k-2}]`: entry `d - 1` (d = the delay in periods) is
+    /// the input acting over `[t_k, t_{k+1}]`, the interval the observer
+    /// predicts across.
+    u_history_rad_s2: [f64; 2],
+    /// `d - 1`.
+    acting: usize,
     last_torque_nm: f64,
 }
 
@@ -72,7 +76,8 @@ impl PEso {
             z1_rad_s: 0.0,
             z2_rad_s2: 0.0,
             initialised: false,
-            last_u_rad_s2: 0.0,
+            u_history_rad_s2: [0.0; 2],
+            acting: ActuationDelay::OneSample.periods() - 1,
             last_torque_nm: 0.0,
         })
     }
@@ -102,14 +107,17 @@ impl SpeedController for PEso {
         let innovation = w - self.z1_rad_s;
         let h = self.period_s;
         self.z1_rad_s = bound(
-            self.z1_rad_s + h * (self.z2_rad_s2 + self.last_u_rad_s2 + self.beta1 * innovation),
+            self.z1_rad_s
+                + h * (self.z2_rad_s2
+                    + self.u_history_rad_s2[self.acting]
+                    + self.beta1 * innovation),
             2.0 * MAX_SPEED_RAD_S,
         );
         self.z2_rad_s2 = bound(
             self.z2_rad_s2 + h * self.beta2 * innovation,
             MAX_ACCEL_RAD_S2,
         );
-        self.last_u_rad_s2 = te / j;
+        self.u_history_rad_s2 = [te / j, self.u_history_rad_s2[0]];
         self.last_torque_nm = te;
         te
     }
@@ -118,10 +126,14 @@ impl SpeedController for PEso {
         if self.initialised {
             // Prediction only: the innovation needs a measurement.
             self.z1_rad_s = bound(
-                self.z1_rad_s + self.period_s * (self.z2_rad_s2 + self.last_u_rad_s2),
+                self.z1_rad_s
+                    + self.period_s * (self.z2_rad_s2 + self.u_history_rad_s2[self.acting]),
                 2.0 * MAX_SPEED_RAD_S,
             );
         }
+        // The held torque is this period's input (equal to the newest
+        // entry already, which matters only with two samples of delay).
+        self.u_history_rad_s2 = [self.last_torque_nm / self.j_kg_m2, self.u_history_rad_s2[0]];
         self.last_torque_nm
     }
 
@@ -129,8 +141,12 @@ impl SpeedController for PEso {
         self.z1_rad_s = 0.0;
         self.z2_rad_s2 = 0.0;
         self.initialised = false;
-        self.last_u_rad_s2 = 0.0;
+        self.u_history_rad_s2 = [0.0; 2];
         self.last_torque_nm = 0.0;
+    }
+
+    fn set_actuation_delay(&mut self, delay: ActuationDelay) {
+        self.acting = delay.periods() - 1;
     }
 
     fn name(&self) -> &'static str {
