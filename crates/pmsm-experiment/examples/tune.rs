@@ -6,7 +6,7 @@
 //! ```
 //!
 //! GRID is one or more of `bandwidth`, `multiple`, `estimator`, `joint`,
-//! `wide`, `plus`, `ftc`, `limits` (default: all). Every line is one closed-loop run of the paper's
+//! `wide`, `plus`, `ftc`, `limits`, `delay` (default: all). Every line is one closed-loop run of the paper's
 //! scenario on the plant (the same runner as `pmsmctl experiment paper`),
 //! with the drop taken as the mean over three load instants.
 //!
@@ -15,7 +15,7 @@
 //! `m` of it; see `pmsm_control::speed::design`.
 
 use pmsm_control::speed::design::{self, LoopDesign};
-use pmsm_control::{FtcFtdoPlusConfig, ReferenceShaperConfig};
+use pmsm_control::{ActuationDelay, FtcFtdoPlusConfig, ReferenceShaperConfig};
 use pmsm_experiment::offline::{OfflineConfig, OfflineRunner};
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, LoadSweep, Scenario, SpeedMetrics};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -135,6 +135,34 @@ fn main() {
     let wanted = |g: &str| args.is_empty() || args.iter().any(|a| a == g);
     let tuned = LoopDesign::TUNED;
     let base = OfflineConfig::paper();
+
+    if wanted("delay") {
+        // The actuation delay and the DTC's delay compensation, every
+        // controller at its tuned gains (docs/control.md, "Timing").
+        let mut points = Vec::new();
+        for (delay, comp) in [
+            (ActuationDelay::OneSample, false),
+            (ActuationDelay::OneSample, true),
+            (ActuationDelay::TwoSample, false),
+            (ActuationDelay::TwoSample, true),
+        ] {
+            let mut config = OfflineConfig::paper_with_delay(delay);
+            config.drive.dtc.delay_compensation = comp;
+            for kind in ControllerKind::ALL {
+                points.push(Point {
+                    label: format!(
+                        "{:<11} delay {} comp {}",
+                        kind.key(),
+                        delay.periods(),
+                        if comp { "on" } else { "off" }
+                    ),
+                    kind,
+                    config,
+                });
+            }
+        }
+        run_grid("actuation delay x delay compensation", points);
+    }
 
     if wanted("limits") {
         // How the drop bound grows when the load is noticed later: the

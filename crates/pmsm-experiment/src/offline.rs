@@ -1,16 +1,22 @@
 //! The closed loop in process: the plant of `pmsm-plant` and the drive
 //! controller of `pmsm-control`, period by period, with the one-sample delay
 //! of a real drive (the plant applies `v_k` during `[t_{k+1}, t_{k+2}]`).
+//! With [`ActuationDelay::TwoSample`] in `OfflineConfig::drive` each
+//! decision waits one more period in a one-element FIFO (V0 first) before
+//! the plant latches it, so `v_k` acts during `[t_{k+2}, t_{k+3}]`: the
+//! real-time loop's two-sample schedule, in process.
 
 use crate::report::{FluxCheck, PhysicalLimits};
 use crate::runner::{progress_stride, ClosedLoopRunner, ControllerKind, RunError};
 use crate::scenario::Scenario;
 use crate::trace::{Trace, TracePoint};
 use pmsm_control::{
-    AnySpeedController, DriveConfig, DriveController, FluxReference, FtcFtdo, FtcFtdoConfig,
-    FtcFtdoPlus, FtcFtdoPlusConfig, PEso, PEsoConfig, Pi, PiConfig, SpeedReference, TorqueLimit,
+    ActuationDelay, AnySpeedController, DriveConfig, DriveController, FluxReference, FtcFtdo,
+    FtcFtdoConfig, FtcFtdoPlus, FtcFtdoPlusConfig, PEso, PEsoConfig, Pi, PiConfig, SpeedReference,
+    TorqueLimit,
 };
 use pmsm_core::units::{rad_s_to_rpm, rpm_to_rad_s};
+use pmsm_core::VoltageVector;
 use pmsm_plant::limits::{
     flux_for_torque_mtpa, flux_torque_capability, load_step_drop_bound, time_optimal_settling,
 };
@@ -38,9 +44,16 @@ impl OfflineConfig {
     /// The defaults of the plant and control crates: the tuned gains live
     /// there, next to the controllers.
     pub fn paper() -> OfflineConfig {
+        OfflineConfig::paper_with_delay(ActuationDelay::OneSample)
+    }
+
+    /// [`OfflineConfig::paper`] with the drive's actuation `delay` (and the
+    /// DTC's delay compensation measured best for it,
+    /// `DriveConfig::for_actuation_delay`).
+    pub fn paper_with_delay(delay: ActuationDelay) -> OfflineConfig {
         OfflineConfig {
             plant: PlantConfig::default(),
-            drive: DriveConfig::default(),
+            drive: DriveConfig::for_actuation_delay(delay),
             pi: PiConfig::default(),
             p_eso: PEsoConfig::default(),
             ftc_ftdo: FtcFtdoConfig::default(),
@@ -156,6 +169,9 @@ impl ClosedLoopRunner for OfflineRunner {
         let samples = scenario.sample_count();
         let stride = progress_stride(samples);
         let mut trace = Trace::with_capacity(samples);
+        let two_sample = cfg.drive.actuation_delay == ActuationDelay::TwoSample;
+        // The decision of the last sample, not yet latched (two-sample delay).
+        let mut in_flight = VoltageVector::V0;
         for k in 0..samples {
             let t_s = scenario.time_of_sample_s(k);
             let sample = plant.sample();
@@ -184,8 +200,14 @@ impl ClosedLoopRunner for OfflineRunner {
                 });
             }
             trace.push(point);
+            // The plant latches this for [t_{k+1}, t_{k+2}].
+            let latched = if two_sample {
+                std::mem::replace(&mut in_flight, out.vector)
+            } else {
+                out.vector
+            };
             plant
-                .try_advance(scenario.sample_period_s, out.vector)
+                .try_advance(scenario.sample_period_s, latched)
                 .map_err(|e| RunError::setup(controller, e))?;
             if k % stride == 0 {
                 progress(k as f64 / samples as f64);

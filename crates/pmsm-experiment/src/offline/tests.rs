@@ -94,3 +94,35 @@ fn limits_of_the_paper_scenario() {
     assert!(!f.psi_r_sufficient);
     assert!((f.flux_for_torque_limit_mtpa_wb - 0.223).abs() < 1e-3);
 }
+
+#[test]
+fn two_sample_delay_applies_each_decision_one_period_later() {
+    let scenario = short_scenario();
+    let one = OfflineConfig::paper();
+    let two = OfflineConfig::paper_with_delay(ActuationDelay::TwoSample);
+    assert_eq!(two.drive.actuation_delay, ActuationDelay::TwoSample);
+    assert_eq!(
+        two.drive.dtc.delay_compensation,
+        ActuationDelay::TwoSample.default_delay_compensation()
+    );
+    for kind in ControllerKind::ALL {
+        let a = OfflineRunner::new(one)
+            .run(&scenario, kind, &|_| {})
+            .unwrap();
+        let b = OfflineRunner::new(two)
+            .run(&scenario, kind, &|_| {})
+            .unwrap();
+        // The first decision (taken at t_0) acts over [t_1, t_2] with one
+        // sample of delay, over [t_2, t_3] with two: the motor is still at
+        // rest at t_2.
+        assert!(a.speed_rpm[2] > 0.0, "{kind:?}");
+        assert_eq!(b.speed_rpm[2], 0.0, "{kind:?}");
+        assert!(b.speed_rpm[3] > 0.0, "{kind:?}");
+        // Same first decision (same controller, same sample at rest), so
+        // the two-sample run at t_3 repeats the one-sample run at t_2.
+        assert_eq!(b.torque_ref_nm[0], a.torque_ref_nm[0], "{kind:?}");
+        assert_eq!(b.speed_rpm[3], a.speed_rpm[2], "{kind:?}");
+        let last = *b.speed_rpm.last().unwrap();
+        assert!(last > 300.0, "{kind:?} reached only {last} rpm in 40 ms");
+    }
+}
