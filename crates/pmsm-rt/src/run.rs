@@ -9,13 +9,13 @@ use crate::stats::{LoopStats, StopReason};
 use crate::telemetry::{LoopState, Telemetry};
 use crossbeam_channel::{Receiver, Sender, TryRecvError, TrySendError};
 use pmsm_bus::{BusError, CanBus, IdFilter};
-use pmsm_control::{DriveController, SpeedReference};
+use pmsm_control::{ActuationDelay, DriveController, SpeedReference};
 use pmsm_core::scaling::{dc_bus_from_raw, dc_bus_to_raw};
 use pmsm_core::units::rpm_to_rad_s;
 use pmsm_core::VoltageVector;
 use pmsm_protocol::{
-    controller_rx_filters, BusBudget, BusKind, Command, Frame, Heartbeat, LoadCommand, NodeId,
-    NodeState, TrafficPlan,
+    controller_rx_filters, BusBudget, BusKind, Command, Feedback, Frame, Heartbeat, LoadCommand,
+    NodeId, NodeState, TrafficPlan,
 };
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
 use std::sync::Arc;
@@ -243,6 +243,21 @@ struct Core<'m, B: CanBus> {
     consecutive_lost: u32,
     stepped_since_reset: bool,
     stop: Option<StopReason>,
+    /// Two-sample schedule: a Feedback that answered the Command just sent
+    /// and arrived while the loop still waited for the previous one; it is
+    /// the one due next period.
+    early_feedback: Option<Feedback>,
+    /// Two-sample schedule, after the last period: the sequence of the
+    /// last Command, whose Feedback no period steps on (not late).
+    unanswered_last: Option<u8>,
+}
+
+/// The Command whose Feedback the loop steps on next (two-sample schedule).
+#[derive(Debug, Clone, Copy)]
+struct Due {
+    period: u64,
+    sequence: u8,
+    sent_ns: u64,
 }
 
 /// What waiting for Feedback k gave.
@@ -282,6 +297,8 @@ impl<'m, B: CanBus> Core<'m, B> {
             consecutive_lost: 0,
             stepped_since_reset: false,
             stop: None,
+            early_feedback: None,
+            unanswered_last: None,
         }
     }
 
@@ -323,7 +340,11 @@ impl<'m, B: CanBus> Core<'m, B> {
                 self.stats.drive_heartbeats += 1;
                 return Some(h.state);
             }
-            Frame::Feedback(_) => self.stats.late_feedback += 1,
+            Frame::Feedback(fb) => {
+                if self.unanswered_last != Some(fb.sequence) {
+                    self.stats.late_feedback += 1;
+                }
+            }
             Frame::Command(_) | Frame::LoadCommand(_) => self.stats.ignored_frames += 1,
         }
         None
@@ -452,8 +473,17 @@ impl<'m, B: CanBus> Core<'m, B> {
     }
 
     /// Waits for Feedback `sequence` until `deadline_ns`, handling every
-    /// other frame on the way.
-    fn wait_feedback(&mut self, sequence: u8, deadline_ns: u64, sent_ns: u64) -> Wait {
+    /// other frame on the way. A Feedback of `early_sequence` (two-sample
+    /// schedule: the answer to the Command just sent) is kept for the next
+    /// period, and ends the wait: the one awaited, older, cannot follow it.
+    /// What is already queued is taken even past the deadline.
+    fn wait_feedback(
+        &mut self,
+        sequence: u8,
+        deadline_ns: u64,
+        sent_ns: u64,
+        early_sequence: Option<u8>,
+    ) -> Wait {
         let deadline = self.clock.instant_at(deadline_ns);
         let busy_poll = self.config.feedback_busy_poll;
         loop {
@@ -465,6 +495,8 @@ impl<'m, B: CanBus> Core<'m, B> {
                     }
                     other => other,
                 }
+            } else if self.clock.now_ns() >= deadline_ns {
+                self.bus.try_recv()
             } else {
                 self.bus.recv_deadline(deadline)
             };
@@ -484,6 +516,10 @@ impl<'m, B: CanBus> Core<'m, B> {
                         self.stats.round_trip.record(rtt);
                         return Wait::Feedback(fb);
                     }
+                    if Some(fb.sequence) == early_sequence {
+                        self.early_feedback = Some(fb);
+                        return Wait::Lost;
+                    }
                     // An answer to a period already given up on.
                     self.stats.late_feedback += 1;
                 }
@@ -493,6 +529,20 @@ impl<'m, B: CanBus> Core<'m, B> {
                 Err(_) => self.stats.bad_frames += 1,
             }
         }
+    }
+
+    /// Two-sample schedule: the Feedback of `due`, from the early slot or
+    /// the bus (until `deadline_ns`).
+    fn take_due_feedback(&mut self, due: Due, deadline_ns: u64, just_sent: u8) -> Wait {
+        if let Some(fb) = self.early_feedback.take() {
+            if fb.sequence == due.sequence {
+                let rtt = self.clock.now_ns().saturating_sub(due.sent_ns);
+                self.stats.round_trip.record(rtt);
+                return Wait::Feedback(fb);
+            }
+            self.stats.late_feedback += 1;
+        }
+        self.wait_feedback(due.sequence, deadline_ns, due.sent_ns, Some(just_sent))
     }
 
     /// An overrun skipped `missed` periods: no Command went out, and the
@@ -547,18 +597,26 @@ impl<'m, B: CanBus> Core<'m, B> {
         self.send(Frame::LoadCommand(cmd), self.node());
     }
 
-    /// The periodic body. Per period: wait for t_k, drain commands, send
-    /// (load command,) Command k (, heartbeat), wait for Feedback k, one
-    /// controller step, telemetry. Allocation-, lock- and log-free.
+    /// The periodic body. Per period, one sample of delay: wait for t_k,
+    /// drain commands, send (load command,) Command k (, heartbeat), wait
+    /// for Feedback k, one controller step, telemetry. Two samples of delay
+    /// (the controller's [`ActuationDelay`]): the same, but the step is on
+    /// Feedback k-1 (period 0 has none: nothing to step), whose deadline
+    /// is `feedback_timeout` after t_k, and its vector goes out with
+    /// Command k+1. Allocation-, lock- and log-free.
     fn periodic(&mut self) {
         let period_ns = self.config.period_ns();
         let spin_ns = self.config.spin_tail.map_or(0, |d| d.as_nanos() as u64);
         let timeout_ns = self.config.feedback_timeout.as_nanos() as u64;
         let free_running = self.config.mode == RtMode::FreeRunning;
         let max_coast_periods = self.config.max_coast.as_nanos() as u64 / period_ns;
+        let two_sample = self.controller.config().actuation_delay == ActuationDelay::TwoSample;
         let t0 = self.clock.now_ns() + period_ns;
         let mut k: u64 = 0;
         let mut last_wake: Option<(u64, u64)> = None;
+        // Two samples of delay: the last Command sent, whose Feedback the
+        // next period steps on.
+        let mut due: Option<Due> = None;
         loop {
             let deadline = t0 + k * period_ns;
             let woke = if free_running {
@@ -567,6 +625,10 @@ impl<'m, B: CanBus> Core<'m, B> {
                 self.clock.now_ns()
             };
             let mut wake_latency_ns = 0;
+            // Missed periods to coast through once the due Feedback (which
+            // is older than them) has been stepped on: two samples of delay.
+            let mut missed_after_step = 0;
+            let mut deadline = deadline;
             if free_running {
                 wake_latency_ns = woke - deadline;
                 self.stats.wake_latency.record(wake_latency_ns);
@@ -582,8 +644,15 @@ impl<'m, B: CanBus> Core<'m, B> {
                     self.stats.overruns += 1;
                     self.stats.missed_periods += missed;
                     k += missed;
+                    deadline += missed * period_ns;
                     wake_latency_ns -= missed * period_ns;
-                    self.bridge_missed_periods(missed, max_coast_periods);
+                    if two_sample {
+                        // The last decision is stale either way.
+                        self.next_vector = VoltageVector::V0;
+                        missed_after_step = missed;
+                    } else {
+                        self.bridge_missed_periods(missed, max_coast_periods);
+                    }
                 }
                 last_wake = Some((k, woke));
             }
@@ -597,6 +666,7 @@ impl<'m, B: CanBus> Core<'m, B> {
                 self.stop.get_or_insert(StopReason::PeriodLimit);
             }
             if self.stop.is_some() {
+                self.unanswered_last = due.map(|d| d.sequence);
                 return;
             }
 
@@ -619,11 +689,37 @@ impl<'m, B: CanBus> Core<'m, B> {
             self.stats.periods += 1;
             self.command_sequence = sequence.wrapping_add(1);
 
-            // Measured from the Command's departure: the drive's answer time
-            // does not shrink because the loop woke late.
-            let feedback_deadline = sent_ns + timeout_ns;
-            let (sample, output) = match self.wait_feedback(sequence, feedback_deadline, sent_ns) {
-                Wait::Feedback(fb) => {
+            let (feedback_period, wait) = if two_sample {
+                let this = Due {
+                    period: k,
+                    sequence,
+                    sent_ns,
+                };
+                match due.replace(this) {
+                    None => {
+                        // Period 0: no Command before this one, nothing to
+                        // step on.
+                        self.stats.no_feedback_due += 1;
+                        (None, None)
+                    }
+                    Some(d) => {
+                        // Feedback k-1 has had since Command k-1 left: almost
+                        // two periods. In lockstep t_k means nothing: the
+                        // deadline runs from Command k's departure.
+                        let from = if free_running { deadline } else { sent_ns };
+                        let w = self.take_due_feedback(d, from + timeout_ns, sequence);
+                        (Some(d.period), Some(w))
+                    }
+                }
+            } else {
+                // Measured from the Command's departure: the drive's answer
+                // time does not shrink because the loop woke late.
+                let w = self.wait_feedback(sequence, sent_ns + timeout_ns, sent_ns, None);
+                (Some(k), Some(w))
+            };
+            let (sample, output) = match wait {
+                None => (None, None),
+                Some(Wait::Feedback(fb)) => {
                     self.consecutive_lost = 0;
                     let sample = fb.to_sample(self.dc_bus_v);
                     let enabled = enabled || self.auto_reenable();
@@ -633,7 +729,8 @@ impl<'m, B: CanBus> Core<'m, B> {
                             omega_ref_dot_rad_s2: 0.0,
                         };
                         // The history must hold what the drive got (V0 after a
-                        // loss or while disabled), not what was decided.
+                        // loss or while disabled), not what was decided: the
+                        // Command just sent carried the last decision.
                         self.controller.record_sent(vector_sent);
                         let out = self.controller.step(&sample, &reference);
                         self.stepped_since_reset = true;
@@ -644,11 +741,11 @@ impl<'m, B: CanBus> Core<'m, B> {
                         (Some(sample), None)
                     }
                 }
-                Wait::Closed => {
+                Some(Wait::Closed) => {
                     self.stop = Some(StopReason::BusClosed);
                     (None, None)
                 }
-                Wait::Lost => {
+                Some(Wait::Lost) => {
                     // No step on stale data: the next period gets the zero
                     // vector, and a run of losses disables the drive.
                     self.stats.lost_feedback += 1;
@@ -671,12 +768,16 @@ impl<'m, B: CanBus> Core<'m, B> {
                     (None, None)
                 }
             };
+            if missed_after_step > 0 {
+                self.bridge_missed_periods(missed_after_step, max_coast_periods);
+            }
 
             if k.is_multiple_of(u64::from(self.config.telemetry_decimation)) {
                 let t = Telemetry {
                     period: k,
                     sequence,
                     vector_sent,
+                    feedback_period,
                     sample,
                     output,
                     speed_ref_rpm: self.speed_ref_rpm,

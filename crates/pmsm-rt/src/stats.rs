@@ -37,6 +37,11 @@ pub struct LoopStats {
     pub late_feedback: u64,
     /// Controller steps run (one per received Feedback).
     pub controller_steps: u64,
+    /// Periods in which no Feedback was due: with two samples of actuation
+    /// delay, period 0 (it steps on the Feedback of the Command before);
+    /// never with one. While running, every period is stepped, lost or
+    /// this: `periods = controller_steps + lost_feedback + no_feedback_due`.
+    pub no_feedback_due: u64,
     /// Longest run of consecutive lost feedbacks.
     pub max_consecutive_lost: u32,
     /// Times the loop put the drive in the safe state itself.
@@ -74,7 +79,9 @@ pub struct LoopStats {
     pub wake_latency: LatencyHistogram,
     /// |interval between consecutive wake-ups - period| (free-running).
     pub period_jitter: LatencyHistogram,
-    /// Time from sending Command k to receiving Feedback k.
+    /// Time from sending Command k to receiving Feedback k. With two
+    /// samples of actuation delay, to taking it, in period k+1 or later:
+    /// an upper bound of the round trip (at least the rest of period k).
     pub round_trip: LatencyHistogram,
     /// The bus endpoint's own counters at the end.
     pub bus: BusStats,

@@ -26,7 +26,13 @@ pub struct Telemetry {
     /// The vector Command k carried (what the drive applies over
     /// [t_k, t_k+1]).
     pub vector_sent: VoltageVector,
-    /// The sample of Feedback k (`None`: lost; then `output` is `None` too).
+    /// The period whose Feedback `sample` is (or was due): k with one
+    /// sample of actuation delay; with two, the period of the Command sent
+    /// before Command k (k-1, or older after an overrun), `None` in period
+    /// 0, where no Feedback is due.
+    pub feedback_period: Option<u64>,
+    /// The sample of that Feedback (`None`: lost or none due; then
+    /// `output` is `None` too).
     pub sample: Option<SensorSample>,
     /// The controller's step on that sample: its vector goes in Command k+1.
     pub output: Option<DriveOutput>,

@@ -3,6 +3,7 @@
 mod common;
 
 use pmsm_bus::{FaultAction, FaultyBus, InProcessBus, InProcessConfig};
+use pmsm_control::ActuationDelay;
 use pmsm_emu::EmuLimits;
 use pmsm_rt::{controller_filters, LoopState, RtConfig, RtError, RtLoop, StopReason};
 use std::time::Duration;
@@ -225,6 +226,180 @@ fn free_running_against_a_busy_polling_drive() {
     let report = rig.emu.finish().unwrap();
     assert_eq!(stats.periods, 2000);
     assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
+    assert!(stats.controller_steps > 0);
+    assert!(stats.drive_acknowledged_stop);
+    assert!(report.stats.commands > 0 && report.stats.commands <= stats.periods + 1);
+}
+
+// The same behaviour on the two-sample schedule: period k sends Command k,
+// then steps on Feedback k-1.
+
+#[test]
+fn two_sample_steps_on_the_previous_feedback_and_counts_losses_the_same() {
+    // The drive answers 100 Commands, then falls silent.
+    let rt = RtConfig {
+        feedback_timeout: Duration::from_millis(100),
+        max_consecutive_lost: 5,
+        max_periods: Some(110),
+        shutdown_timeout: Duration::from_millis(10),
+        ..RtConfig::lockstep()
+    };
+    let rig = common::rig_with(
+        rt,
+        common::lockstep_emu(),
+        EmuLimits {
+            max_commands: Some(100),
+            ..EmuLimits::default()
+        },
+        ActuationDelay::TwoSample,
+    );
+    let c = rig.rt.commander();
+    c.set_speed(500.0).unwrap();
+    c.enable().unwrap();
+    let telemetry = rig.rt.telemetry();
+    let stats = rig.rt.start().unwrap().join().unwrap();
+    rig.bus.close();
+    let emu = rig.emu.join().unwrap();
+    assert_eq!(emu.stats.commands, 100);
+    assert_eq!(stats.periods, 110);
+    // Feedbacks 0..=99 are stepped in periods 1..=100; period 0 had none
+    // due; Feedbacks 100..=108, due in periods 101..=109, never came.
+    assert_eq!(stats.no_feedback_due, 1);
+    assert_eq!(stats.controller_steps, 100);
+    assert_eq!(stats.lost_feedback, 9);
+    assert_eq!(stats.late_feedback, 0);
+    assert_eq!(stats.safe_state_trips, 1);
+    assert_eq!(
+        stats.periods,
+        stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
+    );
+    let t: Vec<_> = telemetry.try_iter().collect();
+    assert_eq!(t.len(), 110);
+    assert_eq!(t[0].feedback_period, None);
+    assert!(t[0].sample.is_none() && t[0].output.is_none());
+    for (k, x) in t.iter().enumerate().skip(1) {
+        assert_eq!(x.feedback_period, Some(k as u64 - 1));
+    }
+    // Commands 0 and 1 go out before any decision: V0.
+    assert_eq!(t[0].vector_sent, pmsm_core::VoltageVector::V0);
+    assert_eq!(t[1].vector_sent, pmsm_core::VoltageVector::V0);
+    // The decision on Feedback k-1, taken in period k, is what Command k+1
+    // carries.
+    for k in 1..100 {
+        let decided = t[k].output.expect("stepped").vector;
+        assert_eq!(t[k + 1].vector_sent, decided, "period {k}");
+    }
+    // No step on stale data; V0 right after a loss; disabled from the
+    // fifth loss (period 105) on.
+    assert!(t[101].sample.is_none() && t[101].output.is_none());
+    assert_eq!(t[102].vector_sent, pmsm_core::VoltageVector::V0);
+    assert_eq!(t[104].state, LoopState::Running);
+    assert_eq!(t[105].state, LoopState::SafeStateLostFeedback);
+}
+
+#[test]
+fn two_sample_losses_are_coasted_and_an_early_feedback_is_kept() {
+    // The wire eats Feedbacks 100..=109. Waiting for a lost Feedback k-1,
+    // the loop sees Feedback k arrive (lockstep answers at once): it keeps
+    // it for the next period instead of dropping it as late.
+    let rt = RtConfig {
+        feedback_timeout: Duration::from_millis(50),
+        max_consecutive_lost: 5,
+        auto_reenable: true,
+        max_periods: Some(400),
+        ..RtConfig::lockstep()
+    };
+    let bus = InProcessBus::new(InProcessConfig {
+        queue_capacity: 4096,
+        ..InProcessConfig::default()
+    });
+    let emulator = pmsm_emu::Emulator::new(pmsm_emu::EmuConfig {
+        node: rt.node,
+        ..common::lockstep_emu()
+    })
+    .unwrap();
+    let mut feedbacks = 0u32;
+    let eat_some = move |f: &mut pmsm_bus::RawFrame| {
+        if matches!(
+            pmsm_protocol::Frame::decode(f),
+            Ok((_, pmsm_protocol::Frame::Feedback(_)))
+        ) {
+            feedbacks += 1;
+            if (101..=110).contains(&feedbacks) {
+                return FaultAction::Drop;
+            }
+        }
+        FaultAction::Deliver
+    };
+    let emu_bus = FaultyBus::new(bus.endpoint(&emulator.rx_filters()), eat_some);
+    let emu = emulator.spawn(emu_bus, EmuLimits::default()).unwrap();
+    let endpoint = bus.endpoint(&controller_filters(rt.node));
+    let rt_loop = RtLoop::new(
+        rt,
+        endpoint,
+        common::drive_controller_with(ActuationDelay::TwoSample),
+    )
+    .unwrap();
+    let c = rt_loop.commander();
+    c.set_speed(500.0).unwrap();
+    c.enable().unwrap();
+    let telemetry = rt_loop.telemetry();
+    let stats = rt_loop.start().unwrap().join().unwrap();
+    let _ = emu.finish();
+    assert_eq!(stats.lost_feedback, 10);
+    // Feedback 110 was kept, not dropped; the answer to the last Command,
+    // which no period steps on, is not late either.
+    assert_eq!(stats.late_feedback, 0);
+    assert_eq!(stats.coasted_periods, 5);
+    assert_eq!(stats.safe_state_trips, 1);
+    assert_eq!(stats.auto_reenables, 1);
+    assert_eq!(stats.controller_resets, 0);
+    assert_eq!(
+        stats.periods,
+        stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
+    );
+    assert!(stats.drive_acknowledged_stop);
+    let t: Vec<_> = telemetry.try_iter().collect();
+    // Feedbacks 100..=109 were due in periods 101..=110.
+    assert!(t[100].output.is_some());
+    assert!((101..=110).all(|k| t[k].sample.is_none()));
+    assert_eq!(t[105].state, LoopState::SafeStateLostFeedback);
+    assert_eq!(t[110].vector_sent, pmsm_core::VoltageVector::V0);
+    // Feedback 110 (kept from period 110) answers a disabled Command: the
+    // loop re-enables and steps on it in period 111.
+    assert_eq!(t[111].feedback_period, Some(110));
+    assert_eq!(t[111].state, LoopState::Running);
+    assert!(t[111].output.is_some());
+    assert_eq!(t.last().unwrap().state, LoopState::Running);
+}
+
+#[test]
+fn two_sample_free_running_against_a_busy_polling_drive() {
+    let rt = RtConfig {
+        max_periods: Some(2000),
+        feedback_busy_poll: true,
+        auto_reenable: true,
+        lock_memory: false,
+        ..RtConfig::default()
+    };
+    let emu = pmsm_emu::EmuConfig {
+        mode: pmsm_emu::EmuMode::FreeRunning,
+        busy_poll: true,
+        ..pmsm_emu::EmuConfig::default()
+    };
+    let rig = common::rig_with(rt, emu, EmuLimits::default(), ActuationDelay::TwoSample);
+    let c = rig.rt.commander();
+    c.set_speed(100.0).unwrap();
+    c.enable().unwrap();
+    let stats = rig.rt.start().unwrap().join().unwrap();
+    let report = rig.emu.finish().unwrap();
+    assert_eq!(stats.periods, 2000);
+    assert_eq!(stats.no_feedback_due, 1);
+    assert_eq!(
+        stats.periods,
+        stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
+    );
+    assert_eq!(stats.wake_latency.count(), stats.periods + 1);
     assert!(stats.controller_steps > 0);
     assert!(stats.drive_acknowledged_stop);
     assert!(report.stats.commands > 0 && report.stats.commands <= stats.periods + 1);

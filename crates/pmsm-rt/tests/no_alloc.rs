@@ -1,9 +1,11 @@
 //! The loop body allocates nothing: a counting global allocator watches the
 //! whole process (loop thread, emulator thread, bus) over thousands of
-//! periods after the warm-up, and sees no allocation at all.
+//! periods after the warm-up, and sees no allocation at all, with one and
+//! with two samples of actuation delay.
 
 mod common;
 
+use pmsm_control::ActuationDelay;
 use pmsm_emu::{EmuConfig, EmuLimits, EmuMode};
 use pmsm_rt::{RtConfig, RtMode};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -53,10 +55,11 @@ fn wait_for_periods(handle: &pmsm_rt::RtHandle, n: u64) {
 fn allocations_between(
     rt: RtConfig,
     mode: EmuMode,
+    delay: ActuationDelay,
     from: u64,
     to: u64,
 ) -> (u64, pmsm_rt::LoopStats) {
-    let rig = common::rig(
+    let rig = common::rig_with(
         RtConfig {
             max_periods: Some(to + 1000),
             // Nobody reads the telemetry: the channel fills and the loop
@@ -72,6 +75,7 @@ fn allocations_between(
             max_runs: Some(1),
             ..EmuLimits::default()
         },
+        delay,
     );
     let commander = rig.rt.commander();
     commander.set_speed(1000.0).unwrap();
@@ -95,20 +99,33 @@ fn allocations_between(
 /// harness itself allocates when it reports a finished test.
 #[test]
 fn loop_and_emulator_allocate_nothing_per_period() {
-    lockstep();
-    free_running();
+    for delay in [ActuationDelay::OneSample, ActuationDelay::TwoSample] {
+        lockstep(delay);
+        free_running(delay);
+    }
 }
 
-fn lockstep() {
-    let (allocations, stats) =
-        allocations_between(RtConfig::lockstep(), EmuMode::Lockstep, 2_000, 22_000);
-    assert_eq!(allocations, 0, "allocations in 20 000 periods");
+fn lockstep(delay: ActuationDelay) {
+    let (allocations, stats) = allocations_between(
+        RtConfig::lockstep(),
+        EmuMode::Lockstep,
+        delay,
+        2_000,
+        22_000,
+    );
+    assert_eq!(allocations, 0, "{delay:?}: allocations in 20 000 periods");
     assert_eq!(stats.lost_feedback, 0);
     assert!(stats.telemetry_dropped > 0, "the full-channel path ran");
     assert!(stats.controller_steps >= 22_000);
+    // Period 0 has nothing to step with two samples of delay.
+    assert_eq!(stats.no_feedback_due, delay.periods() as u64 - 1);
+    assert_eq!(
+        stats.periods,
+        stats.controller_steps + stats.no_feedback_due
+    );
 }
 
-fn free_running() {
+fn free_running(delay: ActuationDelay) {
     let rt = RtConfig {
         lock_memory: false,
         // Lost feedbacks on a loaded host must not end the test early.
@@ -116,16 +133,24 @@ fn free_running() {
         ..RtConfig::default()
     };
     assert_eq!(rt.mode, RtMode::FreeRunning);
-    let (allocations, stats) = allocations_between(rt, EmuMode::FreeRunning, 2_000, 8_000);
-    assert_eq!(allocations, 0, "allocations in 6 000 free-running periods");
+    let (allocations, stats) = allocations_between(rt, EmuMode::FreeRunning, delay, 2_000, 8_000);
+    assert_eq!(
+        allocations, 0,
+        "{delay:?}: allocations in 6 000 free-running periods"
+    );
     // Whatever the host's timing, every period is accounted for: one wake
     // per period sent plus the one that found the limit; each period sent
-    // either stepped the controller or counted a lost feedback.
+    // either stepped the controller, counted a lost feedback or (period 0
+    // with two samples of delay) had none due.
     assert_eq!(stats.wake_latency.count(), stats.periods + 1);
-    assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
+    assert_eq!(
+        stats.periods,
+        stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
+    );
+    assert_eq!(stats.no_feedback_due, delay.periods() as u64 - 1);
     assert_eq!(stats.periods, 9_000);
     eprintln!(
-        "free-running on this host: {} missed periods in {} overruns, {} lost, {} late",
+        "free-running ({delay:?}) on this host: {} missed periods in {} overruns, {} lost, {} late",
         stats.missed_periods, stats.overruns, stats.lost_feedback, stats.late_feedback
     );
 }

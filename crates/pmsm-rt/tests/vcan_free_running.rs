@@ -23,7 +23,7 @@
 #![cfg(feature = "vcan")]
 
 use pmsm_bus::SocketCanBus;
-use pmsm_control::{DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
+use pmsm_control::{ActuationDelay, DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
 use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, Emulator};
 use pmsm_plant::PlantConfig;
 use pmsm_rt::{controller_filters, RtConfig, RtLoop, RtMode};
@@ -177,7 +177,10 @@ fn free_running_loop_keeps_control_over_vcan() {
         SocketCanBus::open(&iface, &controller_filters(rt.node)).expect("loop socket");
     let emu = emulator.spawn(emu_socket, EmuLimits::default()).unwrap();
 
-    let cfg = DriveConfig::default();
+    // PMSM_LOOP_ACTUATION_DELAY=2: the two-sample schedule (docs/realtime.md).
+    let delay = ActuationDelay::from_periods(env_u64("PMSM_LOOP_ACTUATION_DELAY", 1) as usize)
+        .expect("PMSM_LOOP_ACTUATION_DELAY is 1 or 2");
+    let cfg = DriveConfig::for_actuation_delay(delay);
     let speed = FtcFtdo::new(FtcFtdoConfig::default(), &cfg.motor).unwrap();
     let drive = DriveController::new(cfg, speed.into()).unwrap();
     let rt_loop = RtLoop::new(rt, loop_socket, drive).unwrap();
@@ -300,7 +303,10 @@ fn free_running_loop_keeps_control_over_vcan() {
     // buffer: those show as its sequence gaps) and no damaged frame.
     assert_eq!(stats.periods, periods);
     assert_eq!(stats.wake_latency.count(), stats.periods + 1);
-    assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
+    assert_eq!(
+        stats.periods,
+        stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
+    );
     assert!(report.stats.commands <= stats.periods + 1);
     assert!(report.stats.commands > 0);
     assert_eq!(report.stats.bad_frames, 0);

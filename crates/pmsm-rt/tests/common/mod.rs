@@ -3,12 +3,17 @@
 #![allow(dead_code)]
 
 use pmsm_bus::{InProcessBus, InProcessConfig, InProcessEndpoint};
-use pmsm_control::{DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
+use pmsm_control::{ActuationDelay, DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
 use pmsm_emu::{EmuConfig, EmuHandle, EmuLimits, EmuMode, Emulator};
 use pmsm_rt::{controller_filters, RtConfig, RtLoop};
 
 pub fn drive_controller() -> DriveController {
-    let cfg = DriveConfig::default();
+    drive_controller_with(ActuationDelay::OneSample)
+}
+
+/// FTC+FTDO with the drive defaults for `delay`; the loop follows it.
+pub fn drive_controller_with(delay: ActuationDelay) -> DriveController {
+    let cfg = DriveConfig::for_actuation_delay(delay);
     let speed = FtcFtdo::new(FtcFtdoConfig::default(), &cfg.motor).expect("FTC+FTDO");
     DriveController::new(cfg, speed.into()).expect("drive controller")
 }
@@ -21,6 +26,11 @@ pub struct Rig {
 
 /// An emulator thread in `mode` and a loop (not started) on one bus.
 pub fn rig(rt: RtConfig, emu: EmuConfig, limits: EmuLimits) -> Rig {
+    rig_with(rt, emu, limits, ActuationDelay::OneSample)
+}
+
+/// [`rig`] with a controller for `delay`.
+pub fn rig_with(rt: RtConfig, emu: EmuConfig, limits: EmuLimits, delay: ActuationDelay) -> Rig {
     let bus = InProcessBus::new(InProcessConfig {
         queue_capacity: 4096,
         ..InProcessConfig::default()
@@ -40,7 +50,7 @@ pub fn rig(rt: RtConfig, emu: EmuConfig, limits: EmuLimits) -> Rig {
     // the first time it parks, and that one-time allocation belongs to the
     // set-up, not to a period.
     std::thread::sleep(std::time::Duration::from_millis(50));
-    let rt = RtLoop::new(rt, loop_endpoint, drive_controller()).expect("loop");
+    let rt = RtLoop::new(rt, loop_endpoint, drive_controller_with(delay)).expect("loop");
     Rig { bus, emu, rt }
 }
 
