@@ -8,6 +8,11 @@
 //! same arithmetic as [`crate::offline`]: on the in-process bus the trace is
 //! bit for bit the offline one.
 //!
+//! Actuation delay: the loop follows the drive controller's
+//! (`OfflineConfig::drive`). With two samples it steps on Feedback k in
+//! period k+1, so a run of N samples takes N+1 periods; the trace keeps
+//! the first N (the emulator's extra row is the state at t_N).
+//!
 //! Load instants: the load command travels just before the Command of the
 //! period it acts in, and the drive applies it at that period's boundary,
 //! so HIL places load steps on period boundaries only (a scenario with a
@@ -156,8 +161,11 @@ impl ClosedLoopRunner for HilRunner {
         let cfg = &self.config;
         let drive = cfg.offline.drive_controller(controller, scenario)?;
         let samples = scenario.sample_count();
+        // One more period per extra sample of delay: the last sample is
+        // stepped on then.
+        let periods = samples + drive.config().actuation_delay.periods() - 1;
         let rt = RtConfig {
-            max_periods: Some(samples as u64),
+            max_periods: Some(periods as u64),
             telemetry_capacity: samples + 16,
             telemetry_decimation: 1,
             nominal_dc_bus_v: cfg.offline.plant.dc_bus_v,
@@ -175,7 +183,7 @@ impl ClosedLoopRunner for HilRunner {
                     node,
                     mode: EmuMode::Lockstep,
                     plant: cfg.offline.plant,
-                    trace_capacity: samples,
+                    trace_capacity: periods,
                     ..EmuConfig::default()
                 })
                 .map_err(|e| RunError::setup(controller, e))?;
@@ -215,7 +223,7 @@ impl ClosedLoopRunner for HilRunner {
         let run = runs
             .last()
             .ok_or_else(|| transport("the emulator recorded no run"))?;
-        let trace = merge(run, &torque_ref, samples, controller)?;
+        let trace = merge(run, &torque_ref, samples, periods, controller)?;
         if let HilBus::Sim {
             emu_trace: Some(path),
         } = &self.config.bus
@@ -248,7 +256,8 @@ impl ClosedLoopRunner for HilRunner {
 }
 
 /// Runs the loop to `max_periods`, collecting the torque reference of
-/// every period from the telemetry.
+/// each of the scenario's samples from the telemetry (filed under the
+/// period of the Feedback it was computed from).
 fn run_loop<B: CanBus + 'static>(
     rt: RtConfig,
     bus: B,
@@ -258,6 +267,7 @@ fn run_loop<B: CanBus + 'static>(
     progress: &dyn Fn(f64),
 ) -> Result<(LoopStats, Vec<f64>), RunError> {
     let samples = scenario.sample_count();
+    let periods = rt.max_periods.unwrap_or(samples as u64);
     let rt_loop = RtLoop::new(rt, bus, drive).map_err(transport)?;
     let commander = rt_loop.commander();
     let queued = commander
@@ -273,20 +283,14 @@ fn run_loop<B: CanBus + 'static>(
         match handle.telemetry().recv_timeout(Duration::from_millis(50)) {
             Ok(t) => {
                 last_seen = Instant::now();
-                if let (Some(out), Some(slot)) = (t.output, torque_ref.get_mut(t.period as usize)) {
-                    *slot = out.torque_ref_nm;
-                }
+                file_torque_ref(&mut torque_ref, &t);
                 if t.period % stride == 0 {
                     progress(t.period as f64 / samples as f64);
                 }
             }
             Err(_) if handle.is_finished() => {
                 while let Ok(t) = handle.telemetry().try_recv() {
-                    if let (Some(out), Some(slot)) =
-                        (t.output, torque_ref.get_mut(t.period as usize))
-                    {
-                        *slot = out.torque_ref_nm;
-                    }
+                    file_torque_ref(&mut torque_ref, &t);
                 }
                 break;
             }
@@ -299,9 +303,9 @@ fn run_loop<B: CanBus + 'static>(
         }
     }
     let stats = handle.join().map_err(transport)?;
-    if stats.lost_feedback > 0 || stats.periods != samples as u64 || stats.telemetry_dropped > 0 {
+    if stats.lost_feedback > 0 || stats.periods != periods || stats.telemetry_dropped > 0 {
         return Err(transport(format!(
-            "lockstep run incomplete: {} of {samples} periods, {} lost feedbacks, {} telemetry \
+            "lockstep run incomplete: {} of {periods} periods, {} lost feedbacks, {} telemetry \
              samples dropped",
             stats.periods, stats.lost_feedback, stats.telemetry_dropped
         )));
@@ -309,22 +313,33 @@ fn run_loop<B: CanBus + 'static>(
     Ok((stats, torque_ref))
 }
 
-/// The emulator's true signals with the loop's torque reference.
+fn file_torque_ref(torque_ref: &mut [f64], t: &pmsm_rt::Telemetry) {
+    let slot = t
+        .feedback_period
+        .and_then(|p| torque_ref.get_mut(usize::try_from(p).ok()?));
+    if let (Some(out), Some(slot)) = (t.output, slot) {
+        *slot = out.torque_ref_nm;
+    }
+}
+
+/// The emulator's true signals (one row per Command, `periods` of them)
+/// with the loop's torque reference, for the first `samples`.
 fn merge(
     run: &EmuRun,
     torque_ref: &[f64],
     samples: usize,
+    periods: usize,
     controller: ControllerKind,
 ) -> Result<Trace, RunError> {
-    if run.points.len() != samples || run.dropped > 0 {
+    if run.points.len() != periods || run.dropped > 0 {
         return Err(transport(format!(
-            "the emulator recorded {} of {samples} samples ({} dropped)",
+            "the emulator recorded {} of {periods} samples ({} dropped)",
             run.points.len(),
             run.dropped
         )));
     }
     let mut trace = Trace::with_capacity(samples);
-    for (p, &tr) in run.points.iter().zip(torque_ref) {
+    for (p, &tr) in run.points.iter().zip(torque_ref).take(samples) {
         let point = TracePoint {
             time_s: p.time_s,
             speed_rpm: p.speed_rpm,

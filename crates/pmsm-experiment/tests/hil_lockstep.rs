@@ -2,18 +2,34 @@
 //! protocol frames, emulated drive — reproduces the offline experiment bit
 //! for bit: same frames, same arithmetic.
 
+use pmsm_control::ActuationDelay;
 use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
-use pmsm_experiment::offline::OfflineRunner;
+use pmsm_experiment::offline::{OfflineConfig, OfflineRunner};
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, RunError, Scenario};
 
 #[test]
 fn lockstep_hil_trace_equals_offline_trace_sample_for_sample() {
+    assert_hil_equals_offline(ActuationDelay::OneSample);
+}
+
+/// The two-sample schedule (the loop steps on Feedback k-1 in period k)
+/// against the offline runner's one-element FIFO: the same, bit for bit.
+#[test]
+fn two_sample_lockstep_hil_trace_equals_the_two_sample_offline_trace() {
+    assert_hil_equals_offline(ActuationDelay::TwoSample);
+}
+
+fn assert_hil_equals_offline(delay: ActuationDelay) {
     let scenario = Scenario::paper();
+    let config = OfflineConfig::paper_with_delay(delay);
     for kind in ControllerKind::ALL {
-        let offline = OfflineRunner::paper()
+        let offline = OfflineRunner::new(config)
             .run(&scenario, kind, &|_| {})
             .expect("offline run");
-        let mut hil = HilRunner::new(HilConfig::paper(HilBus::Sim { emu_trace: None }));
+        let mut hil = HilRunner::new(HilConfig {
+            offline: config,
+            ..HilConfig::paper(HilBus::Sim { emu_trace: None })
+        });
         let over_bus = hil.run(&scenario, kind, &|_| {}).expect("HIL run");
         assert_eq!(over_bus.len(), scenario.sample_count(), "{kind:?}");
         assert_eq!(over_bus.len(), offline.len(), "{kind:?}");
@@ -45,7 +61,12 @@ fn lockstep_hil_trace_equals_offline_trace_sample_for_sample() {
         }
         // The run actually went over the bus: every period answered.
         let summary = hil.last_run().expect("summary of the run");
-        assert_eq!(summary.periods, scenario.sample_count() as u64);
+        // One more period with two samples of delay: the last sample is
+        // stepped on in it.
+        assert_eq!(
+            summary.periods,
+            (scenario.sample_count() + delay.periods() - 1) as u64
+        );
         assert_eq!(summary.lost_feedback, 0);
         assert_eq!(summary.late_feedback, 0);
         assert!(summary.round_trip_p50_ns > 0);
