@@ -56,6 +56,11 @@ pub struct PaperArgs {
     /// Bit rate of the real CAN bus the loop's bus load is printed for.
     #[arg(long, value_name = "BIT/S", default_value_t = 1_000_000.0)]
     pub bitrate: f64,
+    /// Periods from a sample to the start of the vector decided on it: 1
+    /// (the paper's timing) or 2 (the real-time loop's two-sample
+    /// pipeline, with the DTC's delay compensation on; docs/control.md).
+    #[arg(long, value_name = "1|2", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub actuation_delay: u8,
     /// Worker threads for the runs (default: the machine's cores).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=256))]
     pub jobs: Option<u16>,

@@ -4,6 +4,7 @@ use crate::cli::PaperArgs;
 use crate::hil::SharedHil;
 use crate::progress::Progress;
 use anyhow::{bail, Context, Result};
+use pmsm_control::ActuationDelay;
 use pmsm_experiment::offline::{physical_limits, OfflineConfig, OfflineRunner};
 use pmsm_experiment::{
     run_experiment, write_plots, ClosedLoopRunner, ExperimentPlan, ExperimentReport, LoadSweep,
@@ -22,7 +23,10 @@ pub fn run(args: &PaperArgs) -> Result<()> {
             .with_context(|| format!("cannot create plot directory {}", dir.display()))?;
     }
 
-    let hil = crate::hil::hil_bus(args)?.map(|bus| SharedHil::new(bus, OfflineConfig::paper()));
+    let delay = ActuationDelay::from_periods(usize::from(args.actuation_delay))
+        .context("--actuation-delay must be 1 or 2")?;
+    let config = OfflineConfig::paper_with_delay(delay);
+    let hil = crate::hil::hil_bus(args)?.map(|bus| SharedHil::new(bus, config));
     let plan = if hil.is_some() {
         ExperimentPlan {
             sweep: LoadSweep::nominal_only(),
@@ -31,7 +35,6 @@ pub fn run(args: &PaperArgs) -> Result<()> {
     } else {
         ExperimentPlan::paper()
     };
-    let config = OfflineConfig::paper();
     let limits =
         physical_limits(&plan.scenario, &config).context("cannot compute the physical limits")?;
     let workers = match &hil {

@@ -137,4 +137,6 @@ fn unknown_bus_is_refused_with_a_message() {
     assert!(err.contains("unsupported bus 'can/0'"), "{err}");
     let out = pmsmctl(&["experiment", "paper", "--jobs", "0"]);
     assert_eq!(out.status.code(), Some(2));
+    let out = pmsmctl(&["experiment", "paper", "--actuation-delay", "3"]);
+    assert_eq!(out.status.code(), Some(2));
 }
