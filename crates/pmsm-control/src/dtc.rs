@@ -73,7 +73,8 @@ impl Default for DtcConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DtcOutput {
     pub vector: VoltageVector,
-    /// Torque estimate at `t_k` (or predicted to `t_{k+1}`), N m.
+    /// Torque estimate at `t_k` (or predicted to where the new vector
+    /// starts: `t_{k+1}`, `t_{k+2}` with two samples of delay), N m.
     pub torque_est_nm: f64,
     /// `|psi_s|` estimate at `t_k` (or predicted), Wb.
     pub flux_est_wb: f64,

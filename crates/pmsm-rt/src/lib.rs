@@ -5,7 +5,9 @@
 //! a [`pmsm_bus::CanBus`]. The loop is the clock master (see
 //! `docs/protocol.md`): at each absolute deadline `t_k` it sends Command k
 //! (the period's SYNC), waits for Feedback k until a deadline, computes the
-//! vector for Command k+1 and publishes telemetry. It talks to the rest of
+//! vector for Command k+1 and publishes telemetry. With the controller's
+//! `ActuationDelay::TwoSample` it steps on Feedback k-1 instead (a
+//! one-cycle pipeline for round trips that do not fit in a period). It talks to the rest of
 //! the process only through bounded crossbeam channels.
 //!
 //! What the loop body may do (checked by `tests/no_alloc.rs`): CAN
