@@ -13,6 +13,11 @@
 //! The model is exact for an SPMSM: no saturation, no iron loss, no slot
 //! harmonics, sinusoidal back-EMF, balanced wye with floating neutral (the
 //! zero sequence carries no current, so V0 and V7 are the same vector).
+//!
+//! With the gates off (see [`crate::inverter`]) a phase may be open: its
+//! current is held at zero and the state moves in the plane `i_x = 0`
+//! ([`Electrical::OnePhaseOpen`]), or no current flows at all
+//! ([`Electrical::NoCurrent`]).
 
 use pmsm_core::{AlphaBeta, MotorParams};
 
@@ -36,16 +41,40 @@ impl MachineState {
     }
 }
 
+/// What the terminals impose on the winding during one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Electrical {
+    /// All three phases at a rail: the voltage `u_ab` (a vector).
+    Voltage(AlphaBeta),
+    /// Two phases at opposite rails, the third open: the current stays in
+    /// the plane perpendicular to the open phase's unit axis `open_axis`
+    /// (the open phase's leg state in `u` does not matter: the projection
+    /// removes it).
+    OnePhaseOpen { u: AlphaBeta, open_axis: AlphaBeta },
+    /// Every phase open: no current, no torque.
+    NoCurrent,
+}
+
+impl Electrical {
+    fn voltage(self) -> AlphaBeta {
+        match self {
+            Electrical::Voltage(u) | Electrical::OnePhaseOpen { u, .. } => u,
+            Electrical::NoCurrent => AlphaBeta::new(0.0, 0.0),
+        }
+    }
+}
+
 /// Electromagnetic torque of the state, N m.
 pub(crate) fn torque_nm(m: &MotorParams, x: &MachineState) -> f64 {
     let (s, c) = libm::sincos(m.np() * x.theta_m_rad);
     m.torque_constant_nm_a() * (-x.i_alpha_a * s + x.i_beta_a * c)
 }
 
-/// Time derivative of the state under voltage `u` and load torque `tl_nm`.
+/// Time derivative of the state under the terminal condition `e` and load
+/// torque `tl_nm`.
 fn derivative(
     m: &MotorParams,
-    u: AlphaBeta,
+    e: Electrical,
     x: &MachineState,
     tl_nm: f64,
     locked: bool,
@@ -54,8 +83,19 @@ fn derivative(
     let (s, c) = libm::sincos(np * x.theta_m_rad);
     let emf_scale = np * x.omega_m_rad_s * m.psi_r_wb;
     let inv_ls = 1.0 / m.ls_h;
-    let di_alpha = (u.alpha - m.rs_ohm * x.i_alpha_a + emf_scale * s) * inv_ls;
-    let di_beta = (u.beta - m.rs_ohm * x.i_beta_a - emf_scale * c) * inv_ls;
+    let (di_alpha, di_beta) = match e {
+        Electrical::Voltage(u) => (
+            (u.alpha - m.rs_ohm * x.i_alpha_a + emf_scale * s) * inv_ls,
+            (u.beta - m.rs_ohm * x.i_beta_a - emf_scale * c) * inv_ls,
+        ),
+        Electrical::OnePhaseOpen { u, open_axis: a } => {
+            let da = (u.alpha - m.rs_ohm * x.i_alpha_a + emf_scale * s) * inv_ls;
+            let db = (u.beta - m.rs_ohm * x.i_beta_a - emf_scale * c) * inv_ls;
+            let along = da * a.alpha + db * a.beta;
+            (da - along * a.alpha, db - along * a.beta)
+        }
+        Electrical::NoCurrent => (0.0, 0.0),
+    };
     let (domega, dtheta) = if locked {
         (0.0, 0.0)
     } else {
@@ -76,24 +116,33 @@ fn derivative(
 /// One classic RK4 step of length `h_s`. `load(offset_s, omega)` gives the
 /// load torque `offset_s` into the step; it must be smooth over the step
 /// (the caller splits the step at load breakpoints).
+///
+/// Returns the new state and the energy the DC bus delivered during the
+/// step, J: `1.5 u . i` integrated with the same RK4 weights (what RK4 of
+/// the system augmented with that integral gives). `u` is constant over
+/// the step, and with an open phase its current is zero, so `1.5 u . i` is
+/// the bus power `Vdc * sum(S_x i_x)` in every mode.
 pub(crate) fn rk4_step(
     m: &MotorParams,
-    u: AlphaBeta,
+    e: Electrical,
     x: &MachineState,
     h_s: f64,
     locked: bool,
     load: impl Fn(f64, f64) -> f64,
-) -> MachineState {
+) -> (MachineState, f64) {
     let half = 0.5 * h_s;
-    let k1 = derivative(m, u, x, load(0.0, x.omega_m_rad_s), locked);
+    let k1 = derivative(m, e, x, load(0.0, x.omega_m_rad_s), locked);
     let x2 = x.plus(&k1, half);
-    let k2 = derivative(m, u, &x2, load(half, x2.omega_m_rad_s), locked);
+    let k2 = derivative(m, e, &x2, load(half, x2.omega_m_rad_s), locked);
     let x3 = x.plus(&k2, half);
-    let k3 = derivative(m, u, &x3, load(half, x3.omega_m_rad_s), locked);
+    let k3 = derivative(m, e, &x3, load(half, x3.omega_m_rad_s), locked);
     let x4 = x.plus(&k3, h_s);
-    let k4 = derivative(m, u, &x4, load(h_s, x4.omega_m_rad_s), locked);
+    let k4 = derivative(m, e, &x4, load(h_s, x4.omega_m_rad_s), locked);
     let sixth = h_s / 6.0;
-    MachineState {
+    let u = e.voltage();
+    let p = |y: &MachineState| 1.5 * (u.alpha * y.i_alpha_a + u.beta * y.i_beta_a);
+    let bus_energy_j = sixth * (p(x) + 2.0 * p(&x2) + 2.0 * p(&x3) + p(&x4));
+    let next = MachineState {
         i_alpha_a: x.i_alpha_a
             + sixth * (k1.i_alpha_a + 2.0 * k2.i_alpha_a + 2.0 * k3.i_alpha_a + k4.i_alpha_a),
         i_beta_a: x.i_beta_a
@@ -107,5 +156,6 @@ pub(crate) fn rk4_step(
         theta_m_rad: x.theta_m_rad
             + sixth
                 * (k1.theta_m_rad + 2.0 * k2.theta_m_rad + 2.0 * k3.theta_m_rad + k4.theta_m_rad),
-    }
+    };
+    (next, bus_energy_j)
 }

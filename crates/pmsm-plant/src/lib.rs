@@ -13,7 +13,10 @@
 //!   friction `B`, electrical and mechanical dynamics coupled, RK4 with
 //!   `substeps_per_period` sub-steps, split at every load instant;
 //! - inverter: `VoltageVector::alpha_beta_v(dc_bus_v)` held a whole period,
-//!   stiff bus, no dead time, no device drops;
+//!   stiff bus, no dead time, no device drops; or the gates off
+//!   ([`InverterCommand::GatesOff`], pulse inhibit): ideal free-wheeling
+//!   diodes, so the current decays to zero and the motor coasts, below the
+//!   speed where the line-to-line back-EMF reaches the bus ([`inverter`]);
 //! - sensors: 17-bit encoder and 1 mA current grid by default, the same
 //!   scalings the protocol uses, sampled without delay or noise;
 //! - load: powder brake opposing rotation with a 1 rad/s zero-speed band
@@ -25,6 +28,7 @@ mod clock;
 pub mod config;
 mod dynamics;
 pub mod error;
+pub mod inverter;
 pub mod limits;
 pub mod load;
 pub mod plant;
@@ -32,5 +36,6 @@ pub mod plant;
 pub use clock::MAX_TIME_S;
 pub use config::{CurrentSensorModel, EncoderModel, PlantConfig};
 pub use error::{LimitsError, LoadError, PlantError};
+pub use inverter::{gates_off_limit_speed_rad_s, InverterCommand};
 pub use load::{LoadCharacteristic, LoadCommand, LoadStand};
 pub use plant::{Plant, PlantState, MAX_ADVANCE_S};

@@ -10,6 +10,11 @@
 //! first call) and then latches `v_k`, which therefore acts during
 //! `[t_{k+1}, t_{k+2}]`: the computation delay of a real drive.
 //!
+//! The latch holds an [`InverterCommand`]: a vector
+//! ([`Plant::advance_period`], [`Plant::advance`], [`Plant::try_advance`])
+//! or the gates off ([`Plant::advance_period_inverter`],
+//! [`Plant::try_advance_inverter`]). The same delay applies to both.
+//!
 //! # Inverter
 //!
 //! An ideal two-level inverter on a stiff DC bus: the latched vector gives
@@ -18,6 +23,8 @@
 //! the vector is held a whole 50 us period, so a ~1 us dead time would
 //! change the applied volt-seconds by about 2 % and only around current
 //! zero crossings; the study compares speed controllers, not inverters.
+//! With the gates off only the free-wheeling diodes conduct: the model and
+//! what it neglects are in [`crate::inverter`].
 
 use pmsm_core::frames::inverse_clarke;
 use pmsm_core::units::wrap_angle_rad;
@@ -25,8 +32,9 @@ use pmsm_core::{scaling, AlphaBeta, Dq, SensorSample, VoltageVector, SAMPLE_PERI
 
 use crate::clock::{ps_to_s, s_to_ps, span_s};
 use crate::config::{CurrentSensorModel, EncoderModel, PlantConfig};
-use crate::dynamics::{rk4_step, torque_nm, MachineState};
+use crate::dynamics::{rk4_step, torque_nm, Electrical, MachineState};
 use crate::error::PlantError;
+use crate::inverter::{DiodeBridge, InverterCommand};
 use crate::load::LoadStand;
 
 /// Longest single `advance` accepted, s (a free-running emulator that stalls
@@ -54,8 +62,14 @@ pub struct PlantState {
     /// The load stand's commanded torque.
     pub load_command_nm: f64,
     /// The vector the inverter applies from `time_s` on (latched by the
-    /// previous advance call).
+    /// previous advance call); V0 while `gates_off` (no vector is applied).
     pub applied_vector: VoltageVector,
+    /// The latch holds [`InverterCommand::GatesOff`]: only the diodes
+    /// conduct.
+    pub gates_off: bool,
+    /// Phases carrying current: 3 under a vector; with the gates off 3, 2
+    /// (one phase open) or 0 (no current).
+    pub conducting_phases: u8,
     pub rotor_locked: bool,
 }
 
@@ -65,7 +79,11 @@ pub struct Plant {
     cfg: PlantConfig,
     x: MachineState,
     time_ps: u64,
-    latched: VoltageVector,
+    latched: InverterCommand,
+    /// Conduction state of the diodes; meaningful while the gates are off.
+    bridge: DiodeBridge,
+    /// Energy the DC bus delivered to the motor since construction, J.
+    bus_energy_j: f64,
     locked: bool,
     stand: LoadStand,
 }
@@ -93,7 +111,9 @@ impl Plant {
             },
             cfg,
             time_ps: 0,
-            latched: VoltageVector::V0,
+            latched: InverterCommand::default(),
+            bridge: DiodeBridge::default(),
+            bus_energy_j: 0.0,
             locked: false,
             stand: LoadStand::new(),
         })
@@ -153,6 +173,25 @@ impl Plant {
     /// [`Plant::advance`] with a typed error for a refused `dt_s`. The clock
     /// resolution is 1 ps.
     pub fn try_advance(&mut self, dt_s: f64, next_vector: VoltageVector) -> Result<(), PlantError> {
+        self.try_advance_inverter(dt_s, InverterCommand::Vector(next_vector))
+    }
+
+    /// [`Plant::advance_period`] for any inverter command (a vector or the
+    /// gates off): bit for bit `try_advance_inverter(SAMPLE_PERIOD_S, next)`.
+    pub fn advance_period_inverter(&mut self, next: InverterCommand) {
+        // SAMPLE_PERIOD_S is always accepted (until the clock's 1e6 s end).
+        let _ = self.try_advance_inverter(SAMPLE_PERIOD_S, next);
+    }
+
+    /// Integrate `dt_s` with the latched inverter command, then latch
+    /// `next`. With a vector latched, exactly [`Plant::try_advance`]; with
+    /// the gates off, the diode bridge of [`crate::inverter`]. A refused
+    /// `dt_s` changes nothing, not even the latch.
+    pub fn try_advance_inverter(
+        &mut self,
+        dt_s: f64,
+        next: InverterCommand,
+    ) -> Result<(), PlantError> {
         let out_of_range = PlantError::OutOfRange {
             name: "dt_s",
             value: dt_s,
@@ -170,7 +209,10 @@ impl Plant {
         let period_ps = s_to_ps(SAMPLE_PERIOD_S).unwrap_or(50_000_000);
         let substeps = u64::from(self.cfg.substeps_per_period);
         let n = (dt_ps * substeps).div_ceil(period_ps).max(1);
-        let u = self.latched.alpha_beta_v(self.cfg.dc_bus_v);
+        let vector = self
+            .latched
+            .vector()
+            .map(|v| Electrical::Voltage(v.alpha_beta_v(self.cfg.dc_bus_v)));
 
         let mut ta = t0;
         for k in 1..=n {
@@ -181,7 +223,10 @@ impl Plant {
                     Some(bp) if bp < tb => bp,
                     _ => tb,
                 };
-                self.step(ta, end, u);
+                match vector {
+                    Some(e) => self.step(ta, end, e),
+                    None => self.gates_off_step(ta, end),
+                }
                 ta = end;
             }
         }
@@ -189,16 +234,104 @@ impl Plant {
         self.x.theta_m_rad = wrap_angle_rad(self.x.theta_m_rad);
         self.time_ps = t_end;
         self.stand.set_now(t_end, self.x.omega_m_rad_s);
-        self.latched = next_vector;
+        self.latch(next);
         Ok(())
     }
 
-    fn step(&mut self, from_ps: u64, to_ps: u64, u: AlphaBeta) {
+    fn latch(&mut self, next: InverterCommand) {
+        if next.is_gates_off() && !self.latched.is_gates_off() {
+            self.bridge = DiodeBridge::at_gates_off(&self.x);
+        }
+        self.latched = next;
+    }
+
+    fn step(&mut self, from_ps: u64, to_ps: u64, e: Electrical) {
         let h = span_s(from_ps, to_ps);
         let stand = &self.stand;
-        self.x = rk4_step(&self.cfg.motor, u, &self.x, h, self.locked, |off, w| {
+        let (x, bus_j) = rk4_step(&self.cfg.motor, e, &self.x, h, self.locked, |off, w| {
             stand.torque_at(from_ps, off, w)
         });
+        self.x = x;
+        self.bus_energy_j += bus_j;
+    }
+
+    /// One sub-step with the gates off: integrate, and where a conducting
+    /// phase's current crosses zero, stop there, open the phase and go on
+    /// with the rest of the sub-step (see [`crate::inverter`]).
+    fn gates_off_step(&mut self, from_ps: u64, to_ps: u64) {
+        let h = span_s(from_ps, to_ps);
+        let mut done_s = 0.0;
+        // A phase that opened in this sub-step stays open until the next.
+        let mut opened = [false; 3];
+        // Each pass ends the sub-step or opens a phase; the last pass takes
+        // whatever is left in one piece (its end clamps any reversal).
+        for pass in 0..4 {
+            let rest_s = h - done_s;
+            let d = self
+                .bridge
+                .begin_step(&self.cfg.motor, self.cfg.dc_bus_v, &self.x, opened);
+            let (x1, _) = self.integrate(from_ps, done_s, rest_s, d.electrical);
+            let reversal = if pass < 3 {
+                self.bridge.first_reversal(&d, &self.x, &x1)
+            } else {
+                None
+            };
+            let vdc = self.cfg.dc_bus_v;
+            match reversal {
+                Some((k, f)) if f < 1.0 => {
+                    let part_s = rest_s * f;
+                    if part_s > 0.0 {
+                        let (x2, _) = self.integrate(from_ps, done_s, part_s, d.electrical);
+                        self.x = x2;
+                    }
+                    self.bridge.open_phase(k);
+                    self.bridge.end_step(&d, &mut self.x);
+                    let p1 = self.bridge.bus_power_w(&d, &self.x, vdc);
+                    self.bus_energy_j += 0.5 * part_s * (d.start_power_w + p1);
+                    done_s += part_s;
+                    opened = self.bridge.open_phases();
+                }
+                _ => {
+                    self.x = x1;
+                    self.bridge.end_step(&d, &mut self.x);
+                    let p1 = self.bridge.bus_power_w(&d, &self.x, vdc);
+                    self.bus_energy_j += 0.5 * rest_s * (d.start_power_w + p1);
+                    return;
+                }
+            }
+        }
+    }
+
+    /// RK4 over `h_s` starting `offset_s` after `from_ps` (no load breakpoint
+    /// inside), from the present state; returns the state and bus energy.
+    fn integrate(
+        &self,
+        from_ps: u64,
+        offset_s: f64,
+        h_s: f64,
+        e: Electrical,
+    ) -> (MachineState, f64) {
+        let stand = &self.stand;
+        rk4_step(&self.cfg.motor, e, &self.x, h_s, self.locked, |off, w| {
+            stand.torque_at(from_ps, offset_s + off, w)
+        })
+    }
+
+    /// The inverter command acting from the present time on.
+    pub fn latched_command(&self) -> InverterCommand {
+        self.latched
+    }
+
+    /// Energy the DC bus has delivered to the motor since the plant was
+    /// built, J (negative when the motor returned more than it took). Under
+    /// a vector `1.5 u . i` integrated with the RK4 weights; a short circuit
+    /// (V0) neither takes nor returns any. With the gates off the bus power
+    /// is `Vdc` times the currents leaving through upper diodes, integrated
+    /// by the trapezoid rule on the diode-consistent ends of each (part of
+    /// a) sub-step: RK4's intermediate stages may dip across a current zero
+    /// and would book a few nJ the diodes never let through.
+    pub fn bus_energy_j(&self) -> f64 {
+        self.bus_energy_j
     }
 
     /// True values for logging.
@@ -221,7 +354,13 @@ impl Plant {
             torque_em_nm: torque_nm(m, &self.x),
             load_torque_nm: self.stand.shaft_torque_nm(),
             load_command_nm: self.stand.commanded_torque_nm(),
-            applied_vector: self.latched,
+            applied_vector: self.latched.vector().unwrap_or(VoltageVector::V0),
+            gates_off: self.latched.is_gates_off(),
+            conducting_phases: if self.latched.is_gates_off() {
+                self.bridge.conducting_phases()
+            } else {
+                3
+            },
             rotor_locked: self.locked,
         }
     }
@@ -263,6 +402,10 @@ impl Plant {
         self.x.i_alpha_a = i_ab.alpha;
         self.x.i_beta_a = i_ab.beta;
         self.x.omega_m_rad_s = if self.locked { 0.0 } else { omega_m_rad_s };
+        if self.latched.is_gates_off() {
+            // New currents: the phases carrying them conduct.
+            self.bridge = DiodeBridge::at_gates_off(&self.x);
+        }
         self.stand.set_now(self.time_ps, self.x.omega_m_rad_s);
         Ok(())
     }
