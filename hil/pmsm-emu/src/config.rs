@@ -32,7 +32,8 @@ pub struct EmuConfig {
     /// Motor, DC bus, sensors, integration; `plant.dc_bus_v` is the bus the
     /// drive reports.
     pub plant: PlantConfig,
-    /// Periods without a valid Command before the drive latches V0.
+    /// Periods without a valid Command before the drive trips: gates off
+    /// and the watchdog fault until a Command with enable = 1.
     pub watchdog_periods: u32,
     /// Rows of true-state trace reserved per run (0: no trace). Recording
     /// stops, counted, when a run outgrows it: the per-period path never
@@ -62,6 +63,10 @@ pub struct EmuConfig {
     /// Command before the drive falls back to V0 (default
     /// `VECTOR_LIFETIME_PERIODS`, one period plus a quarter).
     pub vector_lifetime_periods: f64,
+    /// Free-running: periods the drive applies V0 after a vector expired,
+    /// before it puts its gates off (default `ZERO_VECTOR_GRACE_PERIODS`,
+    /// 1 ms; 0 goes straight to gates off).
+    pub zero_vector_grace_periods: f64,
 }
 
 impl Default for EmuConfig {
@@ -83,6 +88,7 @@ impl Default for EmuConfig {
             cpu: None,
             busy_poll: false,
             vector_lifetime_periods: crate::drive::VECTOR_LIFETIME_PERIODS,
+            zero_vector_grace_periods: crate::drive::ZERO_VECTOR_GRACE_PERIODS,
         }
     }
 }
@@ -104,6 +110,11 @@ impl EmuConfig {
         if !(self.vector_lifetime_periods >= 1.0 && self.vector_lifetime_periods.is_finite()) {
             return Err(EmuError::Config(
                 "vector_lifetime_periods must be at least 1 (a vector acts for its period)",
+            ));
+        }
+        if !(self.zero_vector_grace_periods >= 0.0 && self.zero_vector_grace_periods.is_finite()) {
+            return Err(EmuError::Config(
+                "zero_vector_grace_periods must be finite and not negative",
             ));
         }
         if self.rt_priority.is_some_and(|p| !(1..=99).contains(&p)) {

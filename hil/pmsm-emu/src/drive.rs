@@ -6,9 +6,20 @@
 //! Per Command k (the period's SYNC, docs/protocol.md): (1) advance the
 //! plant to "now" with the vector latched by Command k-1 (lockstep: exactly
 //! one period; free-running: the wall-clock time since the last advance),
-//! (2) latch Command k's vector (V0 when disabled or tripped), (3) sample,
-//! answer Feedback k, record the true state. A LoadCommand takes effect at
-//! the boundary the next Command's advance ends at.
+//! (2) latch Command k's vector (the gates off when disabled or tripped),
+//! (3) sample, answer Feedback k, record the true state. A LoadCommand takes
+//! effect at the boundary the next Command's advance ends at.
+//!
+//! Every "no decision" case blocks the gate pulses (pulse inhibit) rather
+//! than applying V0: V0 is an active short circuit that brakes a spinning
+//! motor with ~0.8 N m at 1000 rpm (Table 1), while with the gates off the
+//! current dies in a fraction of a millisecond and the motor coasts on
+//! friction and load (below the speed where the line-to-line back-EMF
+//! reaches the bus; `pmsm_plant::inverter`). Free-running, a Command's
+//! vector expires in stages: the vector for `vector_lifetime_periods`, V0
+//! for `zero_vector_grace_periods` (a short gap keeps the current
+//! circulating, as the controller's coasting model assumes), then the gates
+//! off until the next valid Command.
 
 use crate::config::{EmuConfig, EmuMode};
 use crate::error::EmuError;
@@ -16,11 +27,14 @@ use crate::trace::{EmuRun, TruePoint};
 use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
 use pmsm_core::units::rad_s_to_rpm;
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
-use pmsm_plant::{LoadCommand as PlantLoad, Plant, MAX_ADVANCE_S};
+use pmsm_plant::{InverterCommand, LoadCommand as PlantLoad, Plant, MAX_ADVANCE_S};
 
 /// Free-running: how long a Command's vector acts without a newer Command,
 /// by default, in periods (one period plus 25 % for a late SYNC); then V0.
 pub const VECTOR_LIFETIME_PERIODS: f64 = 1.25;
+/// Free-running: how long the drive applies V0 after a vector expired, by
+/// default, in periods (1 ms); then the gates go off.
+pub const ZERO_VECTOR_GRACE_PERIODS: f64 = 20.0;
 use pmsm_protocol::{
     Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Function, Heartbeat,
     LoadCommand, LoadFeedback, LoadState, NodeId, NodeState, RawFrame, SequenceTracker,
@@ -53,6 +67,10 @@ pub struct EmuStats {
     /// Free-running: periods where no new Command came within
     /// `EmuConfig::vector_lifetime_periods`, so the drive fell back to V0.
     pub vector_expiries: u64,
+    /// Free-running: of those, the ones where no Command came within the
+    /// further `EmuConfig::zero_vector_grace_periods` either, so the drive
+    /// put its gates off.
+    pub gates_off_expiries: u64,
 }
 
 /// The emulated drive n and its load stand.
@@ -100,7 +118,11 @@ pub enum Event {
 impl Emulator {
     pub fn new(cfg: EmuConfig) -> Result<Emulator, EmuError> {
         cfg.validate()?;
-        let plant = Plant::try_new(cfg.plant).map_err(EmuError::Plant)?;
+        let mut plant = Plant::try_new(cfg.plant).map_err(EmuError::Plant)?;
+        // Disabled until the first Command: gates off.
+        plant
+            .try_advance_inverter(0.0, InverterCommand::GatesOff)
+            .map_err(EmuError::Plant)?;
         Ok(Emulator {
             trace: Vec::with_capacity(cfg.trace_capacity),
             plant,
@@ -246,10 +268,11 @@ impl Emulator {
 
     fn trip(&mut self, now_ns: u64) {
         if self.cfg.mode == EmuMode::FreeRunning {
-            // The old vector acted until now; V0 from here on.
-            self.advance_to(now_ns, VoltageVector::V0);
+            // The old vector and its expiry stages acted until now; the
+            // gates are off from here on.
+            self.advance_to(now_ns, InverterCommand::GatesOff);
         } else {
-            self.relatch(VoltageVector::V0);
+            self.relatch(InverterCommand::GatesOff);
         }
         self.tripped = true;
         self.enabled = false;
@@ -258,14 +281,14 @@ impl Emulator {
         self.stats.watchdog_trips += 1;
     }
 
-    /// Replaces the latched vector without advancing (lockstep trip).
-    fn relatch(&mut self, v: VoltageVector) {
-        let _ = self.plant.try_advance(0.0, v);
+    /// Replaces the latched command without advancing (lockstep trip).
+    fn relatch(&mut self, next: InverterCommand) {
+        let _ = self.plant.try_advance_inverter(0.0, next);
     }
 
     /// Free-running: advance the plant from its clock time to `now_ns` with
-    /// the latched vector, then latch `next`.
-    fn advance_to(&mut self, now_ns: u64, next: VoltageVector) {
+    /// the latched command (and its expiry stages), then latch `next`.
+    fn advance_to(&mut self, now_ns: u64, next: InverterCommand) {
         let dt_s = match self.plant_at_ns {
             Some(at) => now_ns.saturating_sub(at) as f64 * 1e-9,
             None => 0.0,
@@ -281,13 +304,29 @@ impl Emulator {
         // a late SYNC): a drive that hears nothing new applies the zero
         // vector rather than holding an active one, which on a DTC drive
         // would drive a DC current through the winding until the watchdog.
+        // After a short grace under V0 (the current keeps circulating, as
+        // the controller's coasting model assumes) the drive blocks its
+        // gates: a longer short circuit would brake the motor to a stop.
         let lifetime_s = self.cfg.vector_lifetime_periods * SAMPLE_PERIOD_S;
-        if dt_s > lifetime_s {
+        let grace_s = self.cfg.zero_vector_grace_periods * SAMPLE_PERIOD_S;
+        let expires = !self.plant.latched_command().is_gates_off() && dt_s > lifetime_s;
+        if expires {
             self.stats.vector_expiries += 1;
+            let zero_s = (dt_s - lifetime_s).min(grace_s);
+            // Below the plant clock's 1 ps there is no gates-off stage.
+            let off_s = dt_s - lifetime_s - zero_s;
             let _ = self.plant.try_advance(lifetime_s, VoltageVector::V0);
-            let _ = self.plant.try_advance(dt_s - lifetime_s, next);
+            if off_s >= 1e-12 {
+                self.stats.gates_off_expiries += 1;
+                let _ = self
+                    .plant
+                    .try_advance_inverter(zero_s, InverterCommand::GatesOff);
+                let _ = self.plant.try_advance_inverter(off_s, next);
+            } else {
+                let _ = self.plant.try_advance_inverter(dt_s - lifetime_s, next);
+            }
         } else {
-            let _ = self.plant.try_advance(dt_s, next);
+            let _ = self.plant.try_advance_inverter(dt_s, next);
         }
         self.plant_at_ns = Some(now_ns);
     }
@@ -334,9 +373,9 @@ impl Emulator {
         }
         self.enabled = c.enable && !self.tripped;
         let next = if self.enabled {
-            c.vector
+            InverterCommand::Vector(c.vector)
         } else {
-            VoltageVector::V0
+            InverterCommand::GatesOff
         };
         match self.cfg.mode {
             EmuMode::Lockstep => {
@@ -347,7 +386,7 @@ impl Emulator {
                 };
                 self.schedule_pending_load(dt_s);
                 if dt_s > 0.0 {
-                    self.plant.advance_period(next);
+                    self.plant.advance_period_inverter(next);
                 } else {
                     self.relatch(next);
                 }
@@ -361,9 +400,11 @@ impl Emulator {
         self.run_commands += 1;
 
         let sample = self.plant.sample();
+        // The wire has no code for "gates off": a disabled drive reports V0
+        // with enabled = 0.
         let fb = Feedback::from_sample(
             &sample,
-            next,
+            next.vector().unwrap_or(VoltageVector::V0),
             self.enabled,
             !self.faults.is_empty(),
             c.sequence,
@@ -485,9 +526,9 @@ impl Emulator {
                 Event::None
             }
             NodeState::Stopped => {
-                // The controller ended its run: safe state, trace out.
+                // The controller ended its run: gates off, trace out.
                 self.enabled = false;
-                self.relatch(VoltageVector::V0);
+                self.relatch(InverterCommand::GatesOff);
                 if self.run_commands > 0 {
                     self.finish_run();
                     self.reset_run();
@@ -544,6 +585,9 @@ impl Emulator {
         self.next_status_tick = 0;
         self.next_load_tick = 0;
         self.next_heartbeat_tick = 0;
+        // Disabled until the first Command: gates off (at rest, with no
+        // current, the same motion as V0).
+        self.relatch(InverterCommand::GatesOff);
     }
 
     /// Free-running housekeeping at `now_ns`, called whenever the emulator
@@ -562,8 +606,8 @@ impl Emulator {
                     .plant_at_ns
                     .is_some_and(|at| now_ns.saturating_sub(at) >= period_ns)
             {
-                // Tripped: the motor coasts in real time under V0.
-                self.advance_to(now_ns, VoltageVector::V0);
+                // Tripped: the motor coasts in real time, gates off.
+                self.advance_to(now_ns, InverterCommand::GatesOff);
             }
         }
         let epoch = *self.epoch_ns.get_or_insert(now_ns);

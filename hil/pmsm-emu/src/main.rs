@@ -4,7 +4,10 @@
 use anyhow::{bail, Context, Result};
 use clap::{Parser, ValueEnum};
 use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
-use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, Emulator, DEFAULT_WATCHDOG_PERIODS};
+use pmsm_emu::{
+    EmuConfig, EmuLimits, EmuMode, Emulator, DEFAULT_WATCHDOG_PERIODS, VECTOR_LIFETIME_PERIODS,
+    ZERO_VECTOR_GRACE_PERIODS,
+};
 use pmsm_plant::PlantConfig;
 use pmsm_protocol::{BusBudget, BusKind, NodeId, TrafficPlan};
 use std::path::PathBuf;
@@ -33,9 +36,19 @@ struct Args {
     /// DC-bus voltage, V.
     #[arg(long, default_value_t = pmsm_core::DEFAULT_DC_BUS_V)]
     dc_bus_v: f64,
-    /// Periods without a valid Command before the drive latches V0.
+    /// Periods without a valid Command before the drive trips (watchdog
+    /// fault, gates off until a Command with enable = 1).
     #[arg(long, default_value_t = DEFAULT_WATCHDOG_PERIODS)]
     watchdog_periods: u32,
+    /// Free-running: periods a Command's vector acts without a newer
+    /// Command (>= 1); then V0 for the grace below.
+    #[arg(long, default_value_t = VECTOR_LIFETIME_PERIODS)]
+    vector_lifetime_periods: f64,
+    /// Free-running: periods of V0 after a vector expired (>= 0); then the
+    /// gates go off (pulse inhibit: the motor coasts) until the next
+    /// Command.
+    #[arg(long, default_value_t = ZERO_VECTOR_GRACE_PERIODS)]
+    zero_vector_grace_periods: f64,
     /// Write the true-state trace of every run here (CSV), at each run's end
     /// and at exit.
     #[arg(long)]
@@ -98,6 +111,8 @@ fn run(args: Args) -> Result<()> {
             ..PlantConfig::default()
         },
         watchdog_periods: args.watchdog_periods,
+        vector_lifetime_periods: args.vector_lifetime_periods,
+        zero_vector_grace_periods: args.zero_vector_grace_periods,
         trace_capacity: if args.trace.is_some() {
             args.trace_capacity
         } else {
@@ -135,11 +150,14 @@ fn run(args: Args) -> Result<()> {
         bail!("--bus sim needs --duration, --periods or --runs (nobody else is on that bus)");
     }
     println!(
-        "pmsm-emu: node {} on {} ({:?}), watchdog {} periods",
+        "pmsm-emu: node {} on {} ({:?}), watchdog {} periods, vector lifetime {} periods, \
+         then V0 for {} periods, then gates off",
         args.node,
         args.bus,
         emu.config().mode,
-        args.watchdog_periods
+        args.watchdog_periods,
+        args.vector_lifetime_periods,
+        args.zero_vector_grace_periods
     );
     let filters = emu.rx_filters();
     let stop = AtomicBool::new(false);
@@ -157,7 +175,8 @@ fn run(args: Args) -> Result<()> {
     let s = emu.stats();
     println!(
         "pmsm-emu: {} commands, {} runs, {} bad frames, {} sequence gaps, {} watchdog trips, \
-         {} load commands ({} refused), {} resyncs, {} frames sent ({} refused), {} trace rows dropped; bus {:?}",
+         {} load commands ({} refused), {} resyncs, {} vector expiries ({} to gates off), \
+         {} frames sent ({} refused), {} trace rows dropped; bus {:?}",
         s.commands,
         s.runs_finished,
         s.bad_frames,
@@ -166,6 +185,8 @@ fn run(args: Args) -> Result<()> {
         s.load_commands,
         s.load_commands_refused,
         s.resyncs,
+        s.vector_expiries,
+        s.gates_off_expiries,
         s.frames_sent,
         s.send_failures,
         s.trace_dropped,

@@ -142,7 +142,7 @@ fn lockstep_watchdog_counts_undecodable_commands_then_resumes_on_enable() {
         feed(&mut e, &bad, 0);
     }
     assert_eq!(e.stats().watchdog_trips, 1);
-    assert_eq!(e.plant().state().applied_vector, VoltageVector::V0);
+    assert!(e.plant().state().gates_off, "a trip blocks the gates");
     // A disabled command does not resume; an enabled one does.
     let (_, out) = feed(&mut e, &command(VoltageVector::V2, false, 1), 0);
     let fb = feedback_of(&out);
@@ -183,7 +183,7 @@ fn free_running_watchdog_trips_on_silence_and_advances_by_the_clock() {
     );
     e.tick(1_000_000 + 8 * PERIOD_NS, &mut send);
     assert_eq!(e.stats().watchdog_trips, 1);
-    assert_eq!(e.plant().state().applied_vector, VoltageVector::V0);
+    assert!(e.plant().state().gates_off, "a trip blocks the gates");
     assert!((e.plant().time_s() - 8.0 * SAMPLE_PERIOD_S).abs() < 1e-12);
     let status = sent.borrow().iter().rev().find_map(|f| match f {
         Frame::DriveStatus(s) => Some(*s),
