@@ -17,7 +17,9 @@ use crate::error::{positive, ConfigError, InputError};
 use crate::limits::{bound, wrap_angle_exact, MAX_CURRENT_A, MAX_DC_BUS_V};
 use crate::speed::{AnySpeedController, SpeedController, SpeedLoopInput};
 use crate::speed_est::SpeedEstimator;
-use pmsm_core::{MotorParams, PhaseCurrents, SensorSample, VoltageVector, SAMPLE_PERIOD_S};
+use pmsm_core::{
+    AlphaBeta, MotorParams, PhaseCurrents, SensorSample, VoltageVector, SAMPLE_PERIOD_S,
+};
 
 /// Configuration of the per-sample controller.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -101,6 +103,9 @@ pub struct DriveController {
     last_output: DriveOutput,
     /// Bus voltage of the last accepted sample (coasting integrates with it).
     last_dc_bus_v: f64,
+    /// Stator current of the last sample (measured or predicted), A: where
+    /// [`DriveController::step_on_model`] predicts the next one from.
+    last_i_ab: AlphaBeta,
     rejected_samples: u64,
     coasted_periods: u64,
 }
@@ -123,6 +128,7 @@ impl DriveController {
             torque_ref_history_nm: [0.0; 3],
             last_output: Self::idle_output(&config),
             last_dc_bus_v: 0.0,
+            last_i_ab: AlphaBeta::default(),
             rejected_samples: 0,
             coasted_periods: 0,
         };
@@ -186,6 +192,7 @@ impl DriveController {
             .step(i_ab, theta_e, np * omega_est_rad_s, dc_bus_v, torque_ref_nm);
         self.push_torque_ref(torque_ref_nm);
         self.last_dc_bus_v = dc_bus_v;
+        self.last_i_ab = i_ab;
         let out = DriveOutput {
             vector: dtc.vector,
             torque_ref_nm,
@@ -266,6 +273,49 @@ impl DriveController {
         };
     }
 
+    /// Period k's sample was lost, but the drive got Command k (`sent`):
+    /// decide on the motor model's prediction of the sample instead of
+    /// leaving the drive without a decision. The angle is the speed
+    /// estimator's own prediction (so it corrects nothing), the current is
+    /// the last one advanced one period by the stator equation
+    /// `Ls di/dt = u - Rs i - j w_e psi_r e^(j theta_e)` under the vector
+    /// that acted over `[t_{k-1}, t_k]`, and the step then runs as usual
+    /// (the flux observer integrates what acted). Counted as a coasted
+    /// period. A prediction is only as good as the model and the last
+    /// sample: the caller bounds how many it chains (`max_coast` in the
+    /// loop) before a resync. No allocation.
+    pub fn step_on_model(
+        &mut self,
+        sent: VoltageVector,
+        reference: &SpeedReference,
+    ) -> DriveOutput {
+        let m = self.config.motor;
+        let h = self.config.sample_period_s;
+        let np = m.np();
+        self.record_sent(sent);
+        let omega_m = self.speed_estimator.omega_rad_s();
+        let theta_m = self.speed_estimator.angle_rad() + omega_m * h;
+        // Back-EMF at the middle of the period.
+        let theta_e_mid = np * (self.speed_estimator.angle_rad() + 0.5 * omega_m * h);
+        let (s, c) = libm::sincos(theta_e_mid);
+        let back_emf = AlphaBeta::new(-s, c) * (np * omega_m * m.psi_r_wb);
+        let u = self
+            .dtc
+            .applied_last_period()
+            .alpha_beta_v(self.last_dc_bus_v);
+        let i = self.last_i_ab;
+        let i_next = i + (u - i * m.rs_ohm - back_emf) * (h / m.ls_h);
+        let (i_a_a, i_b_a, _) = pmsm_core::frames::inverse_clarke(i_next);
+        let sample = SensorSample {
+            i_a_a,
+            i_b_a,
+            theta_m_rad: theta_m,
+            dc_bus_v: self.last_dc_bus_v,
+        };
+        self.coasted_periods = self.coasted_periods.saturating_add(1);
+        self.step(&sample, reference)
+    }
+
     /// Restart after a gap too long to coast through, or after a spell in
     /// the safe state, while the rotor may still be turning: the flux
     /// observer starts again from the current model (exact with the encoder)
@@ -293,6 +343,7 @@ impl DriveController {
         self.torque_ref_history_nm = [0.0; 3];
         self.last_output = Self::idle_output(&self.config);
         self.last_dc_bus_v = 0.0;
+        self.last_i_ab = AlphaBeta::default();
         self.rejected_samples = 0;
         self.coasted_periods = 0;
     }

@@ -41,6 +41,9 @@ pub struct SpeedEstimator {
     omega_rad_s: f64,
     accel_rad_s2: f64,
     initialised: bool,
+    /// The speed after the last correction by a measured angle: what a
+    /// resync restarts from (predictions across a gap are guesses).
+    measured_omega_rad_s: f64,
 }
 
 impl SpeedEstimator {
@@ -69,6 +72,7 @@ impl SpeedEstimator {
             omega_rad_s: 0.0,
             accel_rad_s2: 0.0,
             initialised: false,
+            measured_omega_rad_s: 0.0,
         })
     }
 
@@ -101,6 +105,9 @@ impl SpeedEstimator {
         self.theta_rad = wrap_angle_exact(theta_pred + self.g1 * innovation);
         self.omega_rad_s = bound(omega_pred + self.g2 * innovation, MAX_SPEED_RAD_S);
         self.accel_rad_s2 = bound(self.accel_rad_s2 + self.g3 * innovation, MAX_ACCEL_RAD_S2);
+        if theta_m_rad.is_finite() {
+            self.measured_omega_rad_s = self.omega_rad_s;
+        }
         self.omega_rad_s
     }
 
@@ -113,10 +120,15 @@ impl SpeedEstimator {
 
     /// Start again from the next angle, keeping the speed: after a gap in
     /// the samples the rotor has gone on turning, so the next angle anchors
-    /// the estimate and the present speed estimate is its best start (a
-    /// restart at rest would see the whole speed as an error). The
-    /// acceleration state is dropped.
+    /// the estimate and the speed of the last measured sample is its best
+    /// start (a restart at rest would see the whole speed as an error). The
+    /// speed predicted across the gap is dropped: it integrated a torque
+    /// the drive may not have produced (V0 after a loss, gates off), and a
+    /// long prediction can be wrong by more than the angle can correct
+    /// (the innovation wraps at half a turn). The acceleration state is
+    /// dropped too.
     pub fn resync(&mut self) {
+        self.omega_rad_s = self.measured_omega_rad_s;
         self.accel_rad_s2 = 0.0;
         self.initialised = false;
     }
@@ -125,6 +137,7 @@ impl SpeedEstimator {
     pub fn reset(&mut self) {
         self.theta_rad = 0.0;
         self.omega_rad_s = 0.0;
+        self.measured_omega_rad_s = 0.0;
         self.accel_rad_s2 = 0.0;
         self.initialised = false;
     }
@@ -266,5 +279,39 @@ mod tests {
         }
         assert!(SpeedEstimator::new(0.0, h, false).is_err());
         assert!(SpeedEstimator::new(1e6, h, false).is_err());
+    }
+
+    #[test]
+    fn resync_restarts_from_the_last_measured_speed_not_the_prediction() {
+        // 100 rad/s measured, then 200 periods predicted with a full-torque
+        // feed-forward the drive never produced (V0 after losses): the
+        // prediction runs away; a resync goes back to the measured speed
+        // and the next angle anchors it.
+        let h = SAMPLE_PERIOD_S;
+        let w = 100.0;
+        let mut est = SpeedEstimator::new(DEFAULT_BANDWIDTH_RAD_S, h, true).unwrap();
+        let mut theta = 0.0;
+        for _ in 0..4000 {
+            est.step(wrap_angle_exact(theta), 0.0);
+            theta += w * h;
+        }
+        let measured = est.omega_rad_s();
+        assert!((measured - w).abs() < 1e-6);
+        let accel = 4.0 / 1.35e-4; // 4 N m over the paper's inertia
+        for _ in 0..200 {
+            est.predict(accel);
+            theta += w * h;
+        }
+        assert!(est.omega_rad_s() - w > 250.0, "the prediction ran away");
+        est.resync();
+        assert_eq!(est.omega_rad_s(), measured);
+        let first = est.step(wrap_angle_exact(theta), 0.0);
+        assert_eq!(
+            first, measured,
+            "the first angle after a resync anchors only"
+        );
+        theta += w * h;
+        let next = est.step(wrap_angle_exact(theta), 0.0);
+        assert!((next - w).abs() < 1e-3, "bumpless: {next}");
     }
 }

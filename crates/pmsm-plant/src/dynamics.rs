@@ -72,6 +72,7 @@ pub(crate) fn torque_nm(m: &MotorParams, x: &MachineState) -> f64 {
 
 /// Time derivative of the state under the terminal condition `e` and load
 /// torque `tl_nm`.
+#[inline(always)]
 fn derivative(
     m: &MotorParams,
     e: Electrical,
@@ -123,6 +124,32 @@ fn derivative(
 /// the step, and with an open phase its current is zero, so `1.5 u . i` is
 /// the bus power `Vdc * sum(S_x i_x)` in every mode.
 pub(crate) fn rk4_step(
+    m: &MotorParams,
+    e: Electrical,
+    x: &MachineState,
+    h_s: f64,
+    locked: bool,
+    load: impl Fn(f64, f64) -> f64,
+) -> (MachineState, f64) {
+    // One copy of the step per terminal condition: the emulator's answer
+    // time is on the loop's critical path, and a per-derivative match on
+    // `e` costs the vector case about half its speed.
+    match e {
+        Electrical::Voltage(u) => rk4_step_in(m, Electrical::Voltage(u), x, h_s, locked, load),
+        Electrical::OnePhaseOpen { u, open_axis } => rk4_step_in(
+            m,
+            Electrical::OnePhaseOpen { u, open_axis },
+            x,
+            h_s,
+            locked,
+            load,
+        ),
+        Electrical::NoCurrent => rk4_step_in(m, Electrical::NoCurrent, x, h_s, locked, load),
+    }
+}
+
+#[inline(always)]
+fn rk4_step_in(
     m: &MotorParams,
     e: Electrical,
     x: &MachineState,

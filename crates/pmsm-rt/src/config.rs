@@ -52,8 +52,11 @@ pub struct RtConfig {
     /// real drive that lost its controller should wait for an operator.
     pub auto_reenable: bool,
     /// Longest overrun the controller coasts through (one coast per missed
-    /// period, with the vector the drive held); a longer one resets the
-    /// controller (counted): its state would be a guess.
+    /// period, with V0: the drive lets a vector expire and short-circuits
+    /// the winding for its zero-vector grace); a longer one resyncs the
+    /// controller (counted). Keep it within the drive's vector lifetime plus
+    /// zero-vector grace (pmsm-emu: 1.25 + 20 periods): past that the drive
+    /// blocks its gates, which coasting does not model.
     pub max_coast: Duration,
     /// Wait for the Feedback by polling the socket without blocking (costs
     /// the loop's whole core; a blocked thread may be woken late, as under
@@ -98,7 +101,7 @@ impl Default for RtConfig {
             },
             max_consecutive_lost: 20,
             auto_reenable: false,
-            max_coast: Duration::from_millis(2),
+            max_coast: Duration::from_millis(1),
             feedback_busy_poll: false,
             telemetry_decimation: 1,
             telemetry_capacity: 4096,

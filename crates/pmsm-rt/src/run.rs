@@ -566,6 +566,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             // sample (the rotor kept turning; docs/realtime.md).
             self.controller.resync();
             self.stats.controller_resets += 1;
+            self.stepped_since_reset = false;
         }
         self.next_vector = VoltageVector::V0;
     }
@@ -753,11 +754,29 @@ impl<'m, B: CanBus> Core<'m, B> {
                     self.stats.max_consecutive_lost =
                         self.stats.max_consecutive_lost.max(self.consecutive_lost);
                     self.next_vector = VoltageVector::V0;
-                    if enabled {
-                        // The period passed for the drive: keep the controller's
-                        // clock with it.
-                        self.controller.coast(vector_sent);
-                        self.stats.coasted_periods += 1;
+                    let mut on_model = None;
+                    if enabled && self.stepped_since_reset {
+                        if u64::from(self.consecutive_lost) <= max_coast_periods {
+                            // The period passed for the drive, which got
+                            // Command k: decide on the model's prediction
+                            // of the lost sample rather than leave the
+                            // drive on V0, which at speed stops the flux
+                            // while the rotor turns on (docs/realtime.md).
+                            let reference = SpeedReference {
+                                omega_ref_rad_s: rpm_to_rad_s(self.speed_ref_rpm),
+                                omega_ref_dot_rad_s2: 0.0,
+                            };
+                            let out = self.controller.step_on_model(vector_sent, &reference);
+                            self.next_vector = out.vector;
+                            self.stats.coasted_periods += 1;
+                            on_model = Some(out);
+                        } else {
+                            // Predicted too long: restart bumplessly from
+                            // the next sample, as after a long overrun.
+                            self.controller.resync();
+                            self.stats.controller_resets += 1;
+                            self.stepped_since_reset = false;
+                        }
                     }
                     if self.consecutive_lost >= self.config.max_consecutive_lost
                         && self.state == LoopState::Running
@@ -765,7 +784,7 @@ impl<'m, B: CanBus> Core<'m, B> {
                         self.stats.safe_state_trips += 1;
                         self.set_state(LoopState::SafeStateLostFeedback);
                     }
-                    (None, None)
+                    (None, on_model)
                 }
             };
             if missed_after_step > 0 {

@@ -31,10 +31,12 @@ pub struct Telemetry {
     /// before Command k (k-1, or older after an overrun), `None` in period
     /// 0, where no Feedback is due.
     pub feedback_period: Option<u64>,
-    /// The sample of that Feedback (`None`: lost or none due; then
-    /// `output` is `None` too).
+    /// The sample of that Feedback (`None`: lost or none due).
     pub sample: Option<SensorSample>,
-    /// The controller's step on that sample: its vector goes in Command k+1.
+    /// The controller's step on that sample, or, when it was lost and the
+    /// loop bridged it, on the model's prediction of it
+    /// (`DriveController::step_on_model`); `None` when nothing was decided.
+    /// Its vector goes in the next Command.
     pub output: Option<DriveOutput>,
     pub speed_ref_rpm: f64,
     /// Last LoadFeedback: measured load torque, N m.

@@ -45,10 +45,15 @@ fn lost_feedback_is_counted_and_a_run_of_losses_disables_the_drive() {
     assert!(!stats.drive_acknowledged_stop);
     let t: Vec<_> = telemetry.try_iter().collect();
     assert_eq!(t.len(), 110);
-    // No step on stale data; the zero vector right after a loss, and the
-    // drive disabled (enable = 0) from the fifth loss on.
-    assert!(t[100].sample.is_none() && t[100].output.is_none());
-    assert_eq!(t[101].vector_sent, pmsm_core::VoltageVector::V0);
+    // No step on stale data: a lost sample is bridged by a step on the
+    // model's prediction of it, whose decision the next Command carries;
+    // the drive is disabled (enable = 0) from the fifth loss on, and then
+    // nothing is decided.
+    assert!(t[100].sample.is_none());
+    let bridged = t[100].output.expect("a step on the model");
+    assert_eq!(t[101].vector_sent, bridged.vector);
+    assert_eq!(stats.coasted_periods, 5);
+    assert!(t[105].output.is_none());
     assert_eq!(t[103].state, LoopState::Running);
     assert_eq!(t[104].state, LoopState::SafeStateLostFeedback);
     assert_eq!(t[109].state, LoopState::SafeStateLostFeedback);
@@ -289,10 +294,13 @@ fn two_sample_steps_on_the_previous_feedback_and_counts_losses_the_same() {
         let decided = t[k].output.expect("stepped").vector;
         assert_eq!(t[k + 1].vector_sent, decided, "period {k}");
     }
-    // No step on stale data; V0 right after a loss; disabled from the
-    // fifth loss (period 105) on.
-    assert!(t[101].sample.is_none() && t[101].output.is_none());
-    assert_eq!(t[102].vector_sent, pmsm_core::VoltageVector::V0);
+    // No step on stale data: the lost sample is bridged on the model, its
+    // decision goes in the next Command; disabled from the fifth loss
+    // (period 105) on.
+    assert!(t[101].sample.is_none());
+    let bridged = t[101].output.expect("a step on the model");
+    assert_eq!(t[102].vector_sent, bridged.vector);
+    assert_eq!(stats.coasted_periods, 5);
     assert_eq!(t[104].state, LoopState::Running);
     assert_eq!(t[105].state, LoopState::SafeStateLostFeedback);
 }

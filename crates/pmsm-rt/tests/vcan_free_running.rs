@@ -115,11 +115,150 @@ impl Drop for SoftirqPriority {
     }
 }
 
+/// One period of the loop's telemetry, for the diagnostics file.
+#[derive(Debug, Clone, Copy, Default)]
+struct LoopRow {
+    period: u64,
+    feedback_period: i64,
+    vector_sent: u8,
+    state: u8,
+    wake_latency_us: f32,
+    stepped: bool,
+    omega_est_rpm: f32,
+    torque_ref_nm: f32,
+    torque_est_nm: f32,
+    flux_est_wb: f32,
+}
+
+impl LoopRow {
+    fn of(t: &pmsm_rt::Telemetry) -> LoopRow {
+        let o = t.output;
+        let f = |x: Option<f64>| x.map_or(f32::NAN, |v| v as f32);
+        LoopRow {
+            period: t.period,
+            feedback_period: t.feedback_period.map_or(-1, |p| p as i64),
+            vector_sent: t.vector_sent.index(),
+            state: t.state as u8,
+            wake_latency_us: t.wake_latency_ns as f32 / 1e3,
+            stepped: o.is_some(),
+            omega_est_rpm: f(o.map(|o| o.omega_est_rad_s * 60.0 / (2.0 * std::f64::consts::PI))),
+            torque_ref_nm: f(o.map(|o| o.torque_ref_nm)),
+            torque_est_nm: f(o.map(|o| o.torque_est_nm)),
+            flux_est_wb: f(o.map(|o| o.flux_est_wb)),
+        }
+    }
+}
+
+/// In the VM harness: the drive's true trace and the loop's telemetry as
+/// CSV files in `PMSM_VM_OUT` (they come back to the host), to see where
+/// and why the speed leaves its band.
+fn write_diagnostics(rows: &[LoopRow], report: &pmsm_emu::EmuReport) {
+    use std::fmt::Write as _;
+    let Ok(dir) = std::env::var("PMSM_VM_OUT") else {
+        return;
+    };
+    let dir = std::path::Path::new(&dir);
+    if let Err(e) =
+        pmsm_emu::trace::write_runs_csv(&dir.join("free-running-drive.csv"), &report.runs)
+    {
+        println!("vcan: drive trace not written: {e}");
+    }
+    let mut csv = String::from(
+        "period,feedback_period,vector_sent,state,wake_latency_us,stepped,omega_est_rpm,\
+         torque_ref_nm,torque_est_nm,flux_est_wb\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{:.1},{},{:.2},{:.4},{:.4},{:.5}",
+            r.period,
+            r.feedback_period,
+            r.vector_sent,
+            r.state,
+            r.wake_latency_us,
+            u8::from(r.stepped),
+            r.omega_est_rpm,
+            r.torque_ref_nm,
+            r.torque_est_nm,
+            r.flux_est_wb
+        );
+    }
+    if let Err(e) = std::fs::write(dir.join("free-running-loop.csv"), csv) {
+        println!("vcan: loop telemetry not written: {e}");
+    }
+}
+
 fn env_u64(name: &str, default: u64) -> u64 {
     std::env::var(name)
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
+}
+
+/// What one period's arithmetic costs on this machine (under TCG,
+/// floating point is emulated in software): the drive's plant advance and
+/// sample, and one controller step, each timed over 2 000 periods of the
+/// paper's start-up, µs per period.
+fn compute_cost_us(plant_cfg: PlantConfig, drive_cfg: DriveConfig) -> (f64, f64) {
+    use pmsm_control::SpeedReference;
+    let n = 2000;
+    let mut plant = pmsm_plant::Plant::new(plant_cfg);
+    let speed = FtcFtdo::new(FtcFtdoConfig::default(), &drive_cfg.motor).unwrap();
+    let mut drive = DriveController::new(drive_cfg, speed.into()).unwrap();
+    let reference = SpeedReference {
+        omega_ref_rad_s: pmsm_core::units::rpm_to_rad_s(SPEED_RPM),
+        omega_ref_dot_rad_s2: 0.0,
+    };
+    let mut samples = Vec::with_capacity(n);
+    let mut vectors = Vec::with_capacity(n);
+    let t = std::time::Instant::now();
+    let mut v = pmsm_core::VoltageVector::V0;
+    for _ in 0..n {
+        let s = plant.sample();
+        plant.advance_period(v);
+        samples.push(s);
+        v = drive.step(&s, &reference).vector;
+        vectors.push(v);
+    }
+    let both = t.elapsed();
+    let mut drive2 = drive.clone();
+    drive2.reset();
+    let t = std::time::Instant::now();
+    for s in &samples {
+        std::hint::black_box(drive2.step(s, &reference));
+    }
+    let control = t.elapsed();
+    let per = |d: Duration| d.as_secs_f64() * 1e6 / n as f64;
+    (per(both.saturating_sub(control)), per(control))
+}
+
+/// What the socket calls cost on this machine, µs each: a non-blocking
+/// read of an empty socket, and a send (on the second interface, nobody
+/// listening), over 2 000 calls each.
+fn socket_cost_us() -> (f64, f64) {
+    use pmsm_bus::CanBus;
+    let iface = std::env::var("PMSM_VCAN2").unwrap_or_else(|_| "vcan1".into());
+    let n = 2000;
+    let Ok(mut bus) = SocketCanBus::open(&iface, &[pmsm_bus::IdFilter::exact(0x7FF)]) else {
+        return (f64::NAN, f64::NAN);
+    };
+    let t = std::time::Instant::now();
+    for _ in 0..n {
+        let _ = std::hint::black_box(bus.try_recv());
+    }
+    let poll = t.elapsed();
+    let frame = pmsm_protocol::Frame::Heartbeat(pmsm_protocol::Heartbeat {
+        state: pmsm_protocol::NodeState::Operational,
+        counter: 0,
+    })
+    .encode(pmsm_protocol::NodeId::CONTROLLER);
+    let t = std::time::Instant::now();
+    for _ in 0..n {
+        let _ = bus.send(&frame);
+    }
+    let send = t.elapsed();
+    let per = |d: Duration| d.as_secs_f64() * 1e6 / n as f64;
+    (per(poll), per(send))
 }
 
 #[test]
@@ -134,21 +273,38 @@ fn free_running_loop_keeps_control_over_vcan() {
         max_periods: Some(periods),
         // 1 ms of silence is the safe state; feedback coming back leaves it
         // (counted, reported below).
-        max_consecutive_lost: env_u64("PMSM_LOOP_MAX_LOST", 200) as u32,
-        max_coast: Duration::from_millis(env_u64("PMSM_LOOP_MAX_COAST_MS", 2)),
+        max_consecutive_lost: env_u64("PMSM_LOOP_MAX_LOST", 20) as u32,
+        max_coast: Duration::from_micros(env_u64("PMSM_LOOP_MAX_COAST_US", 1000)),
         auto_reenable: true,
         // Spinning for the Feedback is safe only because ksoftirqd runs
         // above the loop here (SoftirqPriority); without that the Commands
         // never reach the drive (measured: 433 of 80 000).
         feedback_busy_poll: env_u64("PMSM_LOOP_BUSY_POLL", 1) != 0,
-        feedback_timeout: Duration::from_micros(env_u64("PMSM_LOOP_FEEDBACK_TIMEOUT_US", 49)),
+        // Two samples of delay: Feedback k-1 normally came in during period
+        // k-1; waiting long for it only pushes the step into period k+1.
+        feedback_timeout: Duration::from_micros(env_u64("PMSM_LOOP_FEEDBACK_TIMEOUT_US", 40)),
         // Under TCG a sleep wakes ~35 us late at the median: sleep to 40 us
         // before the deadline and spin the rest.
         spin_tail: (spin_us > 0).then(|| Duration::from_micros(spin_us)),
         cpu: Some(1),
-        telemetry_capacity: 16,
+        telemetry_capacity: 8192,
         ..RtConfig::default()
     };
+    let substeps = env_u64("PMSM_EMU_SUBSTEPS", 2) as u32;
+    let plant_cfg = PlantConfig {
+        substeps_per_period: substeps,
+        ..PlantConfig::default()
+    };
+    let delay = ActuationDelay::from_periods(env_u64("PMSM_LOOP_ACTUATION_DELAY", 2) as usize)
+        .expect("PMSM_LOOP_ACTUATION_DELAY is 1 or 2");
+    let drive_cfg = DriveConfig::for_actuation_delay(delay);
+    let (plant_us, control_us) = compute_cost_us(plant_cfg, drive_cfg);
+    let (poll_us, send_us) = socket_cost_us();
+    println!(
+        "vcan compute per 50 us period on this machine: plant ({substeps} RK4 sub-steps) + \
+         sample {plant_us:.1} us, controller step ({delay:?}) {control_us:.1} us; \
+         socket: empty try_recv {poll_us:.1} us, send {send_us:.1} us"
+    );
     let emulator_busy_poll = std::env::var("PMSM_EMU_BUSY_POLL").map_or(true, |v| v != "0");
     let emulator = Emulator::new(EmuConfig {
         node: rt.node,
@@ -165,10 +321,7 @@ fn free_running_loop_keeps_control_over_vcan() {
         // within the period under TCG, and at w_e = 419 rad/s and
         // Ls/Rs = 2.7 ms two RK4 steps per period are still far inside its
         // accuracy (the lockstep tests keep the default).
-        plant: PlantConfig {
-            substeps_per_period: 2,
-            ..PlantConfig::default()
-        },
+        plant: plant_cfg,
         ..EmuConfig::default()
     })
     .unwrap();
@@ -177,26 +330,44 @@ fn free_running_loop_keeps_control_over_vcan() {
         SocketCanBus::open(&iface, &controller_filters(rt.node)).expect("loop socket");
     let emu = emulator.spawn(emu_socket, EmuLimits::default()).unwrap();
 
-    // PMSM_LOOP_ACTUATION_DELAY=2: the two-sample schedule (docs/realtime.md).
-    let delay = ActuationDelay::from_periods(env_u64("PMSM_LOOP_ACTUATION_DELAY", 1) as usize)
-        .expect("PMSM_LOOP_ACTUATION_DELAY is 1 or 2");
-    let cfg = DriveConfig::for_actuation_delay(delay);
+    let cfg = drive_cfg;
     let speed = FtcFtdo::new(FtcFtdoConfig::default(), &cfg.motor).unwrap();
     let drive = DriveController::new(cfg, speed.into()).unwrap();
     let rt_loop = RtLoop::new(rt, loop_socket, drive).unwrap();
     let c = rt_loop.commander();
     c.set_speed(SPEED_RPM).unwrap();
     c.enable().unwrap();
-    let stats = rt_loop.start().unwrap().join().unwrap();
+    // The loop's view, period by period, for the diagnostics file: drained
+    // every 2 ms (a reader that polls does not wake the loop's thread). Its
+    // memory is written before the loop starts: with mlockall every new
+    // page is faulted in at once, which under TCG stalls the guest.
+    let mut rows = vec![LoopRow::default(); periods as usize + 16];
+    let mut n_rows = 0;
+    let handle = rt_loop.start().unwrap();
+    loop {
+        let finished = handle.is_finished();
+        for t in handle.telemetry().try_iter() {
+            if let Some(row) = rows.get_mut(n_rows) {
+                *row = LoopRow::of(&t);
+                n_rows += 1;
+            }
+        }
+        if finished {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let stats = handle.join().unwrap();
     std::thread::sleep(Duration::from_millis(100));
     let report = emu.finish().unwrap();
+    write_diagnostics(&rows[..n_rows], &report);
 
     let wake = stats.wake_latency_percentiles();
     let jitter = stats.period_jitter_percentiles();
     println!(
         "vcan free-running {SECONDS} s: {} periods sent, {} missed in {} overruns, {} lost \
          feedbacks (longest run {}), {} late, {} safe-state trips; drive: {} watchdog trips, \
-         {} sequence gaps, {} Commands answered, {} vector expiries",
+         {} sequence gaps, {} Commands answered, {} vector expiries, {} gates-off expiries, {} stale Commands skipped",
         stats.periods,
         stats.missed_periods,
         stats.overruns,
@@ -207,7 +378,9 @@ fn free_running_loop_keeps_control_over_vcan() {
         report.stats.watchdog_trips,
         report.stats.sequence_gaps,
         report.stats.commands,
-        report.stats.vector_expiries
+        report.stats.vector_expiries,
+        report.stats.gates_off_expiries,
+        report.stats.stale_commands
     );
     println!(
         "vcan controller: {} steps, {} periods coasted, {} resets after a stall over max_coast, \

@@ -62,6 +62,10 @@ pub struct EmuStats {
     /// Free-running advances longer than the plant takes in one call
     /// (a stall of over 1 s): the gap was cut to 1 s.
     pub resyncs: u64,
+    /// Free-running: Commands found queued behind a newer one and skipped
+    /// (the drive acts on the newest SYNC, like a CAN mailbox that a new
+    /// frame overwrites; an old one would apply a stale vector late).
+    pub stale_commands: u64,
     /// Trace rows not recorded (trace full).
     pub trace_dropped: u64,
     /// Free-running: periods where no new Command came within
@@ -208,6 +212,16 @@ impl Emulator {
         } else {
             self.stats.send_failures += 1;
         }
+    }
+
+    /// Whether `raw` is a Command addressed to this drive (by id alone).
+    pub fn is_own_command(&self, raw: &RawFrame) -> bool {
+        Function::of_id(raw.id) == Some(Function::Command) && NodeId::of_id(raw.id) == self.cfg.node
+    }
+
+    /// A Command was skipped because a newer one was already queued.
+    pub fn note_stale_command(&mut self) {
+        self.stats.stale_commands += 1;
     }
 
     /// Handles one received frame at CLOCK_MONOTONIC time `now_ns`.

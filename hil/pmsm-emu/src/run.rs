@@ -4,7 +4,7 @@ use crate::config::EmuMode;
 use crate::drive::{EmuStats, Emulator, Event};
 use crate::error::EmuError;
 use crate::trace::{write_runs_csv, EmuRun};
-use pmsm_bus::{BusError, BusStats, CanBus};
+use pmsm_bus::{BusError, BusStats, CanBus, RawFrame};
 use pmsm_core::SAMPLE_PERIOD_S;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -55,7 +55,7 @@ impl Emulator {
         let busy_poll = free_running && self.config().busy_poll;
         let period_ns = wake_every.as_nanos() as u64;
         let mut last_tick_ns = 0;
-        let result = loop {
+        let result = 'serve: loop {
             if stop.load(Ordering::Relaxed)
                 || limits.duration.is_some_and(|d| base.elapsed() >= d)
                 || limits
@@ -77,13 +77,36 @@ impl Emulator {
                 Err(BusError::Closed) => break Ok(()),
                 Err(e) => break Err(EmuError::Bus(e)),
             };
-            let mut send = |f: &pmsm_bus::RawFrame| bus.send(f).is_ok();
             if let Some(raw) = received {
-                if self.handle_frame(&raw, now_ns(), &mut send) == Event::RunEnded {
-                    self.save_trace()?;
-                    self.acknowledge_stop(&mut send);
+                // Free-running, a drive acts on the newest Command: after a
+                // stall, Commands queued behind a newer one are skipped
+                // (counted), else the drive would answer each one a backlog
+                // late, for ever, at one Command per period.
+                let mut command = None;
+                let mut next = Some(raw);
+                while let Some(raw) = next {
+                    if free_running && self.is_own_command(&raw) {
+                        if command.replace(raw).is_some() {
+                            self.note_stale_command();
+                        }
+                    } else {
+                        self.serve(bus, &raw, now_ns())?;
+                    }
+                    next = if free_running && command.is_some() {
+                        match bus.try_recv() {
+                            Ok(r) => r,
+                            Err(BusError::Closed) => None,
+                            Err(e) => break 'serve Err(EmuError::Bus(e)),
+                        }
+                    } else {
+                        None
+                    };
+                }
+                if let Some(raw) = command {
+                    self.serve(bus, &raw, now_ns())?;
                 }
             }
+            let mut send = |f: &pmsm_bus::RawFrame| bus.send(f).is_ok();
             if free_running {
                 // Spinning, the housekeeping still runs about once a period.
                 let now = now_ns();
@@ -98,6 +121,22 @@ impl Emulator {
         self.finish();
         self.save_trace()?;
         result
+    }
+
+    /// One frame: handled, answered, and at a run's end the trace saved
+    /// before the end is acknowledged.
+    fn serve<B: CanBus>(
+        &mut self,
+        bus: &mut B,
+        raw: &RawFrame,
+        now_ns: u64,
+    ) -> Result<(), EmuError> {
+        let mut send = |f: &RawFrame| bus.send(f).is_ok();
+        if self.handle_frame(raw, now_ns, &mut send) == Event::RunEnded {
+            self.save_trace()?;
+            self.acknowledge_stop(&mut send);
+        }
+        Ok(())
     }
 
     /// Writes every finished run to the configured trace file.
