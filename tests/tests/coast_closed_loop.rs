@@ -6,7 +6,10 @@
 //! `next`; the drive advances over `[t_{j-1}, t_j]` with what it had latched
 //! and latches `next`; the sample at `t_j` is either stepped on or lost.
 //! - a lost Feedback: the controller coasts with the vector Command j
-//!   carried and the loop sends V0 next (no decision on stale data);
+//!   carried and the loop sends V0 next (no decision on stale data), or,
+//!   as the loop does now, it steps on the model's prediction of the lost
+//!   sample (`DriveController::step_on_model`) and the next Command carries
+//!   that decision;
 //! - an overrun: no Command for m periods, the drive lets the last vector
 //!   expire and applies V0, the controller coasts m times with V0, the next
 //!   Command carries V0.
@@ -45,6 +48,10 @@ enum Period {
 #[derive(Clone, Copy, PartialEq)]
 enum Policy {
     Coast,
+    /// The loop today: a lost sample is bridged by a step on the model's
+    /// prediction of it (`DriveController::step_on_model`), whose decision
+    /// the next Command carries; missed periods coast as with `Coast`.
+    Model,
     /// The old loop: skip the controller on a gap, V0 next, no history fix.
     Skip,
 }
@@ -88,13 +95,16 @@ fn run(pattern: impl Fn(usize) -> Period, policy: Policy) -> Vec<f64> {
         }
         speed.push(rad_s_to_rpm(plant.state().omega_m_rad_s));
         match (what, policy) {
+            (Period::LostFeedback, Policy::Model) => {
+                next = drive.step_on_model(sent, &reference).vector;
+            }
             (Period::Sampled, _) => {
-                if policy == Policy::Coast {
+                if policy != Policy::Skip {
                     drive.record_sent(sent);
                 }
                 next = drive.step(&plant.sample(), &reference).vector;
             }
-            (_, Policy::Coast) => {
+            (_, Policy::Coast | Policy::Model) => {
                 drive.coast(sent);
                 next = VoltageVector::V0;
             }
@@ -205,4 +215,36 @@ fn recording_the_sent_vector_changes_nothing_when_it_was_the_output() {
     let without = run(|_| Period::Sampled, Policy::Skip);
     assert_eq!(with, without);
     assert_eq!(with.len(), PERIODS);
+}
+
+#[test]
+fn bursts_of_losses_bridged_on_the_model_beat_coasting_on_v0() {
+    // 40 % of the samples lost, in bursts of 4 (as under qemu TCG): on V0
+    // the flux stops at every burst while the rotor turns on; decided on
+    // the model, the drive keeps its torque.
+    let pattern = |j: usize| {
+        if j > 0 && (3..7).contains(&(j % 10)) {
+            Period::LostFeedback
+        } else {
+            Period::Sampled
+        }
+    };
+    let full_run = run(|_| Period::Sampled, Policy::Coast);
+    let full = figures(&full_run, &full_run);
+    let on_v0 = figures(&full_run, &run(pattern, Policy::Coast));
+    let on_model = figures(&full_run, &run(pattern, Policy::Model));
+    for (what, f) in [
+        ("full", &full),
+        ("coasting on V0", &on_v0),
+        ("on the model", &on_model),
+    ] {
+        println!(
+            "bursts of 4 lost, {what}: steady worst {:.2} rpm, final mean {:.2} rpm, worst from \
+             the full run {:.2} rpm",
+            f.steady_worst_rpm, f.final_mean_rpm, f.from_full_worst_rpm
+        );
+    }
+    assert!(on_model.steady_worst_rpm <= full.steady_worst_rpm + STEADY_EXTRA * SPEED_RPM);
+    assert!((on_model.final_mean_rpm - SPEED_RPM).abs() <= MEAN_BAND * SPEED_RPM);
+    assert!(on_model.steady_worst_rpm < on_v0.steady_worst_rpm);
 }

@@ -212,6 +212,10 @@ fn free_running_against_a_busy_polling_drive() {
     let rt = RtConfig {
         max_periods: Some(2000),
         feedback_busy_poll: true,
+        // As long as free-running allows: how many Feedbacks make it in
+        // time depends on the machine's load, which the test must not
+        // assume; the accounting below holds whatever it is.
+        feedback_timeout: Duration::from_micros(49),
         // A loaded machine may lose 20 feedbacks in a row: come back by
         // itself, so every period is stepped or lost.
         auto_reenable: true,
@@ -231,9 +235,10 @@ fn free_running_against_a_busy_polling_drive() {
     let report = rig.emu.finish().unwrap();
     assert_eq!(stats.periods, 2000);
     assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
-    assert!(stats.controller_steps > 0);
     assert!(stats.drive_acknowledged_stop);
     assert!(report.stats.commands > 0 && report.stats.commands <= stats.periods + 1);
+    // Feedbacks came back (stepped on in time, or counted late).
+    assert!(stats.controller_steps + stats.late_feedback > 0);
 }
 
 // The same behaviour on the two-sample schedule: period k sends Command k,
@@ -386,6 +391,10 @@ fn two_sample_free_running_against_a_busy_polling_drive() {
     let rt = RtConfig {
         max_periods: Some(2000),
         feedback_busy_poll: true,
+        // As long as free-running allows: how many Feedbacks make it in
+        // time depends on the machine's load, which the test must not
+        // assume; the accounting below holds whatever it is.
+        feedback_timeout: Duration::from_micros(49),
         auto_reenable: true,
         lock_memory: false,
         ..RtConfig::default()
@@ -408,7 +417,8 @@ fn two_sample_free_running_against_a_busy_polling_drive() {
         stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
     );
     assert_eq!(stats.wake_latency.count(), stats.periods + 1);
-    assert!(stats.controller_steps > 0);
     assert!(stats.drive_acknowledged_stop);
     assert!(report.stats.commands > 0 && report.stats.commands <= stats.periods + 1);
+    // Feedbacks came back (stepped on in time, or counted late).
+    assert!(stats.controller_steps + stats.late_feedback > 0);
 }

@@ -1,25 +1,29 @@
 //! In the VM (vcan exists there): the loop free-running at 20 kHz over
 //! SocketCAN vcan against the emulated drive (free-running, its own socket)
-//! for a few seconds, no load. Asserted: every period is accounted for
-//! (stepped or lost), the drive never saw more Commands than were sent and
-//! no damaged frame. Computed and printed, NOT asserted (it is not met
-//! under qemu TCG; docs/realtime.md has the figures and the reasons):
-//! whether the loop keeps control at steady state.
+//! for a few seconds, no load, on the two-sample schedule. Asserted: every
+//! period is accounted for (stepped, lost or none due), one wake-up per
+//! period, the drive never saw more Commands than were sent and no damaged
+//! frame. Computed and printed, NOT asserted (it is not met under qemu TCG;
+//! docs/realtime.md has the figures and the reasons): whether the loop
+//! keeps the speed in its band at steady state.
 //!
 //! The steady-state criterion, on the drive's true speed (the emulator's
 //! trace, one row per Command it answered) over the last 2 s of plant
 //! time: the mean is within +-2 % of the 1000 rpm set-point, and at least
 //! 90 % of the rows are within the +-5 % band. Both are about control, not
-//! timing: under qemu TCG the loop stalls (overruns, lost feedbacks) and
-//! coasts through them (docs/realtime.md); a stall longer than
-//! `max_coast` resets the controller, and a long run of losses puts the
-//! drive in the safe state, left by itself here (`auto_reenable`). Rows
-//! outside the band, the longest excursion and those counts are printed,
-//! with the overrun and lost-frame counts and the latencies, whatever
-//! they are under emulation.
+//! timing: under qemu TCG the loop misses periods (overruns) and loses
+//! feedbacks; a lost sample is bridged by a step on the model, a missed
+//! period coasts, a gap longer than `max_coast` resyncs the controller,
+//! and a run of losses puts the drive in the safe state, left by itself
+//! here (`auto_reenable`). Rows outside the band, the longest excursion and
+//! those counts are printed, with the latencies and what one period's
+//! arithmetic and socket calls cost on the machine. In the VM harness the
+//! drive's trace and the loop's telemetry are written to `PMSM_VM_OUT`
+//! (free-running-drive.csv, free-running-loop.csv).
 //!
-//! `PMSM_EMU_BUSY_POLL=0` makes the emulator block in poll (for the
-//! round-trip comparison in docs/realtime.md); the default spins.
+//! Every knob is an environment variable (`PMSM_GUEST_<NAME>` on the host,
+//! see docs/realtime.md); `PMSM_EMU_BUSY_POLL=0` makes the emulator block in
+//! poll, the default spins.
 #![cfg(feature = "vcan")]
 
 use pmsm_bus::SocketCanBus;
@@ -290,7 +294,12 @@ fn free_running_loop_keeps_control_over_vcan() {
         telemetry_capacity: 8192,
         ..RtConfig::default()
     };
-    let substeps = env_u64("PMSM_EMU_SUBSTEPS", 2) as u32;
+    // One RK4 step per 50 us period instead of eight: under TCG the plant
+    // costs the emulator ~13 us per sub-step pair (printed below), and the
+    // drive must answer within the period. At w_e = 419 rad/s (0.021 rad
+    // per period) and Ls/Rs = 2.7 ms one RK4 step is still far inside the
+    // model's accuracy; the lockstep tests keep the default.
+    let substeps = env_u64("PMSM_EMU_SUBSTEPS", 1) as u32;
     let plant_cfg = PlantConfig {
         substeps_per_period: substeps,
         ..PlantConfig::default()
@@ -316,11 +325,9 @@ fn free_running_loop_keeps_control_over_vcan() {
         rt_priority: if emulator_busy_poll { None } else { Some(79) },
         cpu: Some(0),
         busy_poll: emulator_busy_poll,
-        vector_lifetime_periods: env_u64("PMSM_EMU_VECTOR_LIFETIME_QUARTERS", 16) as f64 / 4.0,
-        // RK4 in 25 us steps instead of 6.25 us: the emulator must answer
-        // within the period under TCG, and at w_e = 419 rad/s and
-        // Ls/Rs = 2.7 ms two RK4 steps per period are still far inside its
-        // accuracy (the lockstep tests keep the default).
+        // The drive's default 1.25 periods: longer lifetimes measured worse
+        // (docs/realtime.md).
+        vector_lifetime_periods: env_u64("PMSM_EMU_VECTOR_LIFETIME_QUARTERS", 5) as f64 / 4.0,
         plant: plant_cfg,
         ..EmuConfig::default()
     })

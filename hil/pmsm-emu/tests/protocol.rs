@@ -311,3 +311,42 @@ proptest::proptest! {
         }
     }
 }
+
+#[test]
+fn free_running_acts_on_the_newest_of_several_queued_commands() {
+    // Five Commands wait in the drive's queue (it was stalled): it answers
+    // the newest only and counts the four it skipped; lockstep would have
+    // answered each one.
+    use pmsm_bus::{CanBus, IdFilter, InProcessBus, InProcessConfig};
+    use pmsm_protocol::{can_id, Function};
+    let bus = InProcessBus::new(InProcessConfig::default());
+    let mut e = emu(EmuMode::FreeRunning, 200);
+    let mut drive_end = bus.endpoint(&e.rx_filters());
+    let mut controller_end = bus.endpoint(&[IdFilter::exact(can_id(Function::Feedback, node()))]);
+    for seq in 0..5 {
+        controller_end
+            .send(&command(VoltageVector::V1, true, seq))
+            .unwrap();
+    }
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    e.run(
+        &mut drive_end,
+        &stop,
+        pmsm_emu::EmuLimits {
+            max_commands: Some(1),
+            ..pmsm_emu::EmuLimits::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(e.stats().commands, 1);
+    assert_eq!(e.stats().stale_commands, 4);
+    let raw = controller_end.try_recv().unwrap().expect("a Feedback");
+    match Frame::decode(&raw).unwrap().1 {
+        Frame::Feedback(fb) => assert_eq!(fb.sequence, 4),
+        other => panic!("expected a Feedback, got {other:?}"),
+    }
+    assert!(
+        controller_end.try_recv().unwrap().is_none(),
+        "one answer only"
+    );
+}
