@@ -192,6 +192,16 @@ fn write_diagnostics(rows: &[LoopRow], report: &pmsm_emu::EmuReport) {
     }
 }
 
+/// FTC+FTDO from the shared loop design, at `PMSM_LOOP_SPEED_BANDWIDTH`
+/// rad/s (default: the paper experiment's tuned 800 rad/s).
+fn speed_config() -> FtcFtdoConfig {
+    use pmsm_control::speed::design::{ftc_ftdo, LoopDesign};
+    ftc_ftdo(&LoopDesign {
+        bandwidth_rad_s: env_u64("PMSM_LOOP_SPEED_BANDWIDTH", 800) as f64,
+        ..LoopDesign::TUNED
+    })
+}
+
 fn env_u64(name: &str, default: u64) -> u64 {
     std::env::var(name)
         .ok()
@@ -225,6 +235,11 @@ fn compute_cost_us(plant_cfg: PlantConfig, drive_cfg: DriveConfig) -> (f64, f64)
         vectors.push(v);
     }
     let both = t.elapsed();
+    let t = std::time::Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(plant.state());
+    }
+    let state = t.elapsed();
     let mut drive2 = drive.clone();
     drive2.reset();
     let t = std::time::Instant::now();
@@ -233,6 +248,10 @@ fn compute_cost_us(plant_cfg: PlantConfig, drive_cfg: DriveConfig) -> (f64, f64)
     }
     let control = t.elapsed();
     let per = |d: Duration| d.as_secs_f64() * 1e6 / n as f64;
+    println!(
+        "vcan compute: the drive's true-state record (Plant::state) {:.1} us",
+        per(state)
+    );
     (per(both.saturating_sub(control)), per(control))
 }
 
@@ -338,14 +357,15 @@ fn free_running_loop_keeps_control_over_vcan() {
     let emu = emulator.spawn(emu_socket, EmuLimits::default()).unwrap();
 
     let cfg = drive_cfg;
-    let speed = FtcFtdo::new(FtcFtdoConfig::default(), &cfg.motor).unwrap();
+    let speed = FtcFtdo::new(speed_config(), &cfg.motor).unwrap();
     let drive = DriveController::new(cfg, speed.into()).unwrap();
     let rt_loop = RtLoop::new(rt, loop_socket, drive).unwrap();
     let c = rt_loop.commander();
     c.set_speed(SPEED_RPM).unwrap();
     c.enable().unwrap();
     // The loop's view, period by period, for the diagnostics file: drained
-    // every 2 ms (a reader that polls does not wake the loop's thread). Its
+    // every 100 ms (a reader that polls does not wake the loop's thread,
+    // and rarely takes the drive's vCPU from it). Its
     // memory is written before the loop starts: with mlockall every new
     // page is faulted in at once, which under TCG stalls the guest.
     let mut rows = vec![LoopRow::default(); periods as usize + 16];
@@ -362,7 +382,7 @@ fn free_running_loop_keeps_control_over_vcan() {
         if finished {
             break;
         }
-        std::thread::sleep(Duration::from_millis(2));
+        std::thread::sleep(Duration::from_millis(100));
     }
     let stats = handle.join().unwrap();
     std::thread::sleep(Duration::from_millis(100));
