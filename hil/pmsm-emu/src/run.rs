@@ -90,6 +90,12 @@ impl Emulator {
                             self.note_stale_command();
                         }
                     } else {
+                        // Order is kept: a Command queued before this
+                        // frame (the run's last one before "stopped")
+                        // is served first.
+                        if let Some(held) = command.take() {
+                            self.serve(bus, &held, now_ns())?;
+                        }
                         self.serve(bus, &raw, now_ns())?;
                     }
                     next = if free_running && command.is_some() {

@@ -350,3 +350,56 @@ fn free_running_acts_on_the_newest_of_several_queued_commands() {
         "one answer only"
     );
 }
+
+#[test]
+fn skipping_stale_commands_keeps_their_order_with_other_frames() {
+    // Two Commands, then the controller's "stopped": the newer Command is
+    // served before the run ends (not after, in a new run).
+    use pmsm_bus::{CanBus, IdFilter, InProcessBus, InProcessConfig};
+    use pmsm_protocol::{can_id, Function};
+    let bus = InProcessBus::new(InProcessConfig::default());
+    let mut e = emu(EmuMode::FreeRunning, 200);
+    let mut drive_end = bus.endpoint(&e.rx_filters());
+    let mut controller_end = bus.endpoint(&[
+        IdFilter::exact(can_id(Function::Feedback, node())),
+        IdFilter::exact(can_id(Function::Heartbeat, node())),
+    ]);
+    controller_end
+        .send(&command(VoltageVector::V1, true, 0))
+        .unwrap();
+    controller_end
+        .send(&command(VoltageVector::V0, false, 1))
+        .unwrap();
+    controller_end.send(&heartbeat(NodeState::Stopped)).unwrap();
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    e.run(
+        &mut drive_end,
+        &stop,
+        pmsm_emu::EmuLimits {
+            max_runs: Some(1),
+            duration: Some(std::time::Duration::from_secs(2)),
+            ..pmsm_emu::EmuLimits::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(e.stats().stale_commands, 1);
+    assert_eq!(e.stats().runs_finished, 1);
+    assert_eq!(
+        e.runs()[0].points.len(),
+        1,
+        "the newest Command, in the run"
+    );
+    let mut frames = Vec::new();
+    while let Some(raw) = controller_end.try_recv().unwrap() {
+        frames.push(Frame::decode(&raw).unwrap().1);
+    }
+    let feedback = frames
+        .iter()
+        .position(|f| matches!(f, Frame::Feedback(fb) if fb.sequence == 1))
+        .expect("Feedback 1");
+    let stopped = frames
+        .iter()
+        .position(|f| matches!(f, Frame::Heartbeat(h) if h.state == NodeState::Stopped))
+        .expect("the stop acknowledged");
+    assert!(feedback < stopped);
+}
