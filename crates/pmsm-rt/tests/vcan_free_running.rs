@@ -347,7 +347,10 @@ fn free_running_loop_keeps_control_over_vcan() {
         // The drive's default 1.25 periods: longer lifetimes measured worse
         // (docs/realtime.md).
         vector_lifetime_periods: env_u64("PMSM_EMU_VECTOR_LIFETIME_QUARTERS", 5) as f64 / 4.0,
-        zero_vector_grace_periods: env_u64("PMSM_EMU_ZERO_GRACE_PERIODS", 0) as f64,
+        zero_vector_grace_periods: env_u64(
+            "PMSM_EMU_ZERO_GRACE_PERIODS",
+            pmsm_emu::ZERO_VECTOR_GRACE_PERIODS as u64,
+        ) as f64,
         plant: plant_cfg,
         ..EmuConfig::default()
     })
