@@ -29,6 +29,7 @@
 #   PMSM_VM_TEST_TIMEOUT  seconds per guest entry    (600)
 #   PMSM_VM_MEM           guest memory, MiB          (512)
 #   PMSM_VM_CPUS          guest CPUs                 (2)
+#   PMSM_VM_CMDLINE       extra guest kernel parameters (see vm_cmdline below)
 #   PMSM_VM_KERNEL_PKG    kernel package             (what linux-image-amd64 depends on)
 set -euo pipefail
 
@@ -45,6 +46,11 @@ vm_timeout="${PMSM_VM_TIMEOUT:-900}"
 test_timeout="${PMSM_VM_TEST_TIMEOUT:-600}"
 vm_mem="${PMSM_VM_MEM:-512}"
 vm_cpus="${PMSM_VM_CPUS:-2}"
+# Extra guest kernel parameters. None by default: the real-time set-up of
+# docs/realtime.md (isolcpus=1 nohz_full=1 rcu_nocbs=1 irqaffinity=0
+# preempt=full) made the free-running loop's wake-ups later under TCG, not
+# earlier (docs/realtime.md, "Under qemu TCG").
+vm_cmdline="${PMSM_VM_CMDLINE-}"
 triple=x86_64-unknown-linux-gnu
 guest_modules=(can can-raw can-dev vcan)
 can_tools=(candump cansend canplayer cangen)
@@ -381,7 +387,7 @@ boot() {
         qemu-system-x86_64 -accel tcg -cpu max -m "$vm_mem" -smp "$vm_cpus" \
         -display none -monitor none -no-reboot -nic none \
         -kernel "$kernel_dir/vmlinuz" -initrd "$initramfs" \
-        -append "console=ttyS0 quiet panic=-1 mitigations=off" \
+        -append "console=ttyS0 quiet panic=-1 mitigations=off $vm_cmdline" \
         -serial stdio -serial "file:$data" </dev/null 2>&1 | tee "$console"
     qemu_rc=${PIPESTATUS[0]}
     set -e

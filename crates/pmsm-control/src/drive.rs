@@ -316,6 +316,15 @@ impl DriveController {
         self.step(&sample, reference)
     }
 
+    /// After the drive had its gates off (a missed period past the vector's
+    /// lifetime): the voltage model did not see the diodes' voltage, so the
+    /// flux observer restarts from the current model on the next sample
+    /// (exact with the encoder), and the DTC's comparators and vector
+    /// history with it; the speed estimator and speed controller go on.
+    pub fn restart_dtc(&mut self) {
+        self.dtc.reset();
+    }
+
     /// Restart after a gap too long to coast through, or after a spell in
     /// the safe state, while the rotor may still be turning: the flux
     /// observer starts again from the current model (exact with the encoder)

@@ -51,12 +51,12 @@ pub struct RtConfig {
     /// that arrives again (controller reset, counted). Off by default: a
     /// real drive that lost its controller should wait for an operator.
     pub auto_reenable: bool,
-    /// Longest overrun the controller coasts through (one coast per missed
-    /// period, with V0: the drive lets a vector expire and short-circuits
-    /// the winding for its zero-vector grace); a longer one resyncs the
-    /// controller (counted). Keep it within the drive's vector lifetime plus
-    /// zero-vector grace (pmsm-emu: 1.25 + 20 periods): past that the drive
-    /// blocks its gates, which coasting does not model.
+    /// Longest gap the controller is bridged across: missed periods are
+    /// coasted (with V0; the drive lets a vector expire, applies V0 for its
+    /// zero-vector grace, if any, and blocks its gates), after which the
+    /// flux observer restarts from the current model; lost samples are
+    /// stepped on the model. A longer gap resyncs the controller (counted):
+    /// predictions that long are guesses.
     pub max_coast: Duration,
     /// Wait for the Feedback by polling the socket without blocking (costs
     /// the loop's whole core; a blocked thread may be woken late, as under

@@ -561,6 +561,11 @@ impl<'m, B: CanBus> Core<'m, B> {
                 self.controller.coast(VoltageVector::V0);
             }
             self.stats.coasted_periods += missed;
+            // Past the vector's lifetime the drive applied V0 and then put
+            // its gates off, whose voltage the flux observer's voltage
+            // model never saw: restart it from the current model (exact
+            // with the encoder) on the next sample.
+            self.controller.restart_dtc();
         } else {
             // Too long to predict across: a bumpless restart from the next
             // sample (the rotor kept turning; docs/realtime.md).

@@ -64,8 +64,8 @@ pub struct EmuConfig {
     /// `VECTOR_LIFETIME_PERIODS`, one period plus a quarter).
     pub vector_lifetime_periods: f64,
     /// Free-running: periods the drive applies V0 after a vector expired,
-    /// before it puts its gates off (default `ZERO_VECTOR_GRACE_PERIODS`,
-    /// 1 ms; 0 goes straight to gates off).
+    /// before it puts its gates off (default `ZERO_VECTOR_GRACE_PERIODS`:
+    /// none, straight to gates off).
     pub zero_vector_grace_periods: f64,
 }
 

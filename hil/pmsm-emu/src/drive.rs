@@ -17,9 +17,8 @@
 //! friction and load (below the speed where the line-to-line back-EMF
 //! reaches the bus; `pmsm_plant::inverter`). Free-running, a Command's
 //! vector expires in stages: the vector for `vector_lifetime_periods`, V0
-//! for `zero_vector_grace_periods` (a short gap keeps the current
-//! circulating, as the controller's coasting model assumes), then the gates
-//! off until the next valid Command.
+//! for `zero_vector_grace_periods` (none by default), then the gates off
+//! until the next valid Command.
 
 use crate::config::{EmuConfig, EmuMode};
 use crate::error::EmuError;
@@ -33,8 +32,11 @@ use pmsm_plant::{InverterCommand, LoadCommand as PlantLoad, Plant, MAX_ADVANCE_S
 /// by default, in periods (one period plus 25 % for a late SYNC); then V0.
 pub const VECTOR_LIFETIME_PERIODS: f64 = 1.25;
 /// Free-running: how long the drive applies V0 after a vector expired, by
-/// default, in periods (1 ms); then the gates go off.
-pub const ZERO_VECTOR_GRACE_PERIODS: f64 = 20.0;
+/// default, in periods; then the gates go off. None: at speed V0 brakes
+/// while the gates off let the motor coast, and the controller restarts
+/// its flux observer after a gap either way (docs/protocol.md has the
+/// measurements behind the choice).
+pub const ZERO_VECTOR_GRACE_PERIODS: f64 = 0.0;
 use pmsm_protocol::{
     Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Function, Heartbeat,
     LoadCommand, LoadFeedback, LoadState, NodeId, NodeState, RawFrame, SequenceTracker,
@@ -318,9 +320,8 @@ impl Emulator {
         // a late SYNC): a drive that hears nothing new applies the zero
         // vector rather than holding an active one, which on a DTC drive
         // would drive a DC current through the winding until the watchdog.
-        // After a short grace under V0 (the current keeps circulating, as
-        // the controller's coasting model assumes) the drive blocks its
-        // gates: a longer short circuit would brake the motor to a stop.
+        // After its zero-vector grace (none by default: at speed V0 brakes,
+        // docs/protocol.md) the drive blocks its gates.
         let lifetime_s = self.cfg.vector_lifetime_periods * SAMPLE_PERIOD_S;
         let grace_s = self.cfg.zero_vector_grace_periods * SAMPLE_PERIOD_S;
         let expires = !self.plant.latched_command().is_gates_off() && dt_s > lifetime_s;

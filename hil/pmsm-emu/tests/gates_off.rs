@@ -123,10 +123,18 @@ fn a_disabled_drive_has_its_gates_off_in_both_modes() {
 
 #[test]
 fn free_running_expiry_goes_vector_then_v0_then_gates_off() {
-    let mut e = emu(EmuMode::FreeRunning);
+    // A drive configured with a zero-vector grace (the default has none),
+    // so that every stage is exercised.
+    const GRACE_PERIODS: f64 = 20.0;
+    let mut e = Emulator::new(EmuConfig {
+        mode: EmuMode::FreeRunning,
+        zero_vector_grace_periods: GRACE_PERIODS,
+        ..EmuConfig::default()
+    })
+    .unwrap();
     let (mut seq, mut now) = spin_up(&mut e, 1000.0, 40);
     let lifetime = VECTOR_LIFETIME_PERIODS * TS;
-    let grace = ZERO_VECTOR_GRACE_PERIODS * TS;
+    let grace = GRACE_PERIODS * TS;
     // (gap in periods, stages the drive must have applied after the vector
     // of the Command before the gap)
     let cases: [(u64, &[(f64, InverterCommand)]); 3] = [
