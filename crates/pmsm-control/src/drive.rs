@@ -273,6 +273,28 @@ impl DriveController {
         };
     }
 
+    /// Period k passed without a Command, so the drive let its vector
+    /// expire and put its gates off: like [`Self::coast`] with V0, but no
+    /// torque acted, so the speed estimator predicts without the torque
+    /// feed-forward, the speed controller's observer predicts with none
+    /// (it still holds its reference), and the histories record zero torque
+    /// for the period. No allocation.
+    pub fn coast_unpowered(&mut self) {
+        let omega_est_rad_s = self.speed_estimator.predict(0.0);
+        let torque_ref_nm = self.speed.coast_unpowered();
+        self.dtc.coast(VoltageVector::V0, self.last_dc_bus_v);
+        self.push_torque_ref(0.0);
+        self.coasted_periods = self.coasted_periods.saturating_add(1);
+        self.last_output = DriveOutput {
+            vector: VoltageVector::V0,
+            torque_ref_nm,
+            flux_est_wb: self.dtc.observer().magnitude_wb(),
+            omega_est_rad_s,
+            disturbance_est_rad_s2: self.speed.disturbance_estimate_rad_s2().unwrap_or(f64::NAN),
+            ..self.last_output
+        };
+    }
+
     /// Period k's sample was lost, but the drive got Command k (`sent`):
     /// decide on the motor model's prediction of the sample instead of
     /// leaving the drive without a decision. The angle is the speed
@@ -444,6 +466,32 @@ mod tests {
         d.reset();
         spin(&mut d, after_gap, omega, 1);
         assert_eq!(d.speed_estimator().omega_rad_s(), 0.0);
+    }
+
+    #[test]
+    fn an_unpowered_period_predicts_no_torque_where_coasting_holds_it() {
+        // At rest, asked for 1000 rad/s: the controller demands full torque.
+        let mut d = drive();
+        spin(&mut d, 0.0, 0.0, 4);
+        let r = SpeedReference {
+            omega_ref_rad_s: 1000.0,
+            omega_ref_dot_rad_s2: 0.0,
+        };
+        let out = d.step(&sample(0.0), &r);
+        assert!(out.torque_ref_nm > 3.9);
+        let (mut held, mut unpowered) = (d.clone(), d.clone());
+        for _ in 0..20 {
+            held.coast(VoltageVector::V0);
+            unpowered.coast_unpowered();
+        }
+        // Coasting predicts the full torque acting: about 4 N m / J * 1 ms.
+        let w_held = held.speed_estimator().omega_rad_s();
+        let w_unpowered = unpowered.speed_estimator().omega_rad_s();
+        assert!(w_held > 10.0, "coasting accelerates the estimate: {w_held}");
+        assert!(w_unpowered.abs() < 0.5, "no torque acted: {w_unpowered}");
+        assert_eq!(unpowered.coasted_periods(), held.coasted_periods());
+        // The speed controller still holds its reference either way.
+        assert_eq!(unpowered.last_output().torque_ref_nm, out.torque_ref_nm);
     }
 
     #[test]

@@ -557,8 +557,10 @@ impl<'m, B: CanBus> Core<'m, B> {
             return;
         }
         if missed <= max_coast_periods {
+            // No Command: the drive's vector expired and its gates went
+            // off, so no torque acted in these periods.
             for _ in 0..missed {
-                self.controller.coast(VoltageVector::V0);
+                self.controller.coast_unpowered();
             }
             self.stats.coasted_periods += missed;
             // Past the vector's lifetime the drive applied V0 and then put

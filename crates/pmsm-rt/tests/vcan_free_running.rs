@@ -325,7 +325,14 @@ fn free_running_loop_keeps_control_over_vcan() {
     };
     let delay = ActuationDelay::from_periods(env_u64("PMSM_LOOP_ACTUATION_DELAY", 2) as usize)
         .expect("PMSM_LOOP_ACTUATION_DELAY is 1 or 2");
-    let drive_cfg = DriveConfig::for_actuation_delay(delay);
+    let mut drive_cfg = DriveConfig::for_actuation_delay(delay);
+    // A link that loses a quarter of its periods often leaves the flux
+    // observer's voltage model integrating a voltage the motor did not get
+    // (gates off, late Commands); the current model, exact with the encoder
+    // and known parameters, is not. So the observer leans on it from
+    // 1000 rad/s down instead of 10 Hz (docs/realtime.md has the runs); a
+    // real drive picks this by how well it knows its motor.
+    drive_cfg.dtc.flux_crossover_rad_s = env_u64("PMSM_LOOP_FLUX_CROSSOVER", 1000) as f64;
     let (plant_us, control_us) = compute_cost_us(plant_cfg, drive_cfg);
     let (poll_us, send_us) = socket_cost_us();
     println!(

@@ -146,6 +146,12 @@ impl SpeedController for FtcFtdo {
         self.last_torque_nm
     }
 
+    fn coast_unpowered(&mut self) -> f64 {
+        self.ftdo.predict(0.0);
+        push(&mut self.u_history_rad_s2, 0.0);
+        self.last_torque_nm
+    }
+
     fn reset(&mut self) {
         self.ftdo.reset();
         self.u_history_rad_s2 = [0.0; 3];

@@ -99,6 +99,16 @@ pub struct FtcFtdoPlus {
 }
 
 impl FtcFtdoPlus {
+    /// A period without a measurement: the profile keeps its pace (time
+    /// passed for the reference too).
+    fn pace_profile(&mut self) {
+        if let (Some(shaper), true) = (self.shaper.as_mut(), self.started) {
+            let (w, _) = shaper.step(self.last_target_rad_s);
+            self.profile_rad_s.copy_within(0..MAX_LEAD_SAMPLES, 1);
+            self.profile_rad_s[0] = w;
+        }
+    }
+
     pub fn new(config: FtcFtdoPlusConfig, motor: &MotorParams) -> Result<Self, ConfigError> {
         Self::with_sample_period(config, motor, SAMPLE_PERIOD_S)
     }
@@ -200,16 +210,18 @@ impl SpeedController for FtcFtdoPlus {
         te
     }
 
+    fn coast_unpowered(&mut self) -> f64 {
+        self.ftdo.predict(0.0);
+        push(&mut self.u_history_rad_s2, 0.0);
+        self.pace_profile();
+        self.last_torque_nm
+    }
+
     fn coast(&mut self) -> f64 {
         self.ftdo.predict(self.u_history_rad_s2[self.delay_periods]);
         let held = self.last_torque_nm / self.j_kg_m2;
         push(&mut self.u_history_rad_s2, held);
-        // The profile keeps its pace: time passed for the reference too.
-        if let (Some(shaper), true) = (self.shaper.as_mut(), self.started) {
-            let (w, _) = shaper.step(self.last_target_rad_s);
-            self.profile_rad_s.copy_within(0..MAX_LEAD_SAMPLES, 1);
-            self.profile_rad_s[0] = w;
-        }
+        self.pace_profile();
         self.last_torque_nm
     }
 

@@ -93,6 +93,13 @@ pub trait SpeedController {
     /// and any observer predicts across the period with that torque, with
     /// no correction. Returns the held torque reference, N m.
     fn coast(&mut self) -> f64;
+    /// One period passed with the drive unpowered (no Command reached it:
+    /// its gates were off): like [`SpeedController::coast`], but observers
+    /// predict with no torque and record none for the period. Returns the
+    /// held torque reference, N m.
+    fn coast_unpowered(&mut self) -> f64 {
+        self.coast()
+    }
     fn reset(&mut self);
     /// The drive's actuation delay, which observers fed with the torque
     /// reference must match (what acted over `[t_{k-1}, t_k]` is
@@ -133,6 +140,15 @@ impl SpeedController for AnySpeedController {
             AnySpeedController::PEso(c) => c.coast(),
             AnySpeedController::FtcFtdo(c) => c.coast(),
             AnySpeedController::FtcFtdoPlus(c) => c.coast(),
+        }
+    }
+
+    fn coast_unpowered(&mut self) -> f64 {
+        match self {
+            AnySpeedController::Pi(c) => c.coast_unpowered(),
+            AnySpeedController::PEso(c) => c.coast_unpowered(),
+            AnySpeedController::FtcFtdo(c) => c.coast_unpowered(),
+            AnySpeedController::FtcFtdoPlus(c) => c.coast_unpowered(),
         }
     }
 

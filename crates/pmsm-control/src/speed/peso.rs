@@ -122,6 +122,17 @@ impl SpeedController for PEso {
         te
     }
 
+    fn coast_unpowered(&mut self) -> f64 {
+        if self.initialised {
+            self.z1_rad_s = bound(
+                self.z1_rad_s + self.period_s * self.z2_rad_s2,
+                2.0 * MAX_SPEED_RAD_S,
+            );
+        }
+        self.u_history_rad_s2 = [0.0, self.u_history_rad_s2[0]];
+        self.last_torque_nm
+    }
+
     fn coast(&mut self) -> f64 {
         if self.initialised {
             // Prediction only: the innovation needs a measurement.
