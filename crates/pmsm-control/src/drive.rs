@@ -106,6 +106,8 @@ pub struct DriveController {
     /// Stator current of the last sample (measured or predicted), A: where
     /// [`DriveController::step_on_model`] predicts the next one from.
     last_i_ab: AlphaBeta,
+    /// The step running is on a predicted sample (`step_on_model`).
+    predicting: bool,
     rejected_samples: u64,
     coasted_periods: u64,
 }
@@ -129,6 +131,7 @@ impl DriveController {
             last_output: Self::idle_output(&config),
             last_dc_bus_v: 0.0,
             last_i_ab: AlphaBeta::default(),
+            predicting: false,
             rejected_samples: 0,
             coasted_periods: 0,
         };
@@ -181,7 +184,11 @@ impl DriveController {
         let theta_e = wrap_angle_exact(np * theta_m);
 
         let accel_ff = self.applied_torque_ref_nm() / m.j_kg_m2;
-        let omega_est_rad_s = self.speed_estimator.step(theta_m, accel_ff);
+        let omega_est_rad_s = if self.predicting {
+            self.speed_estimator.step_predicted(theta_m, accel_ff)
+        } else {
+            self.speed_estimator.step(theta_m, accel_ff)
+        };
         let torque_ref_nm = self.speed.step(&SpeedLoopInput {
             omega_ref_rad_s: reference.omega_ref_rad_s,
             omega_ref_dot_rad_s2: reference.omega_ref_dot_rad_s2,
@@ -335,7 +342,10 @@ impl DriveController {
             dc_bus_v: self.last_dc_bus_v,
         };
         self.coasted_periods = self.coasted_periods.saturating_add(1);
-        self.step(&sample, reference)
+        self.predicting = true;
+        let out = self.step(&sample, reference);
+        self.predicting = false;
+        out
     }
 
     /// After the drive had its gates off (a missed period past the vector's

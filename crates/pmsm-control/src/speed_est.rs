@@ -81,6 +81,21 @@ impl SpeedEstimator {
     /// feed-forward on). Returns the speed estimate at `t_k`, rad/s. A
     /// non-finite angle is ignored (the estimate coasts one period).
     pub fn step(&mut self, theta_m_rad: f64, accel_feedforward_rad_s2: f64) -> f64 {
+        let omega = self.step_on(theta_m_rad, accel_feedforward_rad_s2);
+        if theta_m_rad.is_finite() {
+            self.measured_omega_rad_s = omega;
+        }
+        omega
+    }
+
+    /// [`Self::step`] on an angle that was predicted, not measured (a lost
+    /// sample bridged on the model): the same arithmetic, but a later
+    /// [`Self::resync`] does not start from it.
+    pub fn step_predicted(&mut self, theta_m_rad: f64, accel_feedforward_rad_s2: f64) -> f64 {
+        self.step_on(theta_m_rad, accel_feedforward_rad_s2)
+    }
+
+    fn step_on(&mut self, theta_m_rad: f64, accel_feedforward_rad_s2: f64) -> f64 {
         if !self.initialised {
             if theta_m_rad.is_finite() {
                 self.theta_rad = wrap_angle_exact(theta_m_rad);
@@ -105,9 +120,6 @@ impl SpeedEstimator {
         self.theta_rad = wrap_angle_exact(theta_pred + self.g1 * innovation);
         self.omega_rad_s = bound(omega_pred + self.g2 * innovation, MAX_SPEED_RAD_S);
         self.accel_rad_s2 = bound(self.accel_rad_s2 + self.g3 * innovation, MAX_ACCEL_RAD_S2);
-        if theta_m_rad.is_finite() {
-            self.measured_omega_rad_s = self.omega_rad_s;
-        }
         self.omega_rad_s
     }
 
