@@ -314,6 +314,13 @@ mod tests {
             est.predict(accel);
             theta += w * h;
         }
+        // Steps on predicted angles (a lost sample bridged on the model)
+        // do not count as measured either.
+        for _ in 0..5 {
+            let predicted = est.angle_rad() + est.omega_rad_s() * h;
+            est.step_predicted(wrap_angle_exact(predicted), accel);
+            theta += w * h;
+        }
         assert!(est.omega_rad_s() - w > 250.0, "the prediction ran away");
         est.resync();
         assert_eq!(est.omega_rad_s(), measured);
