@@ -29,7 +29,7 @@ pub use command::{CommandError, RtCommand, RtCommander, MAX_COMMANDS_PER_PERIOD}
 pub use config::{RtConfig, RtMode};
 pub use error::RtError;
 pub use histogram::{LatencyHistogram, Percentiles};
-pub use run::{controller_filters, RtHandle, RtLoop};
+pub use run::{controller_filters, RtHandle, RtLoop, MAX_SAFE_COAST_PERIODS};
 pub use sched::{RealtimeOutcome, RealtimeSetup};
 pub use stats::{LoopStats, StopReason};
 pub use telemetry::{LoopState, Telemetry};

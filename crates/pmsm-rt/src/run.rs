@@ -24,6 +24,11 @@ use std::time::{Duration, Instant};
 
 /// The acceptance filters of the controller's bus endpoint for one drive:
 /// Feedback, DriveStatus, LoadFeedback, Heartbeat of that node.
+/// Longest lost-feedback safe state (gates off) the controller is coasted
+/// through with `auto_reenable`: 20 ms. Unpowered, the motor only feels
+/// friction and load, which the estimators predict well that long.
+pub const MAX_SAFE_COAST_PERIODS: u64 = 400;
+
 pub fn controller_filters(node: NodeId) -> [IdFilter; 4] {
     controller_rx_filters(node).map(|f| IdFilter {
         id: f.id,
@@ -241,6 +246,11 @@ struct Core<'m, B: CanBus> {
     command_sequence: u8,
     heartbeat_counter: u32,
     consecutive_lost: u32,
+    /// Periods coasted unpowered in the lost-feedback safe state (the
+    /// drive's gates are off), and whether the whole spell was: then an
+    /// automatic re-enable needs no resync.
+    safe_coasted: u64,
+    safe_bridged: bool,
     stepped_since_reset: bool,
     stop: Option<StopReason>,
     /// Two-sample schedule: a Feedback that answered the Command just sent
@@ -295,6 +305,8 @@ impl<'m, B: CanBus> Core<'m, B> {
             command_sequence: 0,
             heartbeat_counter: 0,
             consecutive_lost: 0,
+            safe_coasted: 0,
+            safe_bridged: false,
             stepped_since_reset: false,
             stop: None,
             early_feedback: None,
@@ -579,13 +591,21 @@ impl<'m, B: CanBus> Core<'m, B> {
     }
 
     /// A Feedback arrived in the lost-feedback safe state: with
-    /// `auto_reenable`, the controller restarts from this sample (the
-    /// Command of this period was disabled, the drive applied V0).
+    /// `auto_reenable`, the controller goes on from this sample: with only
+    /// its flux observer restarted if it was coasted through the whole
+    /// spell (at most `MAX_SAFE_COAST_PERIODS`), else resynced.
     fn auto_reenable(&mut self) -> bool {
         if !(self.config.auto_reenable && self.state == LoopState::SafeStateLostFeedback) {
             return false;
         }
-        self.controller.resync();
+        if self.safe_bridged {
+            // Coasted through the spell: only the flux observer restarts
+            // (the gates were off), the speed loop keeps its state.
+            self.controller.restart_dtc();
+        } else {
+            self.controller.resync();
+        }
+        self.safe_bridged = false;
         self.stats.auto_reenables += 1;
         self.set_state(LoopState::Running);
         true
@@ -785,11 +805,24 @@ impl<'m, B: CanBus> Core<'m, B> {
                             self.stepped_since_reset = false;
                         }
                     }
+                    if self.state == LoopState::SafeStateLostFeedback && self.safe_bridged {
+                        // The gates are off: the motor coasts on friction and
+                        // load, which the controller predicts for a while.
+                        if self.safe_coasted < MAX_SAFE_COAST_PERIODS {
+                            self.controller.coast_unpowered();
+                            self.safe_coasted += 1;
+                            self.stats.coasted_periods += 1;
+                        } else {
+                            self.safe_bridged = false;
+                        }
+                    }
                     if self.consecutive_lost >= self.config.max_consecutive_lost
                         && self.state == LoopState::Running
                     {
                         self.stats.safe_state_trips += 1;
                         self.set_state(LoopState::SafeStateLostFeedback);
+                        self.safe_coasted = 0;
+                        self.safe_bridged = self.config.auto_reenable && self.stepped_since_reset;
                     }
                     (None, on_model)
                 }

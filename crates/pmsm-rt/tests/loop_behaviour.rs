@@ -187,9 +187,11 @@ fn lost_feedbacks_are_coasted_and_auto_reenable_resumes_when_feedback_returns() 
     let stats = rt_loop.start().unwrap().join().unwrap();
     let _ = emu.finish();
     assert_eq!(stats.lost_feedback, 10);
-    // Coasted while running (losses 1..=5, the fifth trips the safe
-    // state), not in the safe state.
-    assert_eq!(stats.coasted_periods, 5);
+    // Bridged on the model while running (losses 1..=5, the fifth trips
+    // the safe state), then coasted unpowered in the safe state (losses
+    // 6..=10: the drive's gates are off), so the re-enable resumes without
+    // a resync.
+    assert_eq!(stats.coasted_periods, 10);
     assert_eq!(stats.safe_state_trips, 1);
     assert_eq!(stats.auto_reenables, 1);
     assert_eq!(stats.controller_resets, 0);
@@ -363,7 +365,8 @@ fn two_sample_losses_are_coasted_and_an_early_feedback_is_kept() {
     // Feedback 110 was kept, not dropped; the answer to the last Command,
     // which no period steps on, is not late either.
     assert_eq!(stats.late_feedback, 0);
-    assert_eq!(stats.coasted_periods, 5);
+    // 5 bridged on the model, 5 coasted unpowered in the safe state.
+    assert_eq!(stats.coasted_periods, 10);
     assert_eq!(stats.safe_state_trips, 1);
     assert_eq!(stats.auto_reenables, 1);
     assert_eq!(stats.controller_resets, 0);
@@ -421,4 +424,60 @@ fn two_sample_free_running_against_a_busy_polling_drive() {
     assert!(report.stats.commands > 0 && report.stats.commands <= stats.periods + 1);
     // Feedbacks came back (stepped on in time, or counted late).
     assert!(stats.controller_steps + stats.late_feedback > 0);
+}
+
+#[test]
+fn a_safe_state_longer_than_the_unpowered_coast_bound_is_not_coasted_through() {
+    // 410 Feedbacks lost in a row: 5 bridged on the model, then the safe
+    // state, coasted unpowered for MAX_SAFE_COAST_PERIODS and no further
+    // (the re-enable then resyncs the controller).
+    let lost = 410u32;
+    let rt = RtConfig {
+        // Generous enough that only the silence loses frames on a loaded
+        // machine; a stray late one is bridged and counted like the rest.
+        feedback_timeout: Duration::from_millis(20),
+        max_consecutive_lost: 5,
+        auto_reenable: true,
+        max_periods: Some(600),
+        ..RtConfig::lockstep()
+    };
+    let bus = InProcessBus::new(InProcessConfig {
+        queue_capacity: 4096,
+        ..InProcessConfig::default()
+    });
+    let emulator = pmsm_emu::Emulator::new(pmsm_emu::EmuConfig {
+        node: rt.node,
+        ..common::lockstep_emu()
+    })
+    .unwrap();
+    let mut feedbacks = 0u32;
+    let eat_some = move |f: &mut pmsm_bus::RawFrame| {
+        if matches!(
+            pmsm_protocol::Frame::decode(f),
+            Ok((_, pmsm_protocol::Frame::Feedback(_)))
+        ) {
+            feedbacks += 1;
+            if (101..=100 + lost).contains(&feedbacks) {
+                return FaultAction::Drop;
+            }
+        }
+        FaultAction::Deliver
+    };
+    let emu_bus = FaultyBus::new(bus.endpoint(&emulator.rx_filters()), eat_some);
+    let emu = emulator.spawn(emu_bus, EmuLimits::default()).unwrap();
+    let endpoint = bus.endpoint(&controller_filters(rt.node));
+    let rt_loop = RtLoop::new(rt, endpoint, common::drive_controller()).unwrap();
+    let c = rt_loop.commander();
+    c.set_speed(500.0).unwrap();
+    c.enable().unwrap();
+    let stats = rt_loop.start().unwrap().join().unwrap();
+    let _ = emu.finish();
+    assert!(stats.lost_feedback >= u64::from(lost));
+    // Every loss is bridged but those of the silence past the bound: 410
+    // lost = 5 on the model + 405 in the safe state, of which 400 coasted.
+    let beyond = u64::from(lost) - 5 - pmsm_rt::MAX_SAFE_COAST_PERIODS;
+    assert_eq!(stats.coasted_periods, stats.lost_feedback - beyond);
+    assert_eq!(stats.safe_state_trips, 1);
+    assert_eq!(stats.auto_reenables, 1);
+    assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
 }
