@@ -357,6 +357,17 @@ impl DriveController {
         self.dtc.reset();
     }
 
+    /// After a long spell with the gates off that was coasted through: the
+    /// flux observer restarts as in [`Self::restart_dtc`] and the speed
+    /// estimator re-anchors on the next angle, keeping the last measured
+    /// speed (its prediction over the spell may be off by more than the
+    /// angle can correct); the speed controller keeps its state (its
+    /// disturbance estimate is still the load's). No allocation.
+    pub fn restart_observers(&mut self) {
+        self.dtc.reset();
+        self.speed_estimator.resync();
+    }
+
     /// Restart after a gap too long to coast through, or after a spell in
     /// the safe state, while the rotor may still be turning: the flux
     /// observer starts again from the current model (exact with the encoder)

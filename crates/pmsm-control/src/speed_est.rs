@@ -28,6 +28,10 @@ use crate::limits::{bound, wrap_angle_exact, wrap_delta_exact, MAX_ACCEL_RAD_S2,
 /// quantisation moves the estimate by well under 1 rpm.
 pub const DEFAULT_BANDWIDTH_RAD_S: f64 = 2000.0;
 
+/// Largest angle innovation corrected, rad: 0.5 rad is a hundred periods
+/// at 1000 rpm. A larger one means the prediction lost the angle.
+pub const INNOVATION_GATE_RAD: f64 = 0.5;
+
 /// Angle-tracking observer of mechanical speed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SpeedEstimator {
@@ -117,6 +121,16 @@ impl SpeedEstimator {
         } else {
             0.0
         };
+        if innovation.abs() > INNOVATION_GATE_RAD {
+            // The prediction has lost the angle (a gap longer than the
+            // estimate could bridge): a correction this large would wrap
+            // and push the wrong way. Re-anchor on the angle, from the last
+            // measured speed.
+            self.theta_rad = wrap_angle_exact(theta_m_rad);
+            self.omega_rad_s = self.measured_omega_rad_s;
+            self.accel_rad_s2 = 0.0;
+            return self.omega_rad_s;
+        }
         self.theta_rad = wrap_angle_exact(theta_pred + self.g1 * innovation);
         self.omega_rad_s = bound(omega_pred + self.g2 * innovation, MAX_SPEED_RAD_S);
         self.accel_rad_s2 = bound(self.accel_rad_s2 + self.g3 * innovation, MAX_ACCEL_RAD_S2);
@@ -332,5 +346,27 @@ mod tests {
         theta += w * h;
         let next = est.step(wrap_angle_exact(theta), 0.0);
         assert!((next - w).abs() < 1e-3, "bumpless: {next}");
+    }
+
+    #[test]
+    fn an_angle_the_prediction_lost_re_anchors_instead_of_wrapping() {
+        let h = SAMPLE_PERIOD_S;
+        let w = 100.0;
+        let mut est = SpeedEstimator::new(DEFAULT_BANDWIDTH_RAD_S, h, false).unwrap();
+        let mut theta = 0.0;
+        for _ in 0..4000 {
+            est.step(wrap_angle_exact(theta), 0.0);
+            theta += w * h;
+        }
+        // 2 rad away from where the estimate expects it (a long gap): a
+        // correction would wrap; the estimator re-anchors at the measured
+        // speed and tracks on.
+        theta += 2.0;
+        let after = est.step(wrap_angle_exact(theta), 0.0);
+        assert!((after - w).abs() < 1e-6, "{after}");
+        assert!((est.angle_rad() - wrap_angle_exact(theta)).abs() < 1e-12);
+        theta += w * h;
+        let next = est.step(wrap_angle_exact(theta), 0.0);
+        assert!((next - w).abs() < 0.1, "{next}");
     }
 }

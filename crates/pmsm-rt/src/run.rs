@@ -599,9 +599,10 @@ impl<'m, B: CanBus> Core<'m, B> {
             return false;
         }
         if self.safe_bridged {
-            // Coasted through the spell: only the flux observer restarts
-            // (the gates were off), the speed loop keeps its state.
-            self.controller.restart_dtc();
+            // Coasted through the spell: the observers restart (the gates
+            // were off, the angle prediction is long), the speed loop keeps
+            // its state.
+            self.controller.restart_observers();
         } else {
             self.controller.resync();
         }
