@@ -2,7 +2,7 @@
 
 mod common;
 
-use pmsm_bus::{FaultAction, FaultyBus, InProcessBus, InProcessConfig};
+use pmsm_bus::{InProcessBus, InProcessConfig};
 use pmsm_control::ActuationDelay;
 use pmsm_emu::EmuLimits;
 use pmsm_rt::{controller_filters, LoopState, RtConfig, RtError, RtLoop, StopReason};
@@ -154,32 +154,9 @@ fn lost_feedbacks_are_coasted_and_auto_reenable_resumes_when_feedback_returns() 
         max_periods: Some(400),
         ..RtConfig::lockstep()
     };
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
-    let emulator = pmsm_emu::Emulator::new(pmsm_emu::EmuConfig {
-        node: rt.node,
-        ..common::lockstep_emu()
-    })
-    .unwrap();
-    let mut feedbacks = 0u32;
-    let eat_some = move |f: &mut pmsm_bus::RawFrame| {
-        if matches!(
-            pmsm_protocol::Frame::decode(f),
-            Ok((_, pmsm_protocol::Frame::Feedback(_)))
-        ) {
-            feedbacks += 1;
-            if (101..=110).contains(&feedbacks) {
-                return FaultAction::Drop;
-            }
-        }
-        FaultAction::Deliver
-    };
-    let emu_bus = FaultyBus::new(bus.endpoint(&emulator.rx_filters()), eat_some);
-    let emu = emulator.spawn(emu_bus, EmuLimits::default()).unwrap();
-    let endpoint = bus.endpoint(&controller_filters(rt.node));
-    let rt_loop = RtLoop::new(rt, endpoint, common::drive_controller()).unwrap();
+    let rig = common::rig_dropping_feedbacks(rt, 101..=110, ActuationDelay::OneSample);
+    let emu = rig.emu;
+    let rt_loop = rig.rt;
     let c = rt_loop.commander();
     c.set_speed(500.0).unwrap();
     c.enable().unwrap();
@@ -324,37 +301,9 @@ fn two_sample_losses_are_coasted_and_an_early_feedback_is_kept() {
         max_periods: Some(400),
         ..RtConfig::lockstep()
     };
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
-    let emulator = pmsm_emu::Emulator::new(pmsm_emu::EmuConfig {
-        node: rt.node,
-        ..common::lockstep_emu()
-    })
-    .unwrap();
-    let mut feedbacks = 0u32;
-    let eat_some = move |f: &mut pmsm_bus::RawFrame| {
-        if matches!(
-            pmsm_protocol::Frame::decode(f),
-            Ok((_, pmsm_protocol::Frame::Feedback(_)))
-        ) {
-            feedbacks += 1;
-            if (101..=110).contains(&feedbacks) {
-                return FaultAction::Drop;
-            }
-        }
-        FaultAction::Deliver
-    };
-    let emu_bus = FaultyBus::new(bus.endpoint(&emulator.rx_filters()), eat_some);
-    let emu = emulator.spawn(emu_bus, EmuLimits::default()).unwrap();
-    let endpoint = bus.endpoint(&controller_filters(rt.node));
-    let rt_loop = RtLoop::new(
-        rt,
-        endpoint,
-        common::drive_controller_with(ActuationDelay::TwoSample),
-    )
-    .unwrap();
+    let rig = common::rig_dropping_feedbacks(rt, 101..=110, ActuationDelay::TwoSample);
+    let emu = rig.emu;
+    let rt_loop = rig.rt;
     let c = rt_loop.commander();
     c.set_speed(500.0).unwrap();
     c.enable().unwrap();
@@ -441,32 +390,9 @@ fn a_safe_state_longer_than_the_unpowered_coast_bound_is_not_coasted_through() {
         max_periods: Some(600),
         ..RtConfig::lockstep()
     };
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
-    let emulator = pmsm_emu::Emulator::new(pmsm_emu::EmuConfig {
-        node: rt.node,
-        ..common::lockstep_emu()
-    })
-    .unwrap();
-    let mut feedbacks = 0u32;
-    let eat_some = move |f: &mut pmsm_bus::RawFrame| {
-        if matches!(
-            pmsm_protocol::Frame::decode(f),
-            Ok((_, pmsm_protocol::Frame::Feedback(_)))
-        ) {
-            feedbacks += 1;
-            if (101..=100 + lost).contains(&feedbacks) {
-                return FaultAction::Drop;
-            }
-        }
-        FaultAction::Deliver
-    };
-    let emu_bus = FaultyBus::new(bus.endpoint(&emulator.rx_filters()), eat_some);
-    let emu = emulator.spawn(emu_bus, EmuLimits::default()).unwrap();
-    let endpoint = bus.endpoint(&controller_filters(rt.node));
-    let rt_loop = RtLoop::new(rt, endpoint, common::drive_controller()).unwrap();
+    let rig = common::rig_dropping_feedbacks(rt, 101..=100 + lost, ActuationDelay::OneSample);
+    let emu = rig.emu;
+    let rt_loop = rig.rt;
     let c = rt_loop.commander();
     c.set_speed(500.0).unwrap();
     c.enable().unwrap();

@@ -60,3 +60,41 @@ pub fn lockstep_emu() -> EmuConfig {
         ..EmuConfig::default()
     }
 }
+
+/// A lockstep emulator behind a wire that eats the Feedbacks whose count
+/// (from 1) is in `dropped`, and a loop (not started) for `delay`.
+pub fn rig_dropping_feedbacks(
+    rt: RtConfig,
+    dropped: std::ops::RangeInclusive<u32>,
+    delay: ActuationDelay,
+) -> Rig {
+    let bus = InProcessBus::new(InProcessConfig {
+        queue_capacity: 4096,
+        ..InProcessConfig::default()
+    });
+    let emulator = Emulator::new(EmuConfig {
+        node: rt.node,
+        ..lockstep_emu()
+    })
+    .expect("emulator");
+    let mut feedbacks = 0u32;
+    let eat = move |f: &mut pmsm_bus::RawFrame| {
+        if matches!(
+            pmsm_protocol::Frame::decode(f),
+            Ok((_, pmsm_protocol::Frame::Feedback(_)))
+        ) {
+            feedbacks += 1;
+            if dropped.contains(&feedbacks) {
+                return pmsm_bus::FaultAction::Drop;
+            }
+        }
+        pmsm_bus::FaultAction::Deliver
+    };
+    let emu_bus = pmsm_bus::FaultyBus::new(bus.endpoint(&emulator.rx_filters()), eat);
+    let emu = emulator
+        .spawn(emu_bus, EmuLimits::default())
+        .expect("emulator thread");
+    let endpoint = bus.endpoint(&controller_filters(rt.node));
+    let rt = RtLoop::new(rt, endpoint, drive_controller_with(delay)).expect("loop");
+    Rig { bus, emu, rt }
+}
