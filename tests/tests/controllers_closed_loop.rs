@@ -9,8 +9,10 @@
 //! +-15 %). FTC+FTDO+ is held to the project's aim: settling within 1.5x the
 //! time-optimal bound, overshoot under 1.3 %.
 
-use pmsm_experiment::offline::{physical_limits, OfflineConfig, OfflineRunner};
-use pmsm_experiment::{ClosedLoopRunner, ControllerKind, Scenario, SpeedMetrics, Trace};
+mod common;
+
+use pmsm_experiment::offline::{physical_limits, OfflineConfig};
+use pmsm_experiment::{ControllerKind, Scenario};
 
 /// Upper bounds for one controller's nominal run.
 #[derive(Debug, Clone, Copy)]
@@ -64,36 +66,12 @@ fn bounds(kind: ControllerKind) -> Bounds {
 /// answer acts (about 0.2 N m per period).
 const TRUE_TORQUE_MARGIN_NM: f64 = 0.75;
 
-fn run_all() -> Vec<(ControllerKind, Trace, SpeedMetrics)> {
-    let scenario = Scenario::paper();
-    // Four independent debug-build runs: one thread each.
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = ControllerKind::ALL
-            .into_iter()
-            .map(|kind| {
-                scope.spawn(move || {
-                    let trace = OfflineRunner::paper()
-                        .run(&scenario, kind, &|_| {})
-                        .unwrap_or_else(|e| panic!("{kind:?}: {e}"));
-                    let metrics = SpeedMetrics::of_trace(&trace, &scenario)
-                        .unwrap_or_else(|e| panic!("{kind:?}: {e}"));
-                    (kind, trace, metrics)
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("run thread"))
-            .collect()
-    })
-}
-
 #[test]
 fn every_controller_reaches_the_reference_and_rejects_the_load() {
     let scenario = Scenario::paper();
     let limits = physical_limits(&scenario, &OfflineConfig::paper()).expect("limits");
     let limit_nm = scenario.torque_limit_nm;
-    for (kind, trace, m) in run_all() {
+    for (kind, trace, m) in common::run_all(OfflineConfig::paper()) {
         let b = bounds(kind);
         println!("{kind:?}: {m:?}");
         let settling = m

@@ -16,34 +16,13 @@
 //!   (`pmsm_plant::limits::load_step_drop_bound` with that dead time);
 //! - the torque reference never leaves the 4 N m limit.
 
+mod common;
+
 use pmsm_control::ActuationDelay;
 use pmsm_core::units::rpm_to_rad_s;
-use pmsm_experiment::offline::{OfflineConfig, OfflineRunner};
-use pmsm_experiment::{ClosedLoopRunner, ControllerKind, Scenario, SpeedMetrics, Trace};
+use pmsm_experiment::offline::OfflineConfig;
+use pmsm_experiment::Scenario;
 use pmsm_plant::limits::load_step_drop_bound;
-
-fn run_all(config: OfflineConfig) -> Vec<(ControllerKind, Trace, SpeedMetrics)> {
-    let scenario = Scenario::paper();
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = ControllerKind::ALL
-            .into_iter()
-            .map(|kind| {
-                scope.spawn(move || {
-                    let trace = OfflineRunner::new(config)
-                        .run(&scenario, kind, &|_| {})
-                        .unwrap_or_else(|e| panic!("{kind:?}: {e}"));
-                    let metrics = SpeedMetrics::of_trace(&trace, &scenario)
-                        .unwrap_or_else(|e| panic!("{kind:?}: {e}"));
-                    (kind, trace, metrics)
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("run thread"))
-            .collect()
-    })
-}
 
 #[test]
 fn two_sample_schedule_reaches_holds_and_recovers_1000_rpm() {
@@ -69,7 +48,7 @@ fn two_sample_schedule_reaches_holds_and_recovers_1000_rpm() {
     )
     .expect("drop bound")
     .drop_rpm;
-    for (kind, trace, m) in run_all(config) {
+    for (kind, trace, m) in common::run_all(config) {
         println!("{kind:?}: {m:?} (drop bound {drop_bound_rpm:.1} rpm)");
         let settled = m
             .settling_ms
