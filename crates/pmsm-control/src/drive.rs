@@ -267,17 +267,7 @@ impl DriveController {
         let accel_ff = self.applied_torque_ref_nm() / m.j_kg_m2;
         let omega_est_rad_s = self.speed_estimator.predict(accel_ff);
         let torque_ref_nm = self.speed.coast();
-        self.dtc.coast(sent, self.last_dc_bus_v);
-        self.push_torque_ref(torque_ref_nm);
-        self.coasted_periods = self.coasted_periods.saturating_add(1);
-        self.last_output = DriveOutput {
-            vector: sent,
-            torque_ref_nm,
-            flux_est_wb: self.dtc.observer().magnitude_wb(),
-            omega_est_rad_s,
-            disturbance_est_rad_s2: self.speed.disturbance_estimate_rad_s2().unwrap_or(f64::NAN),
-            ..self.last_output
-        };
+        self.end_coast(sent, omega_est_rad_s, torque_ref_nm, torque_ref_nm);
     }
 
     /// Period k passed without a Command, so the drive let its vector
@@ -289,11 +279,25 @@ impl DriveController {
     pub fn coast_unpowered(&mut self) {
         let omega_est_rad_s = self.speed_estimator.predict(0.0);
         let torque_ref_nm = self.speed.coast_unpowered();
-        self.dtc.coast(VoltageVector::V0, self.last_dc_bus_v);
-        self.push_torque_ref(0.0);
+        self.end_coast(VoltageVector::V0, omega_est_rad_s, torque_ref_nm, 0.0);
+    }
+
+    /// The rest of a coasted period, once the speed estimator and the speed
+    /// controller have predicted: the flux observer integrates what acted,
+    /// `sent` enters the vector history, `recorded_torque_nm` the torque
+    /// history (what acted in the period), and the output is updated.
+    fn end_coast(
+        &mut self,
+        sent: VoltageVector,
+        omega_est_rad_s: f64,
+        torque_ref_nm: f64,
+        recorded_torque_nm: f64,
+    ) {
+        self.dtc.coast(sent, self.last_dc_bus_v);
+        self.push_torque_ref(recorded_torque_nm);
         self.coasted_periods = self.coasted_periods.saturating_add(1);
         self.last_output = DriveOutput {
-            vector: VoltageVector::V0,
+            vector: sent,
             torque_ref_nm,
             flux_est_wb: self.dtc.observer().magnitude_wb(),
             omega_est_rad_s,
