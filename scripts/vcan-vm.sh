@@ -13,6 +13,11 @@
 #      the tests wrote back as a tar.gz on a second serial port, and powers off;
 #   5. unpacks those files into <out>/guest/<entry>/, runs the suite's host checks and
 #      prints a summary ending in the line "vm: N passed, M failed".
+# Without PMSM_VM_SUITE it runs every suite, one VM boot each, in this order:
+#   hil/vm/suite.txt         the guest's clock is the host's (2 CPUs, multi-threaded TCG);
+#   hil/vm/suite-icount.txt  the guest's clock counts its own instructions (qemu -icount):
+#                            what a period costs no longer depends on the shared host's load;
+# and ends with the line "vm: N passed, M failed" over all of them.
 # Exits non-zero if any entry fails, an entry or the suite never finishes, the files do not
 # come back intact, or qemu runs past the timeout.
 #
@@ -21,14 +26,15 @@
 # "test <package> vcan" to the suite.
 #
 # Environment (all optional):
-#   PMSM_VM_SUITE         suite file                 (hil/vm/suite.txt)
+#   PMSM_VM_SUITE         one suite file             (all of them, see above)
 #   PMSM_VM_CACHE         kernel cache               ($HOME/.cache/pmsm-hil/vm)
 #   PMSM_VM_TARGET_DIR    cargo target dir           (target/vm)
-#   PMSM_VM_OUT           results                    (<target dir>/out)
+#   PMSM_VM_OUT           results                    (<target dir>/out[-<suite>])
 #   PMSM_VM_TIMEOUT       seconds for boot + suite   (900)
 #   PMSM_VM_TEST_TIMEOUT  seconds per guest entry    (600)
 #   PMSM_VM_MEM           guest memory, MiB          (512)
-#   PMSM_VM_CPUS          guest CPUs                 (2)
+#   PMSM_VM_CPUS          guest CPUs                 (2, or the suite's "vm cpus=")
+#   PMSM_VM_ICOUNT        qemu -icount argument      (none, or the suite's "vm icount=")
 #   PMSM_VM_CMDLINE       extra guest kernel parameters (see vm_cmdline below)
 #   PMSM_VM_KERNEL_PKG    kernel package             (what linux-image-amd64 depends on)
 set -euo pipefail
@@ -38,19 +44,54 @@ repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 # shellcheck source=hil/vm/deps.sh
 . "$repo/hil/vm/deps.sh"
 
-suite="${PMSM_VM_SUITE:-$repo/hil/vm/suite.txt}"
-cache="${PMSM_VM_CACHE:-$HOME/.cache/pmsm-hil/vm}"
 export CARGO_TARGET_DIR="${PMSM_VM_TARGET_DIR:-$repo/target/vm}"
-out="${PMSM_VM_OUT:-$CARGO_TARGET_DIR/out}"
+all_suites=("$repo/hil/vm/suite.txt" "$repo/hil/vm/suite-icount.txt")
+
+# No suite named: run each in its own VM, one after the other, and add up their counts.
+if [[ -z "${PMSM_VM_SUITE:-}" ]]; then
+    total_passed=0 total_failed=0 results=()
+    for one in "${all_suites[@]}"; do
+        name="$(basename "$one" .txt)"
+        echo "vcan-vm: === suite $name"
+        rc=0
+        counts="$(PMSM_VM_SUITE="$one" "${BASH_SOURCE[0]}" | tee /dev/stderr | grep '^vm: ' | tail -n1)" || rc=$?
+        if [[ "$counts" =~ ^vm:\ ([0-9]+)\ passed,\ ([0-9]+)\ failed$ ]]; then
+            total_passed=$((total_passed + BASH_REMATCH[1]))
+            total_failed=$((total_failed + BASH_REMATCH[2]))
+        else
+            total_failed=$((total_failed + 1))
+        fi
+        ((rc == 0)) || [[ "$counts" =~ [1-9][0-9]*\ failed$ ]] || total_failed=$((total_failed + 1))
+        results+=("$name: ${counts:-vm: no count} (exit $rc)")
+    done
+    echo
+    echo "=== vcan VM suites"
+    printf '  %s\n' "${results[@]}"
+    echo "vm: $total_passed passed, $total_failed failed"
+    ((total_failed == 0))
+    exit
+fi
+
+suite="$PMSM_VM_SUITE"
+suite_name="$(basename "$suite" .txt)"
+cache="${PMSM_VM_CACHE:-$HOME/.cache/pmsm-hil/vm}"
+if [[ "$suite_name" == suite ]]; then
+    out="${PMSM_VM_OUT:-$CARGO_TARGET_DIR/out}"
+else
+    out="${PMSM_VM_OUT:-$CARGO_TARGET_DIR/out-${suite_name#suite-}}"
+fi
 vm_timeout="${PMSM_VM_TIMEOUT:-900}"
 test_timeout="${PMSM_VM_TEST_TIMEOUT:-600}"
 vm_mem="${PMSM_VM_MEM:-512}"
-vm_cpus="${PMSM_VM_CPUS:-2}"
+vm_cpus="${PMSM_VM_CPUS:-}"
 # Extra guest kernel parameters. None by default: the real-time set-up of
 # docs/realtime.md (isolcpus=1 nohz_full=1 rcu_nocbs=1 irqaffinity=0
 # preempt=full) made the free-running loop's wake-ups later under TCG, not
 # earlier (docs/realtime.md, "Under qemu TCG").
 vm_cmdline="${PMSM_VM_CMDLINE-}"
+vm_icount="${PMSM_VM_ICOUNT-}"
+guest_env=() # "NAME=value" from the suite's env lines
+env_word="^[A-Z][A-Z0-9_]*=[^'[:space:]]*\$"
 triple=x86_64-unknown-linux-gnu
 guest_modules=(can can-raw can-dev vcan)
 can_tools=(candump cansend canplayer cangen)
@@ -63,7 +104,7 @@ die() {
     exit 1
 }
 
-for n in "$vm_timeout" "$test_timeout" "$vm_mem" "$vm_cpus"; do
+for n in "$vm_timeout" "$test_timeout" "$vm_mem" "${vm_cpus:-2}"; do
     [[ "$n" =~ ^[1-9][0-9]*$ ]] || die "timeouts, memory and cpus must be positive integers (got '$n')"
 done
 [[ -f "$suite" ]] || die "no suite file $suite"
@@ -297,6 +338,24 @@ repo_file() { # <suite path> -> absolute path, must exist
     fi
 }
 
+# "vm cpus=N icount=ARG": how this suite's VM boots. The environment's PMSM_VM_CPUS and
+# PMSM_VM_ICOUNT win over the suite.
+suite_vm_line() { # <line>
+    local word key value
+    for word in ${1#vm}; do
+        key="${word%%=*}" value="${word#*=}"
+        [[ "$word" == *=* && -n "$value" ]] || die "suite: 'vm' takes key=value words in: $1"
+        case "$key" in
+        cpus)
+            [[ "$value" =~ ^[1-9][0-9]*$ ]] || die "suite: vm cpus must be a positive integer in: $1"
+            [[ -n "${PMSM_VM_CPUS:-}" ]] || vm_cpus="$value"
+            ;;
+        icount) [[ -n "${PMSM_VM_ICOUNT+set}" ]] || vm_icount="$value" ;;
+        *) die "suite: unknown vm setting '$key' in: $1" ;;
+        esac
+    done
+}
+
 build_payload() {
     rm -rf "$root"
     mkdir -p "$root"/{bin,sbin,usr/bin,usr/sbin,lib/modules,etc,proc,sys,dev,tmp,root,out} \
@@ -326,6 +385,12 @@ build_payload() {
         file)
             src="$(repo_file "$a")" || die "bad suite line: $line"
             install -m 644 "$src" "$root/payload/share/$(basename "$a")"
+            ;;
+        vm) suite_vm_line "$line" ;;
+        env)
+            [[ "${a:-}" =~ $env_word && -z "${b:-}" ]] ||
+                die "suite: 'env' takes one NAME=value (no spaces or quotes) in: $line"
+            guest_env+=("$a")
             ;;
         host)
             repo_file "$a" >/dev/null || die "bad suite line: $line"
@@ -365,6 +430,11 @@ pack_initramfs() {
     printf 'PMSM_VM_TEST_TIMEOUT=%s\n' "$test_timeout" >"$root/payload/env"
     # Experiment knobs for guest tests: every PMSM_GUEST_<NAME>=value of the host
     # environment becomes an exported <NAME>=value in the guest.
+    # The suite's env lines first, so that the host's knobs can override them.
+    local kv
+    for kv in "${guest_env[@]}"; do
+        printf "export %s='%s'\n" "${kv%%=*}" "${kv#*=}" >>"$root/payload/env"
+    done
     env | grep -E '^PMSM_GUEST_[A-Z0-9_]+=' | sed -E "s/^PMSM_GUEST_([A-Z0-9_]+)=(.*)$/export \\1='\\2'/" >>"$root/payload/env" || true
 
     initramfs="$CARGO_TARGET_DIR/initramfs/initramfs.cpio.gz"
@@ -379,12 +449,15 @@ boot() {
     mkdir -p "$out"
     console="$out/console.log"
     data="$out/ttyS1.bin"
-    say "booting the VM (timeout ${vm_timeout}s); guest output follows"
+    local clock="the host clock"
+    [[ -z "$vm_icount" ]] || clock="-icount $vm_icount"
+    say "booting the VM: ${vm_cpus:-2} CPUs, $clock (timeout ${vm_timeout}s); guest output follows"
     local start end
     start=$(date +%s.%N)
     set +e
     timeout --foreground -k 10 "$vm_timeout" \
-        qemu-system-x86_64 -accel tcg -cpu max -m "$vm_mem" -smp "$vm_cpus" \
+        qemu-system-x86_64 -accel tcg -cpu max -m "$vm_mem" -smp "${vm_cpus:-2}" \
+        ${vm_icount:+-icount "$vm_icount"} \
         -display none -monitor none -no-reboot -nic none \
         -kernel "$kernel_dir/vmlinuz" -initrd "$initramfs" \
         -append "console=ttyS0 quiet panic=-1 mitigations=off $vm_cmdline" \

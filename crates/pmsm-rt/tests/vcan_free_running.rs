@@ -3,9 +3,12 @@
 //! for a few seconds, no load, on the two-sample schedule. Asserted: every
 //! period is accounted for (stepped, lost or none due), one wake-up per
 //! period, the drive never saw more Commands than were sent and no damaged
-//! frame. Computed and printed, NOT asserted (it is not met under qemu TCG;
-//! docs/realtime.md has the figures and the reasons): whether the loop
-//! keeps the speed in its band at steady state.
+//! frame. Computed and printed, and asserted when `PMSM_REQUIRE_CONTROL=1`:
+//! whether the loop keeps the speed in its band at steady state. The VM
+//! harness asserts it where the guest's clock counts the guest's own
+//! instructions (hil/vm/suite-icount.txt, qemu -icount); on plain TCG the
+//! guest's clock is the shared host's and the criterion holds only when the
+//! host is quiet, so there it is printed (docs/realtime.md has the figures).
 //!
 //! The steady-state criterion, on the drive's true speed (the emulator's
 //! trace, one row per Command it answered) over the last 2 s of plant
@@ -22,8 +25,10 @@
 //! (free-running-drive.csv, free-running-loop.csv).
 //!
 //! Every knob is an environment variable (`PMSM_GUEST_<NAME>` on the host,
-//! see docs/realtime.md); `PMSM_EMU_BUSY_POLL=0` makes the emulator block in
-//! poll, the default spins.
+//! see docs/realtime.md). With two CPUs or more the emulator and the loop
+//! spin by default (`PMSM_EMU_BUSY_POLL`, `PMSM_LOOP_BUSY_POLL`,
+//! `PMSM_LOOP_SPIN_US`); with one CPU a spinner would starve the other
+//! side, so by default both block (poll, sleep) and neither is pinned.
 #![cfg(feature = "vcan")]
 
 use pmsm_bus::SocketCanBus;
@@ -127,6 +132,8 @@ struct LoopRow {
     vector_sent: u8,
     state: u8,
     wake_latency_us: f32,
+    /// The Feedback due came in (false: lost, or none due).
+    sampled: bool,
     stepped: bool,
     omega_est_rpm: f32,
     torque_ref_nm: f32,
@@ -144,6 +151,7 @@ impl LoopRow {
             vector_sent: t.vector_sent.index(),
             state: t.state as u8,
             wake_latency_us: t.wake_latency_ns as f32 / 1e3,
+            sampled: t.sample.is_some(),
             stepped: o.is_some(),
             omega_est_rpm: f(o.map(|o| o.omega_est_rad_s * 60.0 / (2.0 * std::f64::consts::PI))),
             torque_ref_nm: f(o.map(|o| o.torque_ref_nm)),
@@ -168,18 +176,19 @@ fn write_diagnostics(rows: &[LoopRow], report: &pmsm_emu::EmuReport) {
         println!("vcan: drive trace not written: {e}");
     }
     let mut csv = String::from(
-        "period,feedback_period,vector_sent,state,wake_latency_us,stepped,omega_est_rpm,\
+        "period,feedback_period,vector_sent,state,wake_latency_us,sampled,stepped,omega_est_rpm,\
          torque_ref_nm,torque_est_nm,flux_est_wb\n",
     );
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{:.1},{},{:.2},{:.4},{:.4},{:.5}",
+            "{},{},{},{},{:.1},{},{},{:.2},{:.4},{:.4},{:.5}",
             r.period,
             r.feedback_period,
             r.vector_sent,
             r.state,
             r.wake_latency_us,
+            u8::from(r.sampled),
             u8::from(r.stepped),
             r.omega_est_rpm,
             r.torque_ref_nm,
@@ -288,7 +297,11 @@ fn socket_cost_us() -> (f64, f64) {
 fn free_running_loop_keeps_control_over_vcan() {
     let _throttling = RtThrottlingOff::new();
     let _softirq = SoftirqPriority::raise(env_u64("PMSM_SOFTIRQ_FIFO", 90) as i32);
-    let spin_us = env_u64("PMSM_LOOP_SPIN_US", 40);
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // Spinning needs a CPU to spare: on one CPU the drive and the loop block.
+    let spare_cpu = cpus > 1;
+    let spin_us = env_u64("PMSM_LOOP_SPIN_US", if spare_cpu { 40 } else { 0 });
+    let require_control = env_u64("PMSM_REQUIRE_CONTROL", 0) != 0;
     let iface = std::env::var("PMSM_VCAN").unwrap_or_else(|_| "vcan0".into());
     let periods = (SECONDS * 20_000.0) as u64;
     let rt = RtConfig {
@@ -302,14 +315,14 @@ fn free_running_loop_keeps_control_over_vcan() {
         // Spinning for the Feedback is safe only because ksoftirqd runs
         // above the loop here (SoftirqPriority); without that the Commands
         // never reach the drive (measured: 433 of 80 000).
-        feedback_busy_poll: env_u64("PMSM_LOOP_BUSY_POLL", 1) != 0,
+        feedback_busy_poll: env_u64("PMSM_LOOP_BUSY_POLL", spare_cpu as u64) != 0,
         // Two samples of delay: Feedback k-1 normally came in during period
         // k-1; waiting long for it only pushes the step into period k+1.
         feedback_timeout: Duration::from_micros(env_u64("PMSM_LOOP_FEEDBACK_TIMEOUT_US", 40)),
         // Under TCG a sleep wakes ~35 us late at the median: sleep to 40 us
         // before the deadline and spin the rest.
         spin_tail: (spin_us > 0).then(|| Duration::from_micros(spin_us)),
-        cpu: Some(1),
+        cpu: spare_cpu.then_some(1),
         telemetry_capacity: 8192,
         ..RtConfig::default()
     };
@@ -340,7 +353,7 @@ fn free_running_loop_keeps_control_over_vcan() {
          sample {plant_us:.1} us, controller step ({delay:?}) {control_us:.1} us; \
          socket: empty try_recv {poll_us:.1} us, send {send_us:.1} us"
     );
-    let emulator_busy_poll = std::env::var("PMSM_EMU_BUSY_POLL").map_or(true, |v| v != "0");
+    let emulator_busy_poll = env_u64("PMSM_EMU_BUSY_POLL", spare_cpu as u64) != 0;
     let emulator = Emulator::new(EmuConfig {
         node: rt.node,
         mode: EmuMode::FreeRunning,
@@ -349,7 +362,7 @@ fn free_running_loop_keeps_control_over_vcan() {
         // never sleeps starves its CPU's ksoftirqd, and vcan delivers
         // frames in softirq context.
         rt_priority: if emulator_busy_poll { None } else { Some(79) },
-        cpu: Some(0),
+        cpu: spare_cpu.then_some(0),
         busy_poll: emulator_busy_poll,
         // The drive's default 1.25 periods: longer lifetimes measured worse
         // (docs/realtime.md).
@@ -393,7 +406,7 @@ fn free_running_loop_keeps_control_over_vcan() {
         if finished {
             break;
         }
-        std::thread::sleep(Duration::from_millis(100));
+        std::thread::sleep(Duration::from_millis(env_u64("PMSM_READER_MS", 100)));
     }
     let stats = handle.join().unwrap();
     std::thread::sleep(Duration::from_millis(100));
@@ -422,12 +435,14 @@ fn free_running_loop_keeps_control_over_vcan() {
     );
     println!(
         "vcan controller: {} steps, {} periods coasted, {} resets after a stall over max_coast, \
-         {} automatic re-enables; emulator busy-polls: {}, loop spin tail {} us",
+         {} automatic re-enables; {cpus} CPUs, emulator busy-polls: {}, loop busy-polls: {}, \
+         loop spin tail {} us",
         stats.controller_steps,
         stats.coasted_periods,
         stats.controller_resets,
         stats.auto_reenables,
         emulator_busy_poll,
+        rt.feedback_busy_poll,
         spin_us
     );
     println!(
@@ -493,9 +508,8 @@ fn free_running_loop_keeps_control_over_vcan() {
         longest_s * 1e3
     );
     let held = (mean - SPEED_RPM).abs() <= MEAN_BAND * SPEED_RPM && in_band >= MIN_IN_BAND;
-    // Not asserted: under qemu TCG the criterion is not met (see the module
-    // docs and docs/realtime.md for why, with the figures); a failure here
-    // would say "TCG is slow", not "the loop is wrong".
+    // Asserted only where asked (below): on plain TCG a miss says "the host
+    // was busy", not "the loop is wrong" (module docs, docs/realtime.md).
     println!(
         "vcan control criterion (mean within +-{} %, >= {} % of rows within +-{} %): {}",
         MEAN_BAND * 100.0,
@@ -506,6 +520,15 @@ fn free_running_loop_keeps_control_over_vcan() {
         } else {
             "NOT HELD under this emulation"
         }
+    );
+    assert!(
+        held || !require_control,
+        "the loop did not keep control: mean {mean:.1} rpm (+-{} % allowed), {:.2} % of rows \
+         within +-{} % ({} % required)",
+        MEAN_BAND * 100.0,
+        in_band * 100.0,
+        BAND * 100.0,
+        MIN_IN_BAND * 100.0
     );
     // Accounting: one wake-up per period sent plus the one that found the
     // limit; each period sent stepped the controller or lost its feedback;

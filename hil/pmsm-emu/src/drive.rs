@@ -106,6 +106,8 @@ pub struct Emulator {
     next_status_tick: u64,
     next_load_tick: u64,
     next_heartbeat_tick: u64,
+    /// The period that carried the last slow frame (one per period).
+    slow_frame_tick: Option<u64>,
     trace: Vec<TruePoint>,
     trace_dropped: u64,
     runs: Vec<EmuRun>,
@@ -151,6 +153,7 @@ impl Emulator {
             next_status_tick: 0,
             next_load_tick: 0,
             next_heartbeat_tick: 0,
+            slow_frame_tick: None,
             trace_dropped: 0,
             runs: Vec::new(),
             stats: EmuStats::default(),
@@ -452,17 +455,27 @@ impl Emulator {
         });
     }
 
-    /// Sends the slow frames whose time has come; `tick` counts periods.
+    /// Sends a slow frame whose time has come; `tick` counts periods. At
+    /// most one per period, besides the Feedback: when several are due the
+    /// others wait for the next periods (status first, then load, then
+    /// heartbeat), so that no period carries a burst (on a real bus, and in
+    /// the drive's own time budget: under emulation one send costs several
+    /// microseconds of the 50). Each interval restarts from the period its
+    /// frame went out, so colliding intervals drift apart and stay apart.
     fn slow_frames(&mut self, tick: u64, send: &mut dyn FnMut(&RawFrame) -> bool) {
+        if self.slow_frame_tick == Some(tick) {
+            return;
+        }
         if tick >= self.next_status_tick {
+            self.slow_frame_tick = Some(tick);
             self.next_status_tick = tick + u64::from(self.cfg.status_every_periods);
             self.send_status(send);
-        }
-        if tick >= self.next_load_tick {
+        } else if tick >= self.next_load_tick {
+            self.slow_frame_tick = Some(tick);
             self.next_load_tick = tick + u64::from(self.cfg.load_feedback_every_periods);
             self.send_load_feedback(send);
-        }
-        if tick >= self.next_heartbeat_tick {
+        } else if tick >= self.next_heartbeat_tick {
+            self.slow_frame_tick = Some(tick);
             self.next_heartbeat_tick = tick + u64::from(self.cfg.heartbeat_every_periods);
             let state = if self.enabled {
                 NodeState::Operational
@@ -600,6 +613,7 @@ impl Emulator {
         self.next_status_tick = 0;
         self.next_load_tick = 0;
         self.next_heartbeat_tick = 0;
+        self.slow_frame_tick = None;
         // Disabled until the first Command: gates off (at rest, with no
         // current, the same motion as V0).
         self.relatch(InverterCommand::GatesOff);

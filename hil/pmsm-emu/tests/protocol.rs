@@ -403,3 +403,37 @@ fn skipping_stale_commands_keeps_their_order_with_other_frames() {
         .expect("the stop acknowledged");
     assert!(feedback < stopped);
 }
+
+#[test]
+fn no_period_carries_more_than_one_slow_frame() {
+    // Defaults: status every 400 periods, load feedback every 20, heartbeat
+    // every 2000, all first due in period 0.
+    let mut e = emu(EmuMode::Lockstep, 200);
+    let periods = 6000u32;
+    let (mut status, mut load, mut heartbeats) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..periods {
+        let (_, out) = feed(&mut e, &command(VoltageVector::V0, true, k as u8), 0);
+        let slow: Vec<&Frame> = out
+            .iter()
+            .filter(|f| !matches!(f, Frame::Feedback(_)))
+            .collect();
+        assert!(slow.len() <= 1, "period {k} carried {slow:?}");
+        match slow.first() {
+            Some(Frame::DriveStatus(_)) => status.push(k),
+            Some(Frame::LoadFeedback(_)) => load.push(k),
+            Some(Frame::Heartbeat(_)) => heartbeats.push(k),
+            Some(other) => panic!("unexpected frame {other:?}"),
+            None => {}
+        }
+    }
+    // In period 0 all three were due: they went out one period apart, and
+    // then each kept its own interval.
+    assert_eq!(status[..3], [0, 400, 800]);
+    assert_eq!(load[..3], [1, 21, 41]);
+    assert_eq!(heartbeats, [2, 2002, 4002]);
+    assert_eq!(status.len(), 15);
+    // Load feedback yields to status where they meet, and keeps coming
+    // every 20 to 21 periods.
+    assert!(load.windows(2).all(|w| (20..=21).contains(&(w[1] - w[0]))));
+    assert!(load.len() >= 285);
+}
