@@ -50,11 +50,14 @@ all_suites=("$repo/hil/vm/suite.txt" "$repo/hil/vm/suite-icount.txt")
 # No suite named: run each in its own VM, one after the other, and add up their counts.
 if [[ -z "${PMSM_VM_SUITE:-}" ]]; then
     total_passed=0 total_failed=0 results=()
+    suite_log="$(mktemp)"
+    trap 'rm -f "$suite_log"' EXIT
     for one in "${all_suites[@]}"; do
         name="$(basename "$one" .txt)"
         echo "vcan-vm: === suite $name"
         rc=0
-        counts="$(PMSM_VM_SUITE="$one" "${BASH_SOURCE[0]}" | tee /dev/stderr | grep '^vm: ' | tail -n1)" || rc=$?
+        PMSM_VM_SUITE="$one" "${BASH_SOURCE[0]}" 2>&1 | tee "$suite_log" || rc=$?
+        counts="$(grep '^vm: ' "$suite_log" | tail -n1 || true)"
         if [[ "$counts" =~ ^vm:\ ([0-9]+)\ passed,\ ([0-9]+)\ failed$ ]]; then
             total_passed=$((total_passed + BASH_REMATCH[1]))
             total_failed=$((total_failed + BASH_REMATCH[2]))
@@ -87,7 +90,7 @@ vm_cpus="${PMSM_VM_CPUS:-}"
 # Extra guest kernel parameters. None by default: the real-time set-up of
 # docs/realtime.md (isolcpus=1 nohz_full=1 rcu_nocbs=1 irqaffinity=0
 # preempt=full) made the free-running loop's wake-ups later under TCG, not
-# earlier (docs/realtime.md, "Under qemu TCG").
+# earlier (docs/realtime.md, "Under plain TCG").
 vm_cmdline="${PMSM_VM_CMDLINE-}"
 vm_icount="${PMSM_VM_ICOUNT-}"
 guest_env=() # "NAME=value" from the suite's env lines
