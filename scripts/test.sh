@@ -5,7 +5,7 @@
 #   2. cargo fmt --all -- --check
 #   3. cargo clippy --workspace --all-targets --all-features -- -D warnings (the vcan-gated VM tests too)
 #   4. cargo test --workspace            (host tests)
-#   5. scripts/vcan-vm.sh                (vcan tests inside qemu VMs, one per hil/vm/suite*.txt)
+#   5. scripts/vcan-vm.sh                (vcan tests in qemu VMs: hil/vm/suite.txt, suite-icount.txt)
 # "scripts/test.sh vm clippy" runs only those steps (always in the order above).
 # Stops at the first failing step, says which, and prints a summary with the time of each step
 # and the lines "host: N passed, M failed" and "vm: N passed, M failed".
