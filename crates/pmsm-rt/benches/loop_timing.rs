@@ -3,10 +3,17 @@
 //! host, for N periods. Prints wake-up latency and period jitter
 //! percentiles in the form scripts/bench-timing.sh reads.
 //!
-//!   cargo bench -p pmsm-rt --bench loop_timing -- [periods] [spin_tail_us]
+//!   cargo bench -p pmsm-rt --bench loop_timing -- [periods] [spin_tail_us] [delay]
+//!
+//! `delay` is the actuation delay in samples (default 2, the free-running
+//! schedule: Command k goes out at t_k, the step runs on Feedback k-1, so
+//! the round trip has almost two periods; with 1 the loop waits for
+//! Feedback k inside period k, and on a host where waking the other
+//! thread takes 20-40 us the wait itself overruns the period, which then
+//! shows up as late wake-ups of the next one).
 
 use pmsm_bus::{InProcessBus, InProcessConfig};
-use pmsm_control::{DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
+use pmsm_control::{ActuationDelay, DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
 use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, Emulator};
 use pmsm_rt::{controller_filters, Percentiles, RtConfig, RtMode};
 use std::time::Duration;
@@ -31,6 +38,11 @@ fn main() {
         .collect();
     let periods: u64 = args.first().and_then(|a| a.parse().ok()).unwrap_or(100_000);
     let spin_us: u64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(0);
+    let delay = args
+        .get(2)
+        .and_then(|a| a.parse().ok())
+        .and_then(ActuationDelay::from_periods)
+        .unwrap_or(ActuationDelay::TwoSample);
 
     let bus = InProcessBus::new(InProcessConfig {
         queue_capacity: 4096,
@@ -61,7 +73,7 @@ fn main() {
         .spawn(emu_endpoint, EmuLimits::default())
         .expect("emulator thread");
     std::thread::sleep(Duration::from_millis(50));
-    let cfg = DriveConfig::default();
+    let cfg = DriveConfig::for_actuation_delay(delay);
     let speed = FtcFtdo::new(FtcFtdoConfig::default(), &cfg.motor).expect("controller");
     let drive = DriveController::new(cfg, speed.into()).expect("drive");
     let rt_loop = pmsm_rt::RtLoop::new(rt, loop_endpoint, drive).expect("loop");
@@ -74,14 +86,15 @@ fn main() {
 
     println!(
         "loop periods {} missed_periods {} overruns {} lost_feedback {} late_feedback {} \
-         safe_state_trips {} wall_s {:.3}",
+         safe_state_trips {} wall_s {:.3} actuation_delay {:?} spin_tail_us {spin_us}",
         stats.periods,
         stats.missed_periods,
         stats.overruns,
         stats.lost_feedback,
         stats.late_feedback,
         stats.safe_state_trips,
-        stats.wall_time_s
+        stats.wall_time_s,
+        delay
     );
     println!(
         "loop realtime fifo {:?} affinity {:?} mlock {:?}",
