@@ -470,11 +470,10 @@ fn free_running_loop_keeps_control_over_vcan() {
         .filter(|p| p.time_s >= end_s - STEADY_S)
         .map(|p| (p.time_s, p.speed_rpm))
         .collect();
-    assert!(
-        steady.len() > 1000,
-        "only {} rows in the window",
-        steady.len()
-    );
+    // One row per Command the drive answered: 40 000 in the window when
+    // every period gets through. Far fewer say the loop hardly ran (a host
+    // that took the cores): too few to call it control.
+    let enough_rows = steady.len() > 1000;
     let mean = steady.iter().map(|&(_, w)| w).sum::<f64>() / steady.len() as f64;
     let outside = |w: f64| (w - SPEED_RPM).abs() > BAND * SPEED_RPM;
     let rows_outside = steady.iter().filter(|&&(_, w)| outside(w)).count();
@@ -507,7 +506,8 @@ fn free_running_loop_keeps_control_over_vcan() {
         BAND * 100.0,
         longest_s * 1e3
     );
-    let held = (mean - SPEED_RPM).abs() <= MEAN_BAND * SPEED_RPM && in_band >= MIN_IN_BAND;
+    let held =
+        enough_rows && (mean - SPEED_RPM).abs() <= MEAN_BAND * SPEED_RPM && in_band >= MIN_IN_BAND;
     // Asserted only where asked (below): on plain TCG a miss says "the host
     // was busy", not "the loop is wrong" (module docs, docs/realtime.md).
     println!(
@@ -523,8 +523,9 @@ fn free_running_loop_keeps_control_over_vcan() {
     );
     assert!(
         held || !require_control,
-        "the loop did not keep control: mean {mean:.1} rpm (+-{} % allowed), {:.2} % of rows \
-         within +-{} % ({} % required)",
+        "the loop did not keep control: {} rows in the window (more than 1000 required), mean \
+         {mean:.1} rpm (+-{} % allowed), {:.2} % of rows within +-{} % ({} % required)",
+        steady.len(),
         MEAN_BAND * 100.0,
         in_band * 100.0,
         BAND * 100.0,
