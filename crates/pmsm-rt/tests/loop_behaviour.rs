@@ -154,15 +154,7 @@ fn lost_feedbacks_are_coasted_and_auto_reenable_resumes_when_feedback_returns() 
         max_periods: Some(400),
         ..RtConfig::lockstep()
     };
-    let rig = common::rig_dropping_feedbacks(rt, 101..=110, ActuationDelay::OneSample);
-    let emu = rig.emu;
-    let rt_loop = rig.rt;
-    let c = rt_loop.commander();
-    c.set_speed(500.0).unwrap();
-    c.enable().unwrap();
-    let telemetry = rt_loop.telemetry();
-    let stats = rt_loop.start().unwrap().join().unwrap();
-    let _ = emu.finish();
+    let (stats, t) = common::run_dropping_feedbacks(rt, 101..=110, ActuationDelay::OneSample);
     assert_eq!(stats.lost_feedback, 10);
     // Bridged on the model while running (losses 1..=5, the fifth trips
     // the safe state), then coasted unpowered in the safe state (losses
@@ -173,7 +165,6 @@ fn lost_feedbacks_are_coasted_and_auto_reenable_resumes_when_feedback_returns() 
     assert_eq!(stats.auto_reenables, 1);
     assert_eq!(stats.controller_resets, 0);
     assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
-    let t: Vec<_> = telemetry.try_iter().collect();
     assert_eq!(t[104].state, LoopState::SafeStateLostFeedback);
     assert_eq!(t[109].vector_sent, pmsm_core::VoltageVector::V0);
     // Feedback 110 answers a disabled Command: the loop re-enables and
@@ -301,15 +292,7 @@ fn two_sample_losses_are_coasted_and_an_early_feedback_is_kept() {
         max_periods: Some(400),
         ..RtConfig::lockstep()
     };
-    let rig = common::rig_dropping_feedbacks(rt, 101..=110, ActuationDelay::TwoSample);
-    let emu = rig.emu;
-    let rt_loop = rig.rt;
-    let c = rt_loop.commander();
-    c.set_speed(500.0).unwrap();
-    c.enable().unwrap();
-    let telemetry = rt_loop.telemetry();
-    let stats = rt_loop.start().unwrap().join().unwrap();
-    let _ = emu.finish();
+    let (stats, t) = common::run_dropping_feedbacks(rt, 101..=110, ActuationDelay::TwoSample);
     assert_eq!(stats.lost_feedback, 10);
     // Feedback 110 was kept, not dropped; the answer to the last Command,
     // which no period steps on, is not late either.
@@ -324,7 +307,6 @@ fn two_sample_losses_are_coasted_and_an_early_feedback_is_kept() {
         stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
     );
     assert!(stats.drive_acknowledged_stop);
-    let t: Vec<_> = telemetry.try_iter().collect();
     // Feedbacks 100..=109 were due in periods 101..=110.
     assert!(t[100].output.is_some());
     assert!((101..=110).all(|k| t[k].sample.is_none()));
@@ -390,14 +372,8 @@ fn a_safe_state_longer_than_the_unpowered_coast_bound_is_not_coasted_through() {
         max_periods: Some(600),
         ..RtConfig::lockstep()
     };
-    let rig = common::rig_dropping_feedbacks(rt, 101..=100 + lost, ActuationDelay::OneSample);
-    let emu = rig.emu;
-    let rt_loop = rig.rt;
-    let c = rt_loop.commander();
-    c.set_speed(500.0).unwrap();
-    c.enable().unwrap();
-    let stats = rt_loop.start().unwrap().join().unwrap();
-    let _ = emu.finish();
+    let (stats, _) =
+        common::run_dropping_feedbacks(rt, 101..=100 + lost, ActuationDelay::OneSample);
     assert!(stats.lost_feedback >= u64::from(lost));
     // Every loss is bridged but those of the silence past the bound: 410
     // lost = 5 on the model + 405 in the safe state, of which 400 coasted.

@@ -5,7 +5,7 @@
 use pmsm_bus::{InProcessBus, InProcessConfig, InProcessEndpoint};
 use pmsm_control::{ActuationDelay, DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
 use pmsm_emu::{EmuConfig, EmuHandle, EmuLimits, EmuMode, Emulator};
-use pmsm_rt::{controller_filters, RtConfig, RtLoop};
+use pmsm_rt::{controller_filters, LoopStats, RtConfig, RtLoop, Telemetry};
 
 pub fn drive_controller() -> DriveController {
     drive_controller_with(ActuationDelay::OneSample)
@@ -97,4 +97,21 @@ pub fn rig_dropping_feedbacks(
     let endpoint = bus.endpoint(&controller_filters(rt.node));
     let rt = RtLoop::new(rt, endpoint, drive_controller_with(delay)).expect("loop");
     Rig { bus, emu, rt }
+}
+
+/// Runs [`rig_dropping_feedbacks`] to its end at 500 rpm, enabled: the
+/// loop's counts and every period's telemetry.
+pub fn run_dropping_feedbacks(
+    rt: RtConfig,
+    dropped: std::ops::RangeInclusive<u32>,
+    delay: ActuationDelay,
+) -> (LoopStats, Vec<Telemetry>) {
+    let rig = rig_dropping_feedbacks(rt, dropped, delay);
+    let c = rig.rt.commander();
+    c.set_speed(500.0).unwrap();
+    c.enable().unwrap();
+    let telemetry = rig.rt.telemetry();
+    let stats = rig.rt.start().unwrap().join().unwrap();
+    let _ = rig.emu.finish();
+    (stats, telemetry.try_iter().collect())
 }
