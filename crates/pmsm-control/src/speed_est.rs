@@ -221,6 +221,19 @@ mod tests {
         counts_to_angle_rad(angle_to_counts(theta))
     }
 
+    /// An estimator that has tracked a constant `w_rad_s` for 0.2 s (4 000
+    /// exact angles, no feed-forward), and the angle it will see next.
+    fn settled_at(w_rad_s: f64, feedforward: bool) -> (SpeedEstimator, f64) {
+        let h = SAMPLE_PERIOD_S;
+        let mut est = SpeedEstimator::new(DEFAULT_BANDWIDTH_RAD_S, h, feedforward).unwrap();
+        let mut theta = 0.0;
+        for _ in 0..4000 {
+            est.step(wrap_angle_exact(theta), 0.0);
+            theta += w_rad_s * h;
+        }
+        (est, theta)
+    }
+
     #[test]
     fn tracks_a_quantised_ramp_within_the_derived_bound() {
         // 1000 rpm, angle through a 17-bit floor quantiser. The quantisation
@@ -315,12 +328,7 @@ mod tests {
         // and the next angle anchors it.
         let h = SAMPLE_PERIOD_S;
         let w = 100.0;
-        let mut est = SpeedEstimator::new(DEFAULT_BANDWIDTH_RAD_S, h, true).unwrap();
-        let mut theta = 0.0;
-        for _ in 0..4000 {
-            est.step(wrap_angle_exact(theta), 0.0);
-            theta += w * h;
-        }
+        let (mut est, mut theta) = settled_at(w, true);
         let measured = est.omega_rad_s();
         assert!((measured - w).abs() < 1e-6);
         let accel = 4.0 / 1.35e-4; // 4 N m over the paper's inertia
@@ -352,12 +360,7 @@ mod tests {
     fn an_angle_the_prediction_lost_re_anchors_instead_of_wrapping() {
         let h = SAMPLE_PERIOD_S;
         let w = 100.0;
-        let mut est = SpeedEstimator::new(DEFAULT_BANDWIDTH_RAD_S, h, false).unwrap();
-        let mut theta = 0.0;
-        for _ in 0..4000 {
-            est.step(wrap_angle_exact(theta), 0.0);
-            theta += w * h;
-        }
+        let (mut est, mut theta) = settled_at(w, false);
         // 2 rad away from where the estimate expects it (a long gap): a
         // correction would wrap; the estimator re-anchors at the measured
         // speed and tracks on.
