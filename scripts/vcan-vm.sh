@@ -61,10 +61,11 @@ if [[ -z "${PMSM_VM_SUITE:-}" ]]; then
         if [[ "$counts" =~ ^vm:\ ([0-9]+)\ passed,\ ([0-9]+)\ failed$ ]]; then
             total_passed=$((total_passed + BASH_REMATCH[1]))
             total_failed=$((total_failed + BASH_REMATCH[2]))
+            # A suite that failed without counting a failure still failed once.
+            ((rc == 0 || BASH_REMATCH[2] > 0)) || total_failed=$((total_failed + 1))
         else
             total_failed=$((total_failed + 1))
         fi
-        ((rc == 0)) || [[ "$counts" =~ [1-9][0-9]*\ failed$ ]] || total_failed=$((total_failed + 1))
         results+=("$name: ${counts:-vm: no count} (exit $rc)")
     done
     echo
@@ -86,7 +87,7 @@ fi
 vm_timeout="${PMSM_VM_TIMEOUT:-900}"
 test_timeout="${PMSM_VM_TEST_TIMEOUT:-600}"
 vm_mem="${PMSM_VM_MEM:-512}"
-vm_cpus="${PMSM_VM_CPUS:-}"
+vm_cpus="${PMSM_VM_CPUS:-2}"
 # Extra guest kernel parameters. None by default: the real-time set-up of
 # docs/realtime.md (isolcpus=1 nohz_full=1 rcu_nocbs=1 irqaffinity=0
 # preempt=full) made the free-running loop's wake-ups later under TCG, not
@@ -107,7 +108,7 @@ die() {
     exit 1
 }
 
-for n in "$vm_timeout" "$test_timeout" "$vm_mem" "${vm_cpus:-2}"; do
+for n in "$vm_timeout" "$test_timeout" "$vm_mem" "$vm_cpus"; do
     [[ "$n" =~ ^[1-9][0-9]*$ ]] || die "timeouts, memory and cpus must be positive integers (got '$n')"
 done
 [[ -f "$suite" ]] || die "no suite file $suite"
@@ -454,12 +455,12 @@ boot() {
     data="$out/ttyS1.bin"
     local clock="the host clock"
     [[ -z "$vm_icount" ]] || clock="-icount $vm_icount"
-    say "booting the VM: ${vm_cpus:-2} CPUs, $clock (timeout ${vm_timeout}s); guest output follows"
+    say "booting the VM: $vm_cpus CPUs, $clock (timeout ${vm_timeout}s); guest output follows"
     local start end
     start=$(date +%s.%N)
     set +e
     timeout --foreground -k 10 "$vm_timeout" \
-        qemu-system-x86_64 -accel tcg -cpu max -m "$vm_mem" -smp "${vm_cpus:-2}" \
+        qemu-system-x86_64 -accel tcg -cpu max -m "$vm_mem" -smp "$vm_cpus" \
         ${vm_icount:+-icount "$vm_icount"} \
         -display none -monitor none -no-reboot -nic none \
         -kernel "$kernel_dir/vmlinuz" -initrd "$initramfs" \
