@@ -22,13 +22,13 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// The acceptance filters of the controller's bus endpoint for one drive:
-/// Feedback, DriveStatus, LoadFeedback, Heartbeat of that node.
 /// Longest lost-feedback safe state (gates off) the controller is coasted
 /// through with `auto_reenable`: 20 ms. Unpowered, the motor only feels
 /// friction and load, which the estimators predict well that long.
 pub const MAX_SAFE_COAST_PERIODS: u64 = 400;
 
+/// The acceptance filters of the controller's bus endpoint for one drive:
+/// Feedback, DriveStatus, LoadFeedback, Heartbeat of that node.
 pub fn controller_filters(node: NodeId) -> [IdFilter; 4] {
     controller_rx_filters(node).map(|f| IdFilter {
         id: f.id,
@@ -543,6 +543,15 @@ impl<'m, B: CanBus> Core<'m, B> {
         }
     }
 
+    /// The set-point as the controller takes it: a step, no feed-forward
+    /// of its rate.
+    fn speed_reference(&self) -> SpeedReference {
+        SpeedReference {
+            omega_ref_rad_s: rpm_to_rad_s(self.speed_ref_rpm),
+            omega_ref_dot_rad_s2: 0.0,
+        }
+    }
+
     /// Two-sample schedule: the Feedback of `due`, from the early slot or
     /// the bus (until `deadline_ns`).
     fn take_due_feedback(&mut self, due: Due, deadline_ns: u64, just_sent: u8) -> Wait {
@@ -753,10 +762,7 @@ impl<'m, B: CanBus> Core<'m, B> {
                     let sample = fb.to_sample(self.dc_bus_v);
                     let enabled = enabled || self.auto_reenable();
                     if enabled {
-                        let reference = SpeedReference {
-                            omega_ref_rad_s: rpm_to_rad_s(self.speed_ref_rpm),
-                            omega_ref_dot_rad_s2: 0.0,
-                        };
+                        let reference = self.speed_reference();
                         // The history must hold what the drive got (V0 after a
                         // loss or while disabled), not what was decided: the
                         // Command just sent carried the last decision.
@@ -790,10 +796,7 @@ impl<'m, B: CanBus> Core<'m, B> {
                             // of the lost sample rather than leave the
                             // drive on V0, which at speed stops the flux
                             // while the rotor turns on (docs/realtime.md).
-                            let reference = SpeedReference {
-                                omega_ref_rad_s: rpm_to_rad_s(self.speed_ref_rpm),
-                                omega_ref_dot_rad_s2: 0.0,
-                            };
+                            let reference = self.speed_reference();
                             let out = self.controller.step_on_model(vector_sent, &reference);
                             self.next_vector = out.vector;
                             self.stats.coasted_periods += 1;
