@@ -244,10 +244,11 @@ impl DriveController {
     /// Tells the controller which vector the Command that should carry the
     /// last decision really carried, before the step or coast of sample k:
     /// Command k with one sample of delay (the drive applies it during
-    /// `[t_k, t_{k+1}]`), Command k+1 with two. Needed when the loop sent something else than the last
-    /// output (V0 after a lost sample, or while disabled): the flux observer
-    /// integrates, and the switching table starts from, what the motor got.
-    /// When it equals the last output this changes nothing.
+    /// `[t_k, t_{k+1}]`), Command k+1 with two. Needed when the loop sent
+    /// something else than the last output (V0 after a lost sample, or while
+    /// disabled): the flux observer integrates, and the switching table
+    /// starts from, what the motor got. When it equals the last output this
+    /// changes nothing.
     pub fn record_sent(&mut self, sent: VoltageVector) {
         self.dtc.record_sent(sent);
     }
@@ -368,7 +369,7 @@ impl DriveController {
     /// angle can correct); the speed controller keeps its state (its
     /// disturbance estimate is still the load's). No allocation.
     pub fn restart_observers(&mut self) {
-        self.dtc.reset();
+        self.restart_dtc();
         self.speed_estimator.resync();
     }
 
@@ -381,8 +382,7 @@ impl DriveController {
     /// [`DriveController::reset`] would restart the speed estimate at rest.
     /// Counters are kept. No allocation.
     pub fn resync(&mut self) {
-        self.dtc.reset();
-        self.speed_estimator.resync();
+        self.restart_observers();
         self.speed.reset();
         self.torque_ref_history_nm = [0.0; 3];
         self.last_output = DriveOutput {
