@@ -15,7 +15,10 @@ fail() {
     exit 1
 }
 
-candump -L "$iface" >"$out/hil-vcan.log" 2>"$out/candump.err" &
+# An 8 MiB receive buffer (about 10 000 frames): under TCG candump shares two vCPUs with
+# both sides of the run and, with the default buffer (about 250 frames), sometimes fell
+# behind and lost frames (7 Commands and 4 Feedbacks of 48 000 in one CI run).
+candump -L -r 8388608 "$iface" >"$out/hil-vcan.log" 2>"$out/candump.err" &
 dump=$!
 pmsm-emu --bus "$iface" --mode lockstep --trace "$out/emu-vcan.csv" >"$out/emu.txt" 2>&1 &
 emu=$!
