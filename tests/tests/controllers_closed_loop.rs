@@ -11,7 +11,7 @@
 
 mod common;
 
-use pmsm_experiment::offline::{physical_limits, OfflineConfig};
+use pmsm_experiment::offline::{physical_limits, ClosedLoopConfig};
 use pmsm_experiment::{ControllerKind, Scenario};
 
 /// Upper bounds for one controller's nominal run.
@@ -69,9 +69,9 @@ const TRUE_TORQUE_MARGIN_NM: f64 = 0.75;
 #[test]
 fn every_controller_reaches_the_reference_and_rejects_the_load() {
     let scenario = Scenario::paper();
-    let limits = physical_limits(&scenario, &OfflineConfig::paper()).expect("limits");
+    let limits = physical_limits(&scenario, &ClosedLoopConfig::paper()).expect("limits");
     let limit_nm = scenario.torque_limit_nm;
-    for (kind, trace, m) in common::run_all(OfflineConfig::paper()) {
+    for (kind, trace, m) in common::run_all(ClosedLoopConfig::paper()) {
         let b = bounds(kind);
         println!("{kind:?}: {m:?}");
         let settling = m

@@ -20,14 +20,14 @@ mod common;
 
 use pmsm_control::ActuationDelay;
 use pmsm_core::units::rpm_to_rad_s;
-use pmsm_experiment::offline::OfflineConfig;
+use pmsm_experiment::offline::ClosedLoopConfig;
 use pmsm_experiment::Scenario;
 use pmsm_plant::limits::load_step_drop_bound;
 
 #[test]
 fn two_sample_schedule_reaches_holds_and_recovers_1000_rpm() {
     let scenario = Scenario::paper();
-    let config = OfflineConfig::paper_with_delay(ActuationDelay::TwoSample);
+    let config = ClosedLoopConfig::paper_with_delay(ActuationDelay::TwoSample);
     assert_eq!(config.drive.actuation_delay, ActuationDelay::TwoSample);
     let motor = config.plant.motor;
     let h = scenario.sample_period_s;

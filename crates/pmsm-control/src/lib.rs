@@ -45,8 +45,9 @@ pub use hysteresis::{FluxComparator, TorqueComparator, TorqueDemand};
 pub use reference::{ReferenceShaper, ReferenceShaperConfig};
 pub use sector::sector_of;
 pub use speed::{
-    AnySpeedController, FtcFtdo, FtcFtdoConfig, FtcFtdoPlus, FtcFtdoPlusConfig, PEso, PEsoConfig,
-    Pi, PiConfig, SpeedController, SpeedLoopInput, TorqueLimit,
+    AnySpeedController, ControllerKind, FtcFtdo, FtcFtdoConfig, FtcFtdoPlus, FtcFtdoPlusConfig,
+    PEso, PEsoConfig, Pi, PiConfig, SpeedController, SpeedGains, SpeedLoopInput, TorqueLimit,
+    UnknownController,
 };
 pub use speed_est::SpeedEstimator;
 pub use switching::{switching_table, switching_table_after};

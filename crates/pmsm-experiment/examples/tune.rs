@@ -15,8 +15,8 @@
 //! `m` of it; see `pmsm_control::speed::design`.
 
 use pmsm_control::speed::design::{self, LoopDesign};
-use pmsm_control::{ActuationDelay, FtcFtdoPlusConfig, ReferenceShaperConfig};
-use pmsm_experiment::offline::{OfflineConfig, OfflineRunner};
+use pmsm_control::{ActuationDelay, FtcFtdoPlusConfig, ReferenceShaperConfig, SpeedGains};
+use pmsm_experiment::offline::{ClosedLoopConfig, OfflineRunner};
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, LoadSweep, Scenario, SpeedMetrics};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -25,7 +25,7 @@ use std::sync::Mutex;
 struct Point {
     label: String,
     kind: ControllerKind,
-    config: OfflineConfig,
+    config: ClosedLoopConfig,
 }
 
 /// Metrics of one grid point: nominal run plus the drop over the sweep.
@@ -103,11 +103,14 @@ fn run_grid(title: &str, points: Vec<Point>) {
 }
 
 /// The three paper controllers designed from one `LoopDesign`.
-fn paper_points(tag: &str, d: LoopDesign, base: OfflineConfig) -> Vec<Point> {
-    let config = OfflineConfig {
-        pi: design::pi(&d),
-        p_eso: design::p_eso(&d),
-        ftc_ftdo: design::ftc_ftdo(&d),
+fn paper_points(tag: &str, d: LoopDesign, base: ClosedLoopConfig) -> Vec<Point> {
+    let config = ClosedLoopConfig {
+        speed: SpeedGains {
+            pi: design::pi(&d),
+            p_eso: design::p_eso(&d),
+            ftc_ftdo: design::ftc_ftdo(&d),
+            ..base.speed
+        },
         ..base
     };
     [
@@ -124,8 +127,8 @@ fn paper_points(tag: &str, d: LoopDesign, base: OfflineConfig) -> Vec<Point> {
     .collect()
 }
 
-fn with_estimator(bandwidth_rad_s: f64) -> OfflineConfig {
-    let mut c = OfflineConfig::paper();
+fn with_estimator(bandwidth_rad_s: f64) -> ClosedLoopConfig {
+    let mut c = ClosedLoopConfig::paper();
     c.drive.speed_estimator_bandwidth_rad_s = bandwidth_rad_s;
     c
 }
@@ -134,7 +137,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let wanted = |g: &str| args.is_empty() || args.iter().any(|a| a == g);
     let tuned = LoopDesign::TUNED;
-    let base = OfflineConfig::paper();
+    let base = ClosedLoopConfig::paper();
 
     if wanted("delay") {
         // The actuation delay and the DTC's delay compensation, every
@@ -146,7 +149,7 @@ fn main() {
             (ActuationDelay::TwoSample, false),
             (ActuationDelay::TwoSample, true),
         ] {
-            let mut config = OfflineConfig::paper_with_delay(delay);
+            let mut config = ClosedLoopConfig::paper_with_delay(delay);
             config.drive.dtc.delay_compensation = comp;
             for kind in ControllerKind::ALL {
                 points.push(Point {
@@ -260,7 +263,7 @@ fn main() {
                     bandwidth_rad_s: wc,
                     ..tuned
                 };
-                let mut base = OfflineConfig::paper();
+                let mut base = ClosedLoopConfig::paper();
                 base.drive.dtc.delay_compensation = comp;
                 points.extend(paper_points(
                     &format!("wc {wc:>4} dtc-comp {comp}"),
@@ -339,8 +342,11 @@ fn main() {
             points.push(Point {
                 label: format!("ftc-ftdo-plus {label}"),
                 kind: ControllerKind::FtcFtdoPlus,
-                config: OfflineConfig {
-                    ftc_ftdo_plus: c,
+                config: ClosedLoopConfig {
+                    speed: SpeedGains {
+                        ftc_ftdo_plus: c,
+                        ..base.speed
+                    },
                     ..base
                 },
             });
@@ -362,8 +368,11 @@ fn main() {
                 points.push(Point {
                     label: format!("ftc-ftdo  e0 {e0:>4} alpha {alpha}"),
                     kind: ControllerKind::FtcFtdo,
-                    config: OfflineConfig {
-                        ftc_ftdo: design::ftc_ftdo(&d),
+                    config: ClosedLoopConfig {
+                        speed: SpeedGains {
+                            ftc_ftdo: design::ftc_ftdo(&d),
+                            ..base.speed
+                        },
                         ..base
                     },
                 });

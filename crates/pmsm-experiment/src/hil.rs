@@ -9,7 +9,7 @@
 //! bit for bit the offline one.
 //!
 //! Actuation delay: the loop follows the drive controller's
-//! (`OfflineConfig::drive`). With two samples it steps on Feedback k in
+//! (`ClosedLoopConfig::drive`). With two samples it steps on Feedback k in
 //! period k+1, so a run of N samples takes N+1 periods; the trace keeps
 //! the first N (the emulator's extra row is the state at t_N).
 //!
@@ -18,7 +18,7 @@
 //! so HIL places load steps on period boundaries only (a scenario with a
 //! sub-period instant is refused; the load-instant sweep stays offline).
 
-use crate::offline::OfflineConfig;
+use crate::offline::ClosedLoopConfig;
 use crate::runner::{progress_stride, ClosedLoopRunner, ControllerKind, RunError};
 use crate::scenario::Scenario;
 use crate::trace::{Trace, TracePoint};
@@ -48,7 +48,7 @@ pub enum HilBus {
 pub struct HilConfig {
     /// Plant (for the in-process emulator), drive and gains: the same
     /// settings the offline runner takes.
-    pub offline: OfflineConfig,
+    pub closed_loop: ClosedLoopConfig,
     /// The loop's settings; mode, period limit and telemetry capacity are
     /// set per run.
     pub rt: RtConfig,
@@ -59,7 +59,7 @@ impl HilConfig {
     /// The paper's settings on `bus`.
     pub fn paper(bus: HilBus) -> HilConfig {
         HilConfig {
-            offline: OfflineConfig::paper(),
+            closed_loop: ClosedLoopConfig::paper(),
             rt: RtConfig {
                 // A separate emulator process may still be starting (qemu TCG).
                 startup_timeout: Duration::from_secs(10),
@@ -159,7 +159,7 @@ impl ClosedLoopRunner for HilRunner {
         scenario.validate()?;
         let load_at = load_period(scenario, controller)?;
         let cfg = &self.config;
-        let drive = cfg.offline.drive_controller(controller, scenario)?;
+        let drive = cfg.closed_loop.drive_controller(controller, scenario)?;
         let samples = scenario.sample_count();
         // One more period per extra sample of delay: the last sample is
         // stepped on then.
@@ -168,7 +168,7 @@ impl ClosedLoopRunner for HilRunner {
             max_periods: Some(periods as u64),
             telemetry_capacity: samples + 16,
             telemetry_decimation: 1,
-            nominal_dc_bus_v: cfg.offline.plant.dc_bus_v,
+            nominal_dc_bus_v: cfg.closed_loop.plant.dc_bus_v,
             ..cfg.rt
         };
         let node = rt.node;
@@ -182,7 +182,7 @@ impl ClosedLoopRunner for HilRunner {
                 let emu = Emulator::new(EmuConfig {
                     node,
                     mode: EmuMode::Lockstep,
-                    plant: cfg.offline.plant,
+                    plant: cfg.closed_loop.plant,
                     trace_capacity: periods,
                     ..EmuConfig::default()
                 })

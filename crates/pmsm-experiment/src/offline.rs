@@ -1,7 +1,7 @@
 //! The closed loop in process: the plant of `pmsm-plant` and the drive
 //! controller of `pmsm-control`, period by period, with the one-sample delay
 //! of a real drive (the plant applies `v_k` during `[t_{k+1}, t_{k+2}]`).
-//! With [`ActuationDelay::TwoSample`] in `OfflineConfig::drive` each
+//! With [`ActuationDelay::TwoSample`] in `ClosedLoopConfig::drive` each
 //! decision waits one more period in a one-element FIFO (V0 first) before
 //! the plant latches it, so `v_k` acts during `[t_{k+2}, t_{k+3}]`: the
 //! real-time loop's two-sample schedule, in process.
@@ -11,8 +11,7 @@ use crate::runner::{progress_stride, ClosedLoopRunner, ControllerKind, RunError}
 use crate::scenario::Scenario;
 use crate::trace::{Trace, TracePoint};
 use pmsm_control::{
-    ActuationDelay, AnySpeedController, DriveConfig, DriveController, FluxReference, FtcFtdo,
-    FtcFtdoConfig, FtcFtdoPlus, FtcFtdoPlusConfig, PEso, PEsoConfig, Pi, PiConfig, SpeedReference,
+    ActuationDelay, DriveConfig, DriveController, FluxReference, SpeedGains, SpeedReference,
     TorqueLimit,
 };
 use pmsm_core::units::{rad_s_to_rpm, rpm_to_rad_s};
@@ -22,42 +21,36 @@ use pmsm_plant::limits::{
 };
 use pmsm_plant::{LimitsError, LoadCommand, Plant, PlantConfig};
 
-/// Everything an offline run is built from. The torque limit of every speed
-/// controller is replaced by the scenario's, so all share one limit.
+/// Everything a closed-loop run is built from, offline or through the HIL
+/// path: the plant the (emulated) drive runs, the drive controller's
+/// settings, and the gains of every speed controller. The torque limit of
+/// every speed controller is replaced by the scenario's, so all share one
+/// limit.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct OfflineConfig {
+pub struct ClosedLoopConfig {
     /// Motor, bus, sensors and integration of the plant.
     pub plant: PlantConfig,
     /// DTC, speed estimator and sample period of the controller side.
     pub drive: DriveConfig,
-    /// PI gains.
-    pub pi: PiConfig,
-    /// P+ESO gains.
-    pub p_eso: PEsoConfig,
-    /// FTC+FTDO gains.
-    pub ftc_ftdo: FtcFtdoConfig,
-    /// FTC+FTDO+ (ours) gains.
-    pub ftc_ftdo_plus: FtcFtdoPlusConfig,
+    /// Gains of PI, P+ESO, FTC+FTDO and FTC+FTDO+.
+    pub speed: SpeedGains,
 }
 
-impl OfflineConfig {
+impl ClosedLoopConfig {
     /// The defaults of the plant and control crates: the tuned gains live
     /// there, next to the controllers.
-    pub fn paper() -> OfflineConfig {
-        OfflineConfig::paper_with_delay(ActuationDelay::OneSample)
+    pub fn paper() -> ClosedLoopConfig {
+        ClosedLoopConfig::paper_with_delay(ActuationDelay::OneSample)
     }
 
-    /// [`OfflineConfig::paper`] with the drive's actuation `delay` (and the
+    /// [`ClosedLoopConfig::paper`] with the drive's actuation `delay` (and the
     /// DTC's delay compensation measured best for it,
     /// `DriveConfig::for_actuation_delay`).
-    pub fn paper_with_delay(delay: ActuationDelay) -> OfflineConfig {
-        OfflineConfig {
+    pub fn paper_with_delay(delay: ActuationDelay) -> ClosedLoopConfig {
+        ClosedLoopConfig {
             plant: PlantConfig::default(),
             drive: DriveConfig::for_actuation_delay(delay),
-            pi: PiConfig::default(),
-            p_eso: PEsoConfig::default(),
-            ftc_ftdo: FtcFtdoConfig::default(),
-            ftc_ftdo_plus: FtcFtdoPlusConfig::default(),
+            speed: SpeedGains::default(),
         }
     }
 
@@ -74,75 +67,36 @@ impl OfflineConfig {
             sample_period_s: scenario.sample_period_s,
             ..self.drive
         };
-        let speed = self.speed_controller(kind, scenario)?;
-        DriveController::new(drive, speed).map_err(|e| RunError::setup(kind, e))
-    }
-
-    fn speed_controller(
-        &self,
-        kind: ControllerKind,
-        scenario: &Scenario,
-    ) -> Result<AnySpeedController, RunError> {
         let limit = TorqueLimit {
             max_nm: scenario.torque_limit_nm,
         };
-        let motor = &self.drive.motor;
-        let ts = scenario.sample_period_s;
-        let built = match kind {
-            ControllerKind::Pi => {
-                Pi::with_sample_period(PiConfig { limit, ..self.pi }, motor, ts).map(Into::into)
-            }
-            ControllerKind::PEso => PEso::with_sample_period(
-                PEsoConfig {
-                    limit,
-                    ..self.p_eso
-                },
-                motor,
-                ts,
-            )
-            .map(Into::into),
-            ControllerKind::FtcFtdo => FtcFtdo::with_sample_period(
-                FtcFtdoConfig {
-                    limit,
-                    ..self.ftc_ftdo
-                },
-                motor,
-                ts,
-            )
-            .map(Into::into),
-            ControllerKind::FtcFtdoPlus => FtcFtdoPlus::with_sample_period(
-                FtcFtdoPlusConfig {
-                    limit,
-                    ..self.ftc_ftdo_plus
-                },
-                motor,
-                ts,
-            )
-            .map(Into::into),
-        };
-        built.map_err(|e| RunError::setup(kind, e))
+        let speed = self
+            .speed
+            .build(kind, &self.drive.motor, scenario.sample_period_s, limit)
+            .map_err(|e| RunError::setup(kind, e))?;
+        DriveController::new(drive, speed).map_err(|e| RunError::setup(kind, e))
     }
 }
 
 /// Plant and controller in this process.
 #[derive(Debug, Clone)]
 pub struct OfflineRunner {
-    config: OfflineConfig,
+    config: ClosedLoopConfig,
 }
 
 impl OfflineRunner {
     /// A runner with these settings.
-    pub fn new(config: OfflineConfig) -> OfflineRunner {
+    pub fn new(config: ClosedLoopConfig) -> OfflineRunner {
         OfflineRunner { config }
     }
 
-    /// A runner with [`OfflineConfig::paper`].
+    /// A runner with [`ClosedLoopConfig::paper`].
     pub fn paper() -> OfflineRunner {
-        OfflineRunner::new(OfflineConfig::paper())
+        OfflineRunner::new(ClosedLoopConfig::paper())
     }
 
     /// Its settings.
-    pub fn config(&self) -> &OfflineConfig {
+    pub fn config(&self) -> &ClosedLoopConfig {
         &self.config
     }
 }
@@ -234,7 +188,7 @@ fn first_non_finite(p: &TracePoint) -> Option<&'static str> {
 /// DTC flux reference of `config`.
 pub fn physical_limits(
     scenario: &Scenario,
-    config: &OfflineConfig,
+    config: &ClosedLoopConfig,
 ) -> Result<PhysicalLimits, LimitsError> {
     let motor = &config.plant.motor;
     let dc_bus_v = config.plant.dc_bus_v;

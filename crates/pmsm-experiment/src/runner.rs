@@ -3,53 +3,7 @@
 
 use crate::scenario::{Scenario, ScenarioError};
 use crate::trace::Trace;
-use serde::Serialize;
-
-/// The speed controllers the experiment compares.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
-pub enum ControllerKind {
-    /// PI speed controller.
-    Pi,
-    /// Proportional controller with an extended state observer.
-    PEso,
-    /// The paper's finite-time controller with finite-time disturbance
-    /// observer.
-    FtcFtdo,
-    /// Our improved composite law (not in the paper): FTC+FTDO with a
-    /// shaped set-point and feed-forward lead, linear plus fractional
-    /// feedback.
-    FtcFtdoPlus,
-}
-
-impl ControllerKind {
-    /// All of them: the paper's three in its order, then ours.
-    pub const ALL: [ControllerKind; 4] = [
-        ControllerKind::Pi,
-        ControllerKind::PEso,
-        ControllerKind::FtcFtdo,
-        ControllerKind::FtcFtdoPlus,
-    ];
-
-    /// Key in JSON and on the command line.
-    pub fn key(self) -> &'static str {
-        match self {
-            ControllerKind::Pi => "pi",
-            ControllerKind::PEso => "p-eso",
-            ControllerKind::FtcFtdo => "ftc-ftdo",
-            ControllerKind::FtcFtdoPlus => "ftc-ftdo-plus",
-        }
-    }
-
-    /// Name as the paper prints it.
-    pub fn label(self) -> &'static str {
-        match self {
-            ControllerKind::Pi => "PI",
-            ControllerKind::PEso => "P+ESO",
-            ControllerKind::FtcFtdo => "FTC+FTDO",
-            ControllerKind::FtcFtdoPlus => "FTC+FTDO+",
-        }
-    }
-}
+pub use pmsm_control::ControllerKind;
 
 /// Why a run produced no trace.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -4,7 +4,7 @@
 
 use pmsm_control::ActuationDelay;
 use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
-use pmsm_experiment::offline::{OfflineConfig, OfflineRunner};
+use pmsm_experiment::offline::{ClosedLoopConfig, OfflineRunner};
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, RunError, Scenario};
 
 #[test]
@@ -21,13 +21,13 @@ fn two_sample_lockstep_hil_trace_equals_the_two_sample_offline_trace() {
 
 fn assert_hil_equals_offline(delay: ActuationDelay) {
     let scenario = Scenario::paper();
-    let config = OfflineConfig::paper_with_delay(delay);
+    let config = ClosedLoopConfig::paper_with_delay(delay);
     for kind in ControllerKind::ALL {
         let offline = OfflineRunner::new(config)
             .run(&scenario, kind, &|_| {})
             .expect("offline run");
         let mut hil = HilRunner::new(HilConfig {
-            offline: config,
+            closed_loop: config,
             ..HilConfig::paper(HilBus::Sim { emu_trace: None })
         });
         let over_bus = hil.run(&scenario, kind, &|_| {}).expect("HIL run");

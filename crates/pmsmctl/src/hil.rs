@@ -4,7 +4,7 @@
 use crate::cli::{BusSpec, PaperArgs};
 use anyhow::{bail, Result};
 use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
-use pmsm_experiment::offline::OfflineConfig;
+use pmsm_experiment::offline::ClosedLoopConfig;
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, RunError, Scenario, Trace};
 use pmsm_protocol::{BusBudget, BusKind, TrafficPlan};
 use std::sync::{Arc, Mutex};
@@ -74,9 +74,9 @@ pub fn print_bus_budget(bitrate_bps: f64) -> Result<()> {
 pub struct SharedHil(Arc<Mutex<HilRunner>>);
 
 impl SharedHil {
-    pub fn new(bus: HilBus, offline: OfflineConfig) -> SharedHil {
+    pub fn new(bus: HilBus, closed_loop: ClosedLoopConfig) -> SharedHil {
         SharedHil(Arc::new(Mutex::new(HilRunner::new(HilConfig {
-            offline,
+            closed_loop,
             ..HilConfig::paper(bus)
         }))))
     }

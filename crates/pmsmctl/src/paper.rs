@@ -5,7 +5,7 @@ use crate::hil::SharedHil;
 use crate::progress::Progress;
 use anyhow::{bail, Context, Result};
 use pmsm_control::ActuationDelay;
-use pmsm_experiment::offline::{physical_limits, OfflineConfig, OfflineRunner};
+use pmsm_experiment::offline::{physical_limits, ClosedLoopConfig, OfflineRunner};
 use pmsm_experiment::{
     run_experiment, write_plots, ClosedLoopRunner, ExperimentPlan, ExperimentReport, LoadSweep,
     RunError,
@@ -25,7 +25,7 @@ pub fn run(args: &PaperArgs) -> Result<()> {
 
     let delay = ActuationDelay::from_periods(usize::from(args.actuation_delay))
         .context("--actuation-delay must be 1 or 2")?;
-    let config = OfflineConfig::paper_with_delay(delay);
+    let config = ClosedLoopConfig::paper_with_delay(delay);
     let hil = crate::hil::hil_bus(args)?.map(|bus| SharedHil::new(bus, config));
     let plan = if hil.is_some() {
         ExperimentPlan {

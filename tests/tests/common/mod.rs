@@ -1,11 +1,11 @@
 //! Shared by the closed-loop tests on the plant.
 
-use pmsm_experiment::offline::{OfflineConfig, OfflineRunner};
+use pmsm_experiment::offline::{ClosedLoopConfig, OfflineRunner};
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, Scenario, SpeedMetrics, Trace};
 
 /// The paper's scenario offline with `config`, every controller, each on
 /// its own thread (four independent debug-build runs).
-pub fn run_all(config: OfflineConfig) -> Vec<(ControllerKind, Trace, SpeedMetrics)> {
+pub fn run_all(config: ClosedLoopConfig) -> Vec<(ControllerKind, Trace, SpeedMetrics)> {
     let scenario = Scenario::paper();
     std::thread::scope(|scope| {
         let handles: Vec<_> = ControllerKind::ALL

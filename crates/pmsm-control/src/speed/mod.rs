@@ -11,11 +11,13 @@
 pub mod design;
 mod ftc;
 mod improved;
+mod kind;
 mod peso;
 mod pi;
 
 pub use ftc::{FtcFtdo, FtcFtdoConfig};
 pub use improved::{FtcFtdoPlus, FtcFtdoPlusConfig, MAX_LEAD_SAMPLES};
+pub use kind::{ControllerKind, SpeedGains, UnknownController};
 pub use peso::{PEso, PEsoConfig};
 pub use pi::{Pi, PiConfig};
 

@@ -52,8 +52,8 @@ fn every_controller_drives_the_motor_forward_within_the_limit() {
 
 #[test]
 fn bad_gains_are_a_setup_error() {
-    let mut config = OfflineConfig::paper();
-    config.pi.kp = -1.0;
+    let mut config = ClosedLoopConfig::paper();
+    config.speed.pi.kp = -1.0;
     let err = OfflineRunner::new(config)
         .run(&short_scenario(), ControllerKind::Pi, &|_| {})
         .unwrap_err();
@@ -79,7 +79,7 @@ fn bad_gains_are_a_setup_error() {
 
 #[test]
 fn limits_of_the_paper_scenario() {
-    let limits = physical_limits(&Scenario::paper(), &OfflineConfig::paper()).unwrap();
+    let limits = physical_limits(&Scenario::paper(), &ClosedLoopConfig::paper()).unwrap();
     // 1000 rpm at 4 N m on J = 1.35e-4 needs at least J w / T = 3.5 ms.
     let accel_only_ms = 1.35e-4 * rpm_to_rad_s(980.0) / 4.0 * 1e3;
     assert!(limits.settling_ms_min > accel_only_ms, "{limits:?}");
@@ -98,8 +98,8 @@ fn limits_of_the_paper_scenario() {
 #[test]
 fn two_sample_delay_applies_each_decision_one_period_later() {
     let scenario = short_scenario();
-    let one = OfflineConfig::paper();
-    let two = OfflineConfig::paper_with_delay(ActuationDelay::TwoSample);
+    let one = ClosedLoopConfig::paper();
+    let two = ClosedLoopConfig::paper_with_delay(ActuationDelay::TwoSample);
     assert_eq!(two.drive.actuation_delay, ActuationDelay::TwoSample);
     assert_eq!(
         two.drive.dtc.delay_compensation,
