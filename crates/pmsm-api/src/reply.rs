@@ -1,0 +1,253 @@
+//! What the daemon sends: replies, and telemetry on subscribed connections.
+
+use crate::error::{ErrorCode, RequestError};
+use crate::telemetry::TelemetryWindow;
+use serde::{Deserialize, Serialize};
+
+/// One line from the daemon, tagged by `"type"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMessage {
+    /// The answer to one request, in request order.
+    Reply(Reply),
+    /// A telemetry window of this connection's subscription.
+    Telemetry(TelemetryWindow),
+}
+
+/// The answer to one request: ok, or an error code and a reason.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Reply {
+    /// The request's id, if it had one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub id: Option<u64>,
+    /// Whether the request was carried out. For commands to the loop: the
+    /// loop applied it (not merely queued).
+    pub ok: bool,
+    /// Why not, when `ok` is false.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<ReplyError>,
+    /// What the request returns, if anything.
+    #[serde(default, flatten)]
+    pub body: ReplyBody,
+}
+
+/// The refusal in a reply.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReplyError {
+    /// Machine-readable code.
+    pub code: ErrorCode,
+    /// One sentence for people.
+    pub reason: String,
+}
+
+/// The payload fields of a reply; at most one is set.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ReplyBody {
+    /// Loop period at which a command took effect.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub applied_period: Option<u64>,
+    /// The reply to `status`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub status: Option<Box<Status>>,
+    /// The reply to `record`, when the recording has ended.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording: Option<RecordingSummary>,
+}
+
+impl Reply {
+    /// A plain ok.
+    pub fn ok(id: Option<u64>) -> Reply {
+        Reply {
+            id,
+            ok: true,
+            error: None,
+            body: ReplyBody::default(),
+        }
+    }
+
+    /// An ok with a payload.
+    pub fn ok_with(id: Option<u64>, body: ReplyBody) -> Reply {
+        Reply {
+            body,
+            ..Reply::ok(id)
+        }
+    }
+
+    /// A refusal.
+    pub fn error(id: Option<u64>, e: &RequestError) -> Reply {
+        Reply {
+            id,
+            ok: false,
+            error: Some(ReplyError {
+                code: e.code,
+                reason: e.reason.clone(),
+            }),
+            body: ReplyBody::default(),
+        }
+    }
+
+    /// `Ok(self)` if ok, else the refusal as an error.
+    pub fn into_result(self) -> Result<Reply, RequestError> {
+        match (&self.error, self.ok) {
+            (_, true) => Ok(self),
+            (Some(e), false) => Err(RequestError::new(e.code, e.reason.clone())),
+            (None, false) => Err(RequestError::new(
+                ErrorCode::InvalidRequest,
+                "the daemon refused without a reason",
+            )),
+        }
+    }
+}
+
+/// How a recording ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecordingSummary {
+    /// The file written.
+    pub path: String,
+    /// Samples written.
+    pub samples: u64,
+    /// Samples that should be in the file and are not (the recorder fell
+    /// behind, or the loop could not publish them). A recording with lost
+    /// samples says so here and in its file.
+    pub lost: u64,
+    /// Recorded span, s.
+    pub seconds: f64,
+    /// False if the recording was cut short (daemon shutting down).
+    pub complete: bool,
+}
+
+/// The daemon's status: `pmsmctl status --json` prints it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    /// Drive state: `disabled`, `ready`, `running`, `quick-stop` or
+    /// `fault`.
+    pub state: String,
+    /// The CiA 402 statusword (0x6041) equivalent of `state`.
+    pub statusword: u16,
+    /// The speed controller running.
+    pub controller: String,
+    /// Measured speed, rpm.
+    pub speed_rpm: f64,
+    /// Speed reference the loop follows now (ramped), rpm.
+    pub speed_ref_rpm: f64,
+    /// Set-point the reference ramps towards, rpm.
+    pub speed_setpoint_rpm: f64,
+    /// Measured load torque, N m.
+    pub load_nm: f64,
+    /// The id of the last command the loop applied.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_command_id: Option<u64>,
+    /// Faults.
+    pub faults: FaultStatus,
+    /// The real-time loop's counters.
+    #[serde(rename = "loop")]
+    pub loop_status: LoopStatus,
+    /// The bus.
+    pub bus: BusStatus,
+    /// `sim` (embedded emulated drive) or `can`.
+    pub mode: String,
+    /// Seconds since the daemon started.
+    pub uptime_s: f64,
+}
+
+/// Latched faults.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct FaultStatus {
+    /// The fault latched now, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latched: Option<FaultInfo>,
+    /// Faults latched since the daemon started.
+    pub count: u64,
+}
+
+/// One fault code (`docs/faults.md`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultInfo {
+    /// Numbered code.
+    pub code: u16,
+    /// Its name.
+    pub name: String,
+    /// The CiA 402 error code (0x603F) it maps to, if one does.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cia402_error_code: Option<u16>,
+    /// Loop period at which it latched.
+    pub period: u64,
+}
+
+/// Wake-up latency percentiles, us.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct LatencyUs {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+/// The loop's counters (`pmsm_rt` `LoopStats`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct LoopStatus {
+    /// Periods run (Commands sent).
+    pub periods: u64,
+    /// Wake-ups late by a period or more.
+    pub overruns: u64,
+    /// Periods skipped by overruns.
+    pub missed_periods: u64,
+    /// Feedbacks that missed their deadline.
+    pub lost_feedback: u64,
+    /// Feedbacks that came after their deadline.
+    pub late_feedback: u64,
+    /// Frames that failed to decode.
+    pub bad_frames: u64,
+    /// Wake-up latency against the absolute deadline.
+    pub wake_latency_us: LatencyUs,
+    /// Paced simulation: how far behind its schedule the loop is now, ms.
+    pub lag_ms: f64,
+    /// Paced simulation: the most it fell behind, ms.
+    pub max_lag_ms: f64,
+    /// Telemetry samples the loop could not publish (channel full).
+    pub telemetry_dropped: u64,
+}
+
+/// The bus as the loop's endpoint sees it.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct BusStatus {
+    /// Interface name, or `in-process` for `--sim`.
+    pub interface: String,
+    /// Frames sent.
+    pub frames_sent: u64,
+    /// Frames received.
+    pub frames_received: u64,
+    /// Send or receive errors, and frames lost in full queues.
+    pub errors: u64,
+    /// Worst-case bus load of the loop's traffic at the interface's bit
+    /// rate, percent; absent where the bus has no bit rate (vcan, in
+    /// process).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub load_percent: Option<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn replies_round_trip_and_read_as_documented() {
+        let r = ServerMessage::Reply(Reply::error(
+            Some(3),
+            &RequestError::new(ErrorCode::OutOfRange, "too fast"),
+        ));
+        let json = serde_json::to_string(&r).unwrap();
+        assert_eq!(
+            json,
+            r#"{"type":"reply","id":3,"ok":false,"error":{"code":"out_of_range","reason":"too fast"}}"#
+        );
+        let back: ServerMessage = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, r);
+        let ok = serde_json::to_string(&ServerMessage::Reply(Reply::ok(None))).unwrap();
+        assert_eq!(ok, r#"{"type":"reply","ok":true}"#);
+    }
+}
