@@ -1,41 +1,63 @@
-//! `DriveController::coast` on the real plant: the paper scenario (0 -> 1000
-//! rpm, 2 N m at 0.3 s, to 0.6 s, FTC+FTDO) with samples dropped the way the
-//! free-running loop loses them, against the full run.
+//! The loop's recovery policy (`pmsm_rt::policy`) on the real plant: the
+//! paper scenario (0 -> 1000 rpm, 2 N m at 0.3 s, to 0.6 s, FTC+FTDO) with
+//! samples lost and periods missed the way the free-running loop loses
+//! them, against the full run.
 //!
-//! The rig mirrors the loop (pmsm-rt) period by period: Command j carries
-//! `next`; the drive advances over `[t_{j-1}, t_j]` with what it had latched
-//! and latches `next`; the sample at `t_j` is either stepped on or lost.
-//! - a lost Feedback: the controller coasts with the vector Command j
-//!   carried and the loop sends V0 next (no decision on stale data), or,
-//!   as the loop does now, it steps on the model's prediction of the lost
-//!   sample (`DriveController::step_on_model`) and the next Command carries
-//!   that decision;
-//! - an overrun: no Command for m periods, the drive lets the last vector
-//!   expire and applies V0, the controller coasts m times with V0, the next
-//!   Command carries V0.
+//! The rig runs the loop's period on the plant, one sample of delay:
+//! Command j carries the last decision (enable = 0 after the policy put the
+//! loop in its safe state: the gates off); the plant advances over
+//! `[t_{j-1}, t_j]` with what it had latched and latches Command j; the
+//! sample at `t_j` arrives or is lost. A missed period sends no Command:
+//! the drive lets the vector expire and turns its gates off (no zero-vector
+//! grace, the drive's default; the vector's lifetime past the period
+//! boundary is not modelled), and the loop reports the run of missed
+//! periods when it wakes. Every event goes to `Recovery::decide` with the
+//! loop's default limits and every decision runs through `Action::apply`,
+//! as in the loop: what is checked here is what the product does.
 //!
-//! Bounds (the measured figures are printed with `--nocapture`): in the
-//! steady windows (0.2-0.3 s and 0.4-0.6 s) the worst |w - w*| exceeds the
-//! full run's (15.6 rpm) by at most 3 % of the set-point (measured: 20.7,
-//! 29.0, 26.4 rpm for the three patterns), and the mean over the last 0.1 s
-//! is within 0.2 % of it (measured within 0.06 %). Without coasting the
-//! same losses leave the estimator and observers a period behind at every
-//! gap (every 3rd lost: the motor ends near standstill); that run is printed
-//! beside it and must be farther from the full run.
+//! Bounds (the measured figures are printed with
+//! `cargo test -p pmsm-hil-tests --test coast_closed_loop -- --nocapture`):
+//! with lost samples, in the steady windows (0.2-0.3 s and 0.4-0.6 s) the
+//! worst |w - w*| exceeds the full run's (15.6 rpm) by at most 3 % of the
+//! set-point (measured: 15.8, 17.9, 16.0 rpm for every 10th, every 3rd and
+//! bursts of 4 lost), and the mean over the last 0.1 s is within 0.2 % of
+//! it. With 4 periods missed in every 100 the gates are off 4 % of the time
+//! (no torque acts, the flux observer restarts after each gap): at most 7 %
+//! and 1 % (measured: 64.0 rpm, mean 994.2 rpm). The baseline beside it is a loop without a
+//! recovery policy (no step on a gap, V0 next, the history not told what
+//! the drive got); it must be farther from the full run.
 
 use pmsm_control::{DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig, SpeedReference};
 use pmsm_core::units::{rad_s_to_rpm, rpm_to_rad_s};
 use pmsm_core::VoltageVector;
-use pmsm_plant::{LoadCommand, Plant, PlantConfig};
+use pmsm_plant::{InverterCommand, LoadCommand, Plant, PlantConfig};
+use pmsm_rt::policy::{Action, Event, PolicyLimits, Recovery};
+use pmsm_rt::{LoopState, RtConfig};
 
 const SPEED_RPM: f64 = 1000.0;
 const PERIODS: usize = 12_000; // 0.6 s
 const LOAD_AT_S: f64 = 0.3;
 const SETTLED_FROM: usize = 2_000; // 0.1 s
 const LAST_WINDOW: usize = 2_000; // the last 0.1 s
-/// Extra steady-state deviation allowed over the full run's, of the set-point.
-const STEADY_EXTRA: f64 = 0.03;
-const MEAN_BAND: f64 = 0.002;
+/// How far a run with gaps may be from the full run.
+#[derive(Clone, Copy)]
+struct Bounds {
+    /// Extra steady-state deviation over the full run's, of the set-point.
+    steady_extra: f64,
+    /// Mean over the last 0.1 s, off the set-point, of the set-point.
+    mean_band: f64,
+}
+
+/// Lost samples, bridged on the model.
+const LOSSES: Bounds = Bounds {
+    steady_extra: 0.03,
+    mean_band: 0.002,
+};
+/// Missed periods: the gates are off in them, so no torque acts.
+const OVERRUNS: Bounds = Bounds {
+    steady_extra: 0.07,
+    mean_band: 0.01,
+};
 
 /// What happens at period j.
 #[derive(Clone, Copy, PartialEq)]
@@ -45,14 +67,12 @@ enum Period {
     Missed,
 }
 
+/// Who decides what the controller does on a gap.
 #[derive(Clone, Copy, PartialEq)]
-enum Policy {
-    Coast,
-    /// The loop today: a lost sample is bridged by a step on the model's
-    /// prediction of it (`DriveController::step_on_model`), whose decision
-    /// the next Command carries; missed periods coast as with `Coast`.
-    Model,
-    /// The old loop: skip the controller on a gap, V0 next, no history fix.
+enum Loop {
+    /// The product's recovery policy.
+    Policy,
+    /// No policy: skip the controller on a gap, V0 next, no history fix.
     Skip,
 }
 
@@ -62,8 +82,8 @@ fn drive() -> DriveController {
     DriveController::new(cfg, speed.into()).unwrap()
 }
 
-/// True speed at each period, rpm.
-fn run(pattern: impl Fn(usize) -> Period, policy: Policy) -> Vec<f64> {
+/// The plant with the paper's load step.
+fn plant() -> Plant {
     let mut plant = Plant::new(PlantConfig::default());
     plant
         .load_stand()
@@ -72,44 +92,99 @@ fn run(pattern: impl Fn(usize) -> Period, policy: Policy) -> Vec<f64> {
             torque_nm: 2.0,
         })
         .unwrap();
-    let mut drive = drive();
-    let reference = SpeedReference {
-        omega_ref_rad_s: rpm_to_rad_s(SPEED_RPM),
-        omega_ref_dot_rad_s2: 0.0,
-    };
-    let mut next = VoltageVector::V0;
+    plant
+}
+
+/// The loop's side of one run: the controller, its policy and the vector
+/// the next Command carries.
+struct Controller {
+    drive: DriveController,
+    recovery: Recovery,
+    state: LoopState,
+    next: VoltageVector,
+    reference: SpeedReference,
+    mode: Loop,
+}
+
+impl Controller {
+    fn new(mode: Loop) -> Controller {
+        let mut recovery = Recovery::new(PolicyLimits::of(&RtConfig::default()));
+        let enable = recovery.decide(LoopState::Disabled, Event::Enable);
+        Controller {
+            drive: drive(),
+            recovery,
+            state: enable.state_after(LoopState::Disabled),
+            next: VoltageVector::V0,
+            reference: SpeedReference {
+                omega_ref_rad_s: rpm_to_rad_s(SPEED_RPM),
+                omega_ref_dot_rad_s2: 0.0,
+            },
+            mode,
+        }
+    }
+
+    /// What Command j carries to the inverter, and as a vector.
+    fn command(&self) -> (InverterCommand, VoltageVector) {
+        if self.state == LoopState::Running {
+            (InverterCommand::Vector(self.next), self.next)
+        } else {
+            (InverterCommand::GatesOff, VoltageVector::V0)
+        }
+    }
+
+    /// One event of the period; `sent` is what Command j carried.
+    fn handle(&mut self, event: Event, sent: VoltageVector) {
+        if self.mode == Loop::Skip {
+            self.next = match event {
+                Event::Feedback(sample) => self.drive.step(&sample, &self.reference).vector,
+                _ => VoltageVector::V0,
+            };
+            return;
+        }
+        let decision = self.recovery.decide(self.state, event);
+        let output = decision
+            .action
+            .apply(&mut self.drive, sent, &self.reference);
+        self.next = decision.action.next_vector(output.as_ref(), self.next);
+        self.state = decision.state_after(self.state);
+        assert!(
+            !matches!(decision.action, Action::Resync),
+            "the patterns stay within max_coast"
+        );
+    }
+}
+
+/// True speed at each period, rpm.
+fn run(pattern: impl Fn(usize) -> Period, mode: Loop) -> Vec<f64> {
+    let mut plant = plant();
+    let mut controller = Controller::new(mode);
+    let mut missed = 0;
     let mut speed = Vec::with_capacity(PERIODS);
     for j in 0..PERIODS {
         let what = pattern(j);
-        // No Command in a missed period: the last vector expires after its
-        // period and the drive applies V0 (docs/protocol.md).
-        let sent = if what == Period::Missed {
-            VoltageVector::V0
-        } else {
-            next
-        };
+        if what == Period::Missed {
+            // No Command: the vector expires, the gates go off.
+            plant.advance_period_inverter(InverterCommand::GatesOff);
+            speed.push(rad_s_to_rpm(plant.state().omega_m_rad_s));
+            missed += 1;
+            continue;
+        }
+        if missed > 0 {
+            controller.handle(Event::Missed { periods: missed }, VoltageVector::V0);
+            missed = 0;
+        }
+        let (command, sent) = controller.command();
         if j == 0 {
-            plant.advance(0.0, sent);
+            plant.try_advance_inverter(0.0, command).unwrap();
         } else {
-            plant.advance_period(sent);
+            plant.advance_period_inverter(command);
         }
         speed.push(rad_s_to_rpm(plant.state().omega_m_rad_s));
-        match (what, policy) {
-            (Period::LostFeedback, Policy::Model) => {
-                next = drive.step_on_model(sent, &reference).vector;
-            }
-            (Period::Sampled, _) => {
-                if policy != Policy::Skip {
-                    drive.record_sent(sent);
-                }
-                next = drive.step(&plant.sample(), &reference).vector;
-            }
-            (_, Policy::Coast | Policy::Model) => {
-                drive.coast(sent);
-                next = VoltageVector::V0;
-            }
-            (_, Policy::Skip) => next = VoltageVector::V0,
-        }
+        let event = match what {
+            Period::Sampled => Event::Feedback(plant.sample()),
+            _ => Event::Lost,
+        };
+        controller.handle(event, sent);
     }
     speed
 }
@@ -145,14 +220,14 @@ fn figures(full: &[f64], other: &[f64]) -> Figures {
     }
 }
 
-fn check(name: &str, pattern: impl Fn(usize) -> Period + Copy) {
-    let full_run = run(|_| Period::Sampled, Policy::Coast);
+fn check(name: &str, bounds: Bounds, pattern: impl Fn(usize) -> Period + Copy) {
+    let full_run = run(|_| Period::Sampled, Loop::Policy);
     let full = figures(&full_run, &full_run);
-    let coasted = figures(&full_run, &run(pattern, Policy::Coast));
-    let skipped = figures(&full_run, &run(pattern, Policy::Skip));
+    let with_policy = figures(&full_run, &run(pattern, Loop::Policy));
+    let skipped = figures(&full_run, &run(pattern, Loop::Skip));
     for (what, f) in [
         ("full", &full),
-        ("coasting", &coasted),
+        ("recovery policy", &with_policy),
         ("skipping", &skipped),
     ] {
         println!(
@@ -162,22 +237,22 @@ fn check(name: &str, pattern: impl Fn(usize) -> Period + Copy) {
         );
     }
     assert!(
-        coasted.steady_worst_rpm <= full.steady_worst_rpm + STEADY_EXTRA * SPEED_RPM,
+        with_policy.steady_worst_rpm <= full.steady_worst_rpm + bounds.steady_extra * SPEED_RPM,
         "{name}"
     );
     assert!(
-        (coasted.final_mean_rpm - SPEED_RPM).abs() <= MEAN_BAND * SPEED_RPM,
+        (with_policy.final_mean_rpm - SPEED_RPM).abs() <= bounds.mean_band * SPEED_RPM,
         "{name}"
     );
     assert!(
-        coasted.from_full_worst_rpm < skipped.from_full_worst_rpm,
+        with_policy.from_full_worst_rpm < skipped.from_full_worst_rpm,
         "{name}"
     );
 }
 
 #[test]
 fn every_tenth_feedback_lost_stays_close_to_the_full_run() {
-    check("every 10th lost", |j| {
+    check("every 10th lost", LOSSES, |j| {
         if j > 0 && j % 10 == 0 {
             Period::LostFeedback
         } else {
@@ -188,8 +263,20 @@ fn every_tenth_feedback_lost_stays_close_to_the_full_run() {
 
 #[test]
 fn every_third_feedback_lost_stays_close_to_the_full_run() {
-    check("every 3rd lost", |j| {
+    check("every 3rd lost", LOSSES, |j| {
         if j > 0 && j % 3 == 0 {
+            Period::LostFeedback
+        } else {
+            Period::Sampled
+        }
+    });
+}
+
+#[test]
+fn bursts_of_four_lost_feedbacks_stay_close_to_the_full_run() {
+    // 40 % of the samples lost, in bursts of 4 (as under qemu TCG).
+    check("bursts of 4 lost", LOSSES, |j| {
+        if j > 0 && (3..7).contains(&(j % 10)) {
             Period::LostFeedback
         } else {
             Period::Sampled
@@ -200,7 +287,7 @@ fn every_third_feedback_lost_stays_close_to_the_full_run() {
 #[test]
 fn overruns_of_four_periods_stay_close_to_the_full_run() {
     // 4 missed periods (200 us) every 5 ms.
-    check("4 missed every 100", |j| {
+    check("4 missed every 100", OVERRUNS, |j| {
         if j > 0 && j % 100 < 4 {
             Period::Missed
         } else {
@@ -211,40 +298,8 @@ fn overruns_of_four_periods_stay_close_to_the_full_run() {
 
 #[test]
 fn recording_the_sent_vector_changes_nothing_when_it_was_the_output() {
-    let with = run(|_| Period::Sampled, Policy::Coast);
-    let without = run(|_| Period::Sampled, Policy::Skip);
+    let with = run(|_| Period::Sampled, Loop::Policy);
+    let without = run(|_| Period::Sampled, Loop::Skip);
     assert_eq!(with, without);
     assert_eq!(with.len(), PERIODS);
-}
-
-#[test]
-fn bursts_of_losses_bridged_on_the_model_beat_coasting_on_v0() {
-    // 40 % of the samples lost, in bursts of 4 (as under qemu TCG): on V0
-    // the flux stops at every burst while the rotor turns on; decided on
-    // the model, the drive keeps its torque.
-    let pattern = |j: usize| {
-        if j > 0 && (3..7).contains(&(j % 10)) {
-            Period::LostFeedback
-        } else {
-            Period::Sampled
-        }
-    };
-    let full_run = run(|_| Period::Sampled, Policy::Coast);
-    let full = figures(&full_run, &full_run);
-    let on_v0 = figures(&full_run, &run(pattern, Policy::Coast));
-    let on_model = figures(&full_run, &run(pattern, Policy::Model));
-    for (what, f) in [
-        ("full", &full),
-        ("coasting on V0", &on_v0),
-        ("on the model", &on_model),
-    ] {
-        println!(
-            "bursts of 4 lost, {what}: steady worst {:.2} rpm, final mean {:.2} rpm, worst from \
-             the full run {:.2} rpm",
-            f.steady_worst_rpm, f.final_mean_rpm, f.from_full_worst_rpm
-        );
-    }
-    assert!(on_model.steady_worst_rpm <= full.steady_worst_rpm + STEADY_EXTRA * SPEED_RPM);
-    assert!((on_model.final_mean_rpm - SPEED_RPM).abs() <= MEAN_BAND * SPEED_RPM);
-    assert!(on_model.steady_worst_rpm < on_v0.steady_worst_rpm);
 }

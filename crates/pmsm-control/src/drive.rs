@@ -7,9 +7,12 @@
 //! 2. speed controller -> torque reference `Te*_k` (limited);
 //! 3. DTC on the sample with `Te*_k` -> vector `v_k`.
 //!
-//! A period without a sample (lost feedback, overrun) is [`DriveController::coast`]ed:
-//! every fixed-step state advances by exactly one period, so the history
-//! stays aligned with the drive's clock.
+//! A period without a sample keeps every fixed-step state on the drive's
+//! clock: a lost sample is stepped on the model's prediction of it
+//! ([`DriveController::step_on_model`]), a period in which the drive's
+//! gates were off (no Command reached it) is coasted unpowered
+//! ([`DriveController::coast_unpowered`]). When the loop does which is its
+//! recovery policy (`pmsm_rt::policy`).
 
 use crate::delay::ActuationDelay;
 use crate::dtc::{Dtc, DtcConfig};
@@ -110,6 +113,7 @@ pub struct DriveController {
     predicting: bool,
     rejected_samples: u64,
     coasted_periods: u64,
+    steps_on_model: u64,
 }
 
 impl DriveController {
@@ -134,6 +138,7 @@ impl DriveController {
             predicting: false,
             rejected_samples: 0,
             coasted_periods: 0,
+            steps_on_model: 0,
         };
         this.speed.set_actuation_delay(config.actuation_delay);
         this.speed.reset();
@@ -242,63 +247,34 @@ impl DriveController {
     }
 
     /// Tells the controller which vector the Command that should carry the
-    /// last decision really carried, before the step or coast of sample k:
+    /// last decision really carried, before the step of sample k:
     /// Command k with one sample of delay (the drive applies it during
     /// `[t_k, t_{k+1}]`), Command k+1 with two. Needed when the loop sent
-    /// something else than the last output (V0 after a lost sample, or while
-    /// disabled): the flux observer integrates, and the switching table
+    /// something else than the last output (V0 after a gap, or enable = 0
+    /// while disabled, which the drive answers with its gates off): the flux
+    /// observer integrates, and the switching table
     /// starts from, what the motor got. When it equals the last output this
     /// changes nothing.
     pub fn record_sent(&mut self, sent: VoltageVector) {
         self.dtc.record_sent(sent);
     }
 
-    /// Period k passed without a sample (lost, or never asked for in an
-    /// overrun); `sent` is what the Command carrying the last decision
-    /// really carried, as for [`Self::record_sent`] (one sample of delay:
-    /// the vector the drive applied during `[t_k, t_{k+1}]`, Command k's or
-    /// the one it held; two: Command k+1's). Every fixed-step
-    /// state advances by one period: the speed estimator predicts without
-    /// correction, the flux observer integrates the vector that acted over
-    /// `[t_{k-1}, t_k]` with the last current, `sent` enters the vector
-    /// history, the speed controller holds its torque reference and its
-    /// observer predicts with it (PI holds). No allocation.
-    pub fn coast(&mut self, sent: VoltageVector) {
-        let m = self.config.motor;
-        let accel_ff = self.applied_torque_ref_nm() / m.j_kg_m2;
-        let omega_est_rad_s = self.speed_estimator.predict(accel_ff);
-        let torque_ref_nm = self.speed.coast();
-        self.end_coast(sent, omega_est_rad_s, torque_ref_nm, torque_ref_nm);
-    }
-
     /// Period k passed without a Command, so the drive let its vector
-    /// expire and put its gates off: like [`Self::coast`] with V0, but no
-    /// torque acted, so the speed estimator predicts without the torque
-    /// feed-forward, the speed controller's observer predicts with none
-    /// (it still holds its reference), and the histories record zero torque
-    /// for the period. No allocation.
+    /// expire and put its gates off: every fixed-step state advances by
+    /// one period without a sample and without torque. The speed estimator
+    /// predicts without the torque feed-forward, the speed controller's
+    /// observer predicts with none (it still holds its reference), the flux
+    /// observer integrates the vector that acted over `[t_{k-1}, t_k]` with
+    /// the last current, V0 enters the vector history and zero the torque
+    /// history. No allocation.
     pub fn coast_unpowered(&mut self) {
         let omega_est_rad_s = self.speed_estimator.predict(0.0);
         let torque_ref_nm = self.speed.coast_unpowered();
-        self.end_coast(VoltageVector::V0, omega_est_rad_s, torque_ref_nm, 0.0);
-    }
-
-    /// The rest of a coasted period, once the speed estimator and the speed
-    /// controller have predicted: the flux observer integrates what acted,
-    /// `sent` enters the vector history, `recorded_torque_nm` the torque
-    /// history (what acted in the period), and the output is updated.
-    fn end_coast(
-        &mut self,
-        sent: VoltageVector,
-        omega_est_rad_s: f64,
-        torque_ref_nm: f64,
-        recorded_torque_nm: f64,
-    ) {
-        self.dtc.coast(sent, self.last_dc_bus_v);
-        self.push_torque_ref(recorded_torque_nm);
+        self.dtc.coast(VoltageVector::V0, self.last_dc_bus_v);
+        self.push_torque_ref(0.0);
         self.coasted_periods = self.coasted_periods.saturating_add(1);
         self.last_output = DriveOutput {
-            vector: sent,
+            vector: VoltageVector::V0,
             torque_ref_nm,
             flux_est_wb: self.dtc.observer().magnitude_wb(),
             omega_est_rad_s,
@@ -314,8 +290,8 @@ impl DriveController {
     /// the last one advanced one period by the stator equation
     /// `Ls di/dt = u - Rs i - j w_e psi_r e^(j theta_e)` under the vector
     /// that acted over `[t_{k-1}, t_k]`, and the step then runs as usual
-    /// (the flux observer integrates what acted). Counted as a coasted
-    /// period. A prediction is only as good as the model and the last
+    /// (the flux observer integrates what acted). Counted
+    /// ([`Self::steps_on_model`]). A prediction is only as good as the model and the last
     /// sample: the caller bounds how many it chains (`max_coast` in the
     /// loop) before a resync. No allocation.
     pub fn step_on_model(
@@ -346,7 +322,7 @@ impl DriveController {
             theta_m_rad: theta_m,
             dc_bus_v: self.last_dc_bus_v,
         };
-        self.coasted_periods = self.coasted_periods.saturating_add(1);
+        self.steps_on_model = self.steps_on_model.saturating_add(1);
         self.predicting = true;
         let out = self.step(&sample, reference);
         self.predicting = false;
@@ -370,7 +346,7 @@ impl DriveController {
     /// disturbance estimate is still the load's). No allocation.
     pub fn restart_observers(&mut self) {
         self.restart_dtc();
-        self.speed_estimator.resync();
+        self.speed_estimator.reanchor();
     }
 
     /// Restart after a gap too long to coast through, or after a spell in
@@ -402,6 +378,7 @@ impl DriveController {
         self.last_i_ab = AlphaBeta::default();
         self.rejected_samples = 0;
         self.coasted_periods = 0;
+        self.steps_on_model = 0;
     }
 
     pub fn config(&self) -> &DriveConfig {
@@ -420,12 +397,18 @@ impl DriveController {
         &self.speed_estimator
     }
 
-    /// Periods coasted since construction or reset.
+    /// Periods coasted unpowered since construction or reset.
     pub fn coasted_periods(&self) -> u64 {
         self.coasted_periods
     }
 
-    /// What the last step or coast produced.
+    /// Steps on the model's prediction of a lost sample since construction
+    /// or reset.
+    pub fn steps_on_model(&self) -> u64 {
+        self.steps_on_model
+    }
+
+    /// What the last step, step on the model or unpowered coast produced.
     pub fn last_output(&self) -> &DriveOutput {
         &self.last_output
     }
@@ -494,7 +477,7 @@ mod tests {
     }
 
     #[test]
-    fn an_unpowered_period_predicts_no_torque_where_coasting_holds_it() {
+    fn an_unpowered_period_predicts_no_torque_and_holds_the_reference() {
         // At rest, asked for 1000 rad/s: the controller demands full torque.
         let mut d = drive();
         spin(&mut d, 0.0, 0.0, 4);
@@ -504,19 +487,18 @@ mod tests {
         };
         let out = d.step(&sample(0.0), &r);
         assert!(out.torque_ref_nm > 3.9);
-        let (mut held, mut unpowered) = (d.clone(), d.clone());
         for _ in 0..20 {
-            held.coast(VoltageVector::V0);
-            unpowered.coast_unpowered();
+            d.coast_unpowered();
         }
-        // Coasting predicts the full torque acting: about 4 N m / J * 1 ms.
-        let w_held = held.speed_estimator().omega_rad_s();
-        let w_unpowered = unpowered.speed_estimator().omega_rad_s();
-        assert!(w_held > 10.0, "coasting accelerates the estimate: {w_held}");
-        assert!(w_unpowered.abs() < 0.5, "no torque acted: {w_unpowered}");
-        assert_eq!(unpowered.coasted_periods(), held.coasted_periods());
-        // The speed controller still holds its reference either way.
-        assert_eq!(unpowered.last_output().torque_ref_nm, out.torque_ref_nm);
+        // With the torque feed-forward the estimate would have gained about
+        // 4 N m / J * 1 ms; no torque acted.
+        let w = d.speed_estimator().omega_rad_s();
+        assert!(w.abs() < 0.5, "no torque acted: {w}");
+        assert_eq!(d.coasted_periods(), 20);
+        assert_eq!(d.steps_on_model(), 0);
+        // The speed controller still holds its reference.
+        assert_eq!(d.last_output().torque_ref_nm, out.torque_ref_nm);
+        assert_eq!(d.last_output().vector, VoltageVector::V0);
     }
 
     #[test]
@@ -562,7 +544,7 @@ mod tests {
     }
 
     #[test]
-    fn coast_advances_every_state_by_one_period() {
+    fn coast_unpowered_advances_every_state_by_one_period() {
         let mut d = drive();
         let r = SpeedReference {
             omega_ref_rad_s: 100.0,
@@ -575,13 +557,16 @@ mod tests {
         }
         let before = d.clone();
         let psi_before = d.dtc().observer().flux_wb();
-        d.record_sent(VoltageVector::V3);
-        d.coast(VoltageVector::V3);
+        d.coast_unpowered();
         let est = d.speed_estimator();
         let moved = est.angle_rad() - before.speed_estimator().angle_rad();
-        assert!((moved - before.speed_estimator().omega_rad_s() * h).abs() < 1e-3 * h * 50.0);
-        // The vector history shifted in what was sent.
-        assert_eq!(d.dtc().last_vector(), VoltageVector::V3);
+        let want = before.speed_estimator().omega_rad_s() * h;
+        assert!(
+            (moved - want).abs() < 0.1 * want,
+            "moved {moved}, want {want}"
+        );
+        // The vector history shifted in V0.
+        assert_eq!(d.dtc().last_vector(), VoltageVector::V0);
         // The flux integrated the vector on the motor over [t_{k-1}, t_k].
         assert_ne!(d.dtc().observer().flux_wb(), psi_before);
         // The speed controller held its torque.
@@ -590,11 +575,15 @@ mod tests {
             before.last_output().torque_ref_nm
         );
         assert_eq!(d.coasted_periods(), 1);
-        // Coasting then stepping keeps going, and a reset forgets the count.
-        let out = d.step(&sample(50.0 * h * 401.0), &r);
+        // A step on the model is counted apart.
+        let out = d.step_on_model(VoltageVector::V0, &r);
+        assert!(out.torque_ref_nm.is_finite());
+        assert_eq!((d.coasted_periods(), d.steps_on_model()), (1, 1));
+        // Stepping again keeps going, and a reset forgets the counts.
+        let out = d.step(&sample(50.0 * h * 402.0), &r);
         assert!(out.torque_ref_nm.is_finite());
         d.reset();
-        assert_eq!(d.coasted_periods(), 0);
+        assert_eq!((d.coasted_periods(), d.steps_on_model()), (0, 0));
     }
 
     #[test]
@@ -654,7 +643,7 @@ mod tests {
     }
 
     #[test]
-    fn two_sample_coast_and_resync_keep_the_pipeline_aligned() {
+    fn two_sample_unpowered_coast_and_resync_keep_the_pipeline_aligned() {
         let cfg = DriveConfig {
             actuation_delay: ActuationDelay::TwoSample,
             ..DriveConfig::default()
@@ -663,12 +652,11 @@ mod tests {
         let mut d = DriveController::new(cfg, speed.into()).unwrap();
         spin(&mut d, 0.0, 50.0, 300);
         let [last, before, _] = d.dtc().vector_history();
-        d.record_sent(VoltageVector::V5);
-        d.coast(VoltageVector::V5);
+        d.coast_unpowered();
         assert_eq!(
             d.dtc().vector_history(),
-            [VoltageVector::V5, VoltageVector::V5, before],
-            "the decision {last:?} was replaced by what its Command carried"
+            [VoltageVector::V0, VoltageVector::V0, before],
+            "the decision {last:?} was replaced by what the drive got: nothing, V0"
         );
         assert_eq!(d.coasted_periods(), 1);
         d.resync();

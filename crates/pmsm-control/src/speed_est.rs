@@ -46,7 +46,7 @@ pub struct SpeedEstimator {
     accel_rad_s2: f64,
     initialised: bool,
     /// The speed after the last correction by a measured angle: what a
-    /// resync restarts from (predictions across a gap are guesses).
+    /// re-anchor restarts from (predictions across a gap are guesses).
     measured_omega_rad_s: f64,
 }
 
@@ -94,7 +94,7 @@ impl SpeedEstimator {
 
     /// [`Self::step`] on an angle that was predicted, not measured (a lost
     /// sample bridged on the model): the same arithmetic, but a later
-    /// [`Self::resync`] does not start from it.
+    /// [`Self::reanchor`] does not start from it.
     pub fn step_predicted(&mut self, theta_m_rad: f64, accel_feedforward_rad_s2: f64) -> f64 {
         self.step_on(theta_m_rad, accel_feedforward_rad_s2)
     }
@@ -153,7 +153,7 @@ impl SpeedEstimator {
     /// long prediction can be wrong by more than the angle can correct
     /// (the innovation wraps at half a turn). The acceleration state is
     /// dropped too.
-    pub fn resync(&mut self) {
+    pub fn reanchor(&mut self) {
         self.omega_rad_s = self.measured_omega_rad_s;
         self.accel_rad_s2 = 0.0;
         self.initialised = false;
@@ -321,10 +321,10 @@ mod tests {
     }
 
     #[test]
-    fn resync_restarts_from_the_last_measured_speed_not_the_prediction() {
+    fn reanchor_restarts_from_the_last_measured_speed_not_the_prediction() {
         // 100 rad/s measured, then 200 periods predicted with a full-torque
         // feed-forward the drive never produced (V0 after losses): the
-        // prediction runs away; a resync goes back to the measured speed
+        // prediction runs away; a re-anchor goes back to the measured speed
         // and the next angle anchors it.
         let h = SAMPLE_PERIOD_S;
         let w = 100.0;
@@ -344,12 +344,12 @@ mod tests {
             theta += w * h;
         }
         assert!(est.omega_rad_s() - w > 250.0, "the prediction ran away");
-        est.resync();
+        est.reanchor();
         assert_eq!(est.omega_rad_s(), measured);
         let first = est.step(wrap_angle_exact(theta), 0.0);
         assert_eq!(
             first, measured,
-            "the first angle after a resync anchors only"
+            "the first angle after a re-anchor anchors only"
         );
         theta += w * h;
         let next = est.step(wrap_angle_exact(theta), 0.0);

@@ -17,19 +17,24 @@
 mod clock;
 mod command;
 mod config;
+mod core;
 mod error;
 mod histogram;
+mod period;
+pub mod policy;
 mod run;
 mod sched;
 mod stats;
 mod telemetry;
+mod wire;
 
 pub use clock::MonoClock;
 pub use command::{CommandError, RtCommand, RtCommander, MAX_COMMANDS_PER_PERIOD};
 pub use config::{RtConfig, RtMode};
 pub use error::RtError;
 pub use histogram::{LatencyHistogram, Percentiles};
-pub use run::{controller_filters, RtHandle, RtLoop, MAX_SAFE_COAST_PERIODS};
+pub use policy::MAX_SAFE_COAST_PERIODS;
+pub use run::{controller_filters, RtHandle, RtLoop};
 pub use sched::{RealtimeOutcome, RealtimeSetup};
 pub use stats::{LoopStats, StopReason};
 pub use telemetry::{LoopState, Telemetry};

@@ -1,6 +1,7 @@
 //! What the loop counted; returned by `RtHandle::join`.
 
 use crate::histogram::{LatencyHistogram, Percentiles};
+use crate::policy::{Action, Decision};
 use crate::sched::RealtimeSetup;
 use pmsm_bus::BusStats;
 use pmsm_protocol::DriveStatus;
@@ -46,11 +47,17 @@ pub struct LoopStats {
     pub max_consecutive_lost: u32,
     /// Times the loop put the drive in the safe state itself.
     pub safe_state_trips: u64,
-    /// Periods the controller was advanced without a sample (lost
-    /// feedbacks, and missed periods of overruns up to `max_coast`).
-    pub coasted_periods: u64,
-    /// Controller resets after an overrun longer than `max_coast`.
-    pub controller_resets: u64,
+    /// Lost samples bridged by a step on the model's prediction of them
+    /// (`DriveController::step_on_model`), while running, at most
+    /// `max_coast` in a row.
+    pub steps_on_model: u64,
+    /// Periods the controller was coasted unpowered (the drive's gates were
+    /// off): missed periods of overruns up to `max_coast`, and lost
+    /// Feedbacks in the safe state with `auto_reenable`.
+    pub coasted_unpowered_periods: u64,
+    /// Controller resyncs (`DriveController::resync`) after a gap longer
+    /// than `max_coast`: an overrun, or a run of lost Feedbacks.
+    pub controller_resyncs: u64,
     /// Times the loop left the lost-feedback safe state by itself
     /// (`auto_reenable`).
     pub auto_reenables: u64,
@@ -90,6 +97,24 @@ pub struct LoopStats {
 }
 
 impl LoopStats {
+    /// Counts what the recovery policy decided.
+    pub(crate) fn count(&mut self, decision: &Decision) {
+        match decision.action {
+            Action::Step(_) => self.controller_steps += 1,
+            Action::Reenable { .. } => {
+                self.controller_steps += 1;
+                self.auto_reenables += 1;
+            }
+            Action::StepOnModel => self.steps_on_model += 1,
+            Action::CoastUnpowered { periods, .. } => self.coasted_unpowered_periods += periods,
+            Action::Resync => self.controller_resyncs += 1,
+            Action::Hold | Action::Enable { .. } | Action::Disable => {}
+        }
+        if decision.enter_safe_state {
+            self.safe_state_trips += 1;
+        }
+    }
+
     pub fn wake_latency_percentiles(&self) -> Percentiles {
         self.wake_latency.percentiles()
     }

@@ -52,7 +52,8 @@ fn lost_feedback_is_counted_and_a_run_of_losses_disables_the_drive() {
     assert!(t[100].sample.is_none());
     let bridged = t[100].output.expect("a step on the model");
     assert_eq!(t[101].vector_sent, bridged.vector);
-    assert_eq!(stats.coasted_periods, 5);
+    assert_eq!(stats.steps_on_model, 5);
+    assert_eq!(stats.coasted_unpowered_periods, 0);
     assert!(t[105].output.is_none());
     assert_eq!(t[103].state, LoopState::Running);
     assert_eq!(t[104].state, LoopState::SafeStateLostFeedback);
@@ -160,10 +161,11 @@ fn lost_feedbacks_are_coasted_and_auto_reenable_resumes_when_feedback_returns() 
     // the safe state), then coasted unpowered in the safe state (losses
     // 6..=10: the drive's gates are off), so the re-enable resumes without
     // a resync.
-    assert_eq!(stats.coasted_periods, 10);
+    assert_eq!(stats.steps_on_model, 5);
+    assert_eq!(stats.coasted_unpowered_periods, 5);
     assert_eq!(stats.safe_state_trips, 1);
     assert_eq!(stats.auto_reenables, 1);
-    assert_eq!(stats.controller_resets, 0);
+    assert_eq!(stats.controller_resyncs, 0);
     assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
     assert_eq!(t[104].state, LoopState::SafeStateLostFeedback);
     assert_eq!(t[109].vector_sent, pmsm_core::VoltageVector::V0);
@@ -275,7 +277,7 @@ fn two_sample_steps_on_the_previous_feedback_and_counts_losses_the_same() {
     assert!(t[101].sample.is_none());
     let bridged = t[101].output.expect("a step on the model");
     assert_eq!(t[102].vector_sent, bridged.vector);
-    assert_eq!(stats.coasted_periods, 5);
+    assert_eq!(stats.steps_on_model, 5);
     assert_eq!(t[104].state, LoopState::Running);
     assert_eq!(t[105].state, LoopState::SafeStateLostFeedback);
 }
@@ -298,10 +300,11 @@ fn two_sample_losses_are_coasted_and_an_early_feedback_is_kept() {
     // which no period steps on, is not late either.
     assert_eq!(stats.late_feedback, 0);
     // 5 bridged on the model, 5 coasted unpowered in the safe state.
-    assert_eq!(stats.coasted_periods, 10);
+    assert_eq!(stats.steps_on_model, 5);
+    assert_eq!(stats.coasted_unpowered_periods, 5);
     assert_eq!(stats.safe_state_trips, 1);
     assert_eq!(stats.auto_reenables, 1);
-    assert_eq!(stats.controller_resets, 0);
+    assert_eq!(stats.controller_resyncs, 0);
     assert_eq!(
         stats.periods,
         stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
@@ -378,7 +381,10 @@ fn a_safe_state_longer_than_the_unpowered_coast_bound_is_not_coasted_through() {
     // Every loss is bridged but those of the silence past the bound: 410
     // lost = 5 on the model + 405 in the safe state, of which 400 coasted.
     let beyond = u64::from(lost) - 5 - pmsm_rt::MAX_SAFE_COAST_PERIODS;
-    assert_eq!(stats.coasted_periods, stats.lost_feedback - beyond);
+    assert_eq!(
+        stats.steps_on_model + stats.coasted_unpowered_periods,
+        stats.lost_feedback - beyond
+    );
     assert_eq!(stats.safe_state_trips, 1);
     assert_eq!(stats.auto_reenables, 1);
     assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);

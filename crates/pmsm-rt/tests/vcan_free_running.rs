@@ -434,12 +434,13 @@ fn free_running_loop_keeps_control_over_vcan() {
         report.stats.stale_commands
     );
     println!(
-        "vcan controller: {} steps, {} periods coasted, {} resets after a stall over max_coast, \
-         {} automatic re-enables; {cpus} CPUs, emulator busy-polls: {}, loop busy-polls: {}, \
-         loop spin tail {} us",
+        "vcan controller: {} steps, {} steps on the model, {} periods coasted unpowered, {} \
+         resyncs after a gap over max_coast, {} automatic re-enables; {cpus} CPUs, emulator \
+         busy-polls: {}, loop busy-polls: {}, loop spin tail {} us",
         stats.controller_steps,
-        stats.coasted_periods,
-        stats.controller_resets,
+        stats.steps_on_model,
+        stats.coasted_unpowered_periods,
+        stats.controller_resyncs,
         stats.auto_reenables,
         emulator_busy_poll,
         rt.feedback_busy_poll,

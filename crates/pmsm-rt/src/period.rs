@@ -1,0 +1,317 @@
+//! One period of the loop, step by step: wake and account, drain commands,
+//! send, wait, decide, publish. Allocation-, lock- and log-free.
+
+use crate::config::RtMode;
+use crate::core::{Core, Due};
+use crate::policy::Event;
+use crate::stats::StopReason;
+use crate::telemetry::{LoopState, Telemetry};
+use crate::wire::Wait;
+use crossbeam_channel::TrySendError;
+use pmsm_bus::CanBus;
+use pmsm_control::{ActuationDelay, DriveOutput};
+use pmsm_core::{SensorSample, VoltageVector};
+use pmsm_protocol::{Command, Frame, NodeState};
+
+/// Where the loop is on its absolute grid `t_k = t0 + k * period`.
+struct Grid {
+    t0_ns: u64,
+    period_ns: u64,
+    /// The period running (skipped periods count).
+    k: u64,
+    /// Period and time of the last wake-up (for the jitter).
+    last_wake: Option<(u64, u64)>,
+    /// Two samples of delay: the last Command sent, whose Feedback the
+    /// next period steps on.
+    due: Option<Due>,
+}
+
+/// How period k began.
+struct Wake {
+    /// t_k, ns on the loop's clock (after skipping missed periods).
+    deadline_ns: u64,
+    /// How late the loop woke for t_k, ns (0 in lockstep).
+    latency_ns: u64,
+    /// Whole periods missed before this one (an overrun).
+    missed: u64,
+}
+
+/// What Command k carried.
+struct Sent {
+    vector: VoltageVector,
+    sequence: u8,
+    sent_ns: u64,
+}
+
+/// The Feedback this period was due to step on, and what came of it.
+struct Awaited {
+    /// The period whose Feedback it is (`None`: none due).
+    feedback_period: Option<u64>,
+    /// `None`: none due.
+    wait: Option<Wait>,
+}
+
+/// What the period decided.
+struct Decided {
+    sample: Option<SensorSample>,
+    output: Option<DriveOutput>,
+}
+
+impl<B: CanBus> Core<'_, B> {
+    fn two_sample(&self) -> bool {
+        self.controller.config().actuation_delay == ActuationDelay::TwoSample
+    }
+
+    fn free_running(&self) -> bool {
+        self.config.mode == RtMode::FreeRunning
+    }
+
+    /// The periodic body. Per period, one sample of delay: wait for t_k,
+    /// drain commands, send (load command,) Command k (, heartbeat), wait
+    /// for Feedback k, one controller step, telemetry. Two samples of delay
+    /// (the controller's [`ActuationDelay`]): the same, but the step is on
+    /// Feedback k-1 (period 0 has none: nothing to step), whose deadline
+    /// is `feedback_timeout` after t_k, and its vector goes out with
+    /// Command k+1.
+    pub(crate) fn periodic(&mut self) {
+        let period_ns = self.config.period_ns();
+        let mut grid = Grid {
+            t0_ns: self.clock.now_ns() + period_ns,
+            period_ns,
+            k: 0,
+            last_wake: None,
+            due: None,
+        };
+        loop {
+            let wake = self.wake_and_account(&mut grid);
+            let missed_after_step = self.bridge_overrun(wake.missed);
+            self.drain_commands();
+            if self.stop_due() {
+                self.unanswered_last = grid.due.map(|d| d.sequence);
+                return;
+            }
+            let sent = self.send_period(grid.k);
+            let awaited = self.wait(&mut grid, &wake, &sent);
+            let decided = self.decide(awaited.wait, &sent);
+            if missed_after_step > 0 {
+                self.handle_event(
+                    Event::Missed {
+                        periods: missed_after_step,
+                    },
+                    VoltageVector::V0,
+                );
+            }
+            self.publish(grid.k, &sent, &wake, awaited.feedback_period, decided);
+            grid.k += 1;
+        }
+    }
+
+    /// Sleeps until t_k (free-running) and accounts the wake-up: latency,
+    /// jitter, and an overrun's missed periods, which are skipped (the grid
+    /// stays absolute).
+    fn wake_and_account(&mut self, grid: &mut Grid) -> Wake {
+        let deadline_ns = grid.t0_ns + grid.k * grid.period_ns;
+        if !self.free_running() {
+            return Wake {
+                deadline_ns,
+                latency_ns: 0,
+                missed: 0,
+            };
+        }
+        let spin_ns = self.config.spin_tail.map_or(0, |d| d.as_nanos() as u64);
+        let woke = self.clock.sleep_until(deadline_ns, spin_ns);
+        let mut latency_ns = woke - deadline_ns;
+        self.stats.wake_latency.record(latency_ns);
+        if let Some((prev_k, prev_woke)) = grid.last_wake {
+            let expected = (grid.k - prev_k) * grid.period_ns;
+            self.stats
+                .period_jitter
+                .record((woke - prev_woke).abs_diff(expected));
+        }
+        let mut missed = 0;
+        if latency_ns >= grid.period_ns {
+            missed = latency_ns / grid.period_ns;
+            self.stats.overruns += 1;
+            self.stats.missed_periods += missed;
+            grid.k += missed;
+            latency_ns -= missed * grid.period_ns;
+        }
+        grid.last_wake = Some((grid.k, woke));
+        Wake {
+            deadline_ns: deadline_ns + missed * grid.period_ns,
+            latency_ns,
+            missed,
+        }
+    }
+
+    /// An overrun skipped `missed` periods: no Command went out, the drive
+    /// let the last vector expire and turned its gates off
+    /// (docs/protocol.md, "Watchdog and safe state"), and the last decision
+    /// is stale. One sample of delay: the policy bridges them now. Two: the
+    /// due Feedback is older than them, so they are bridged after the step
+    /// on it; returns how many.
+    fn bridge_overrun(&mut self, missed: u64) -> u64 {
+        if missed == 0 {
+            return 0;
+        }
+        if self.two_sample() {
+            self.next_vector = VoltageVector::V0;
+            return missed;
+        }
+        self.handle_event(Event::Missed { periods: missed }, VoltageVector::V0);
+        0
+    }
+
+    /// The period limit or a stop asked for ends the loop before Command k.
+    fn stop_due(&mut self) -> bool {
+        if self
+            .config
+            .max_periods
+            .is_some_and(|n| self.stats.periods >= n)
+        {
+            self.stop.get_or_insert(StopReason::PeriodLimit);
+        }
+        self.stop.is_some()
+    }
+
+    /// Sends the due load command, Command k (enabled while running, else
+    /// with enable = 0: the drive turns its gates off) and, every
+    /// `heartbeat_every_periods`, the heartbeat.
+    fn send_period(&mut self, k: u64) -> Sent {
+        self.send_due_load(k);
+        let enabled = self.state == LoopState::Running;
+        let vector = if enabled {
+            self.next_vector
+        } else {
+            VoltageVector::V0
+        };
+        let sequence = self.command_sequence;
+        let sent_ns = self.clock.now_ns();
+        self.send(
+            Frame::Command(Command::new(vector, enabled, sequence)),
+            self.node(),
+        );
+        if k.is_multiple_of(u64::from(self.config.heartbeat_every_periods)) {
+            self.send_heartbeat(NodeState::Operational);
+        }
+        self.stats.periods += 1;
+        self.command_sequence = sequence.wrapping_add(1);
+        Sent {
+            vector,
+            sequence,
+            sent_ns,
+        }
+    }
+
+    /// Waits for the Feedback this period steps on: Feedback k (one sample
+    /// of delay; its deadline runs from Command k's departure: the drive's
+    /// answer time does not shrink because the loop woke late) or Feedback
+    /// k-1 (two; deadline `feedback_timeout` after t_k, after Command k's
+    /// departure in lockstep, where t_k means nothing).
+    fn wait(&mut self, grid: &mut Grid, wake: &Wake, sent: &Sent) -> Awaited {
+        let timeout_ns = self.config.feedback_timeout.as_nanos() as u64;
+        if !self.two_sample() {
+            let deadline_ns = sent.sent_ns + timeout_ns;
+            let w = self.wait_feedback(sent.sequence, deadline_ns, sent.sent_ns, None);
+            return Awaited {
+                feedback_period: Some(grid.k),
+                wait: Some(w),
+            };
+        }
+        let this = Due {
+            period: grid.k,
+            sequence: sent.sequence,
+            sent_ns: sent.sent_ns,
+        };
+        let Some(due) = grid.due.replace(this) else {
+            // Period 0: no Command before this one, nothing to step on.
+            self.stats.no_feedback_due += 1;
+            return Awaited {
+                feedback_period: None,
+                wait: None,
+            };
+        };
+        let from = if self.free_running() {
+            wake.deadline_ns
+        } else {
+            sent.sent_ns
+        };
+        let w = self.take_due_feedback(due, from + timeout_ns, sent.sequence);
+        Awaited {
+            feedback_period: Some(due.period),
+            wait: Some(w),
+        }
+    }
+
+    /// Hands what the wait gave to the recovery policy (a step on the
+    /// sample, on the model, a coast, a trip ...).
+    fn decide(&mut self, wait: Option<Wait>, sent: &Sent) -> Decided {
+        match wait {
+            None => Decided {
+                sample: None,
+                output: None,
+            },
+            Some(Wait::Feedback(fb)) => {
+                let sample = fb.to_sample(self.dc_bus_v);
+                let output = self.handle_event(Event::Feedback(sample), sent.vector);
+                Decided {
+                    sample: Some(sample),
+                    output,
+                }
+            }
+            Some(Wait::Closed) => {
+                self.stop = Some(StopReason::BusClosed);
+                Decided {
+                    sample: None,
+                    output: None,
+                }
+            }
+            Some(Wait::Lost) => {
+                self.stats.lost_feedback += 1;
+                let output = self.handle_event(Event::Lost, sent.vector);
+                self.stats.max_consecutive_lost = self
+                    .stats
+                    .max_consecutive_lost
+                    .max(self.recovery.consecutive_lost());
+                Decided {
+                    sample: None,
+                    output,
+                }
+            }
+        }
+    }
+
+    /// Telemetry of every `telemetry_decimation`-th period by `try_send`
+    /// (a full channel drops it, counted), and the period count for the
+    /// handle.
+    fn publish(
+        &mut self,
+        k: u64,
+        sent: &Sent,
+        wake: &Wake,
+        feedback_period: Option<u64>,
+        decided: Decided,
+    ) {
+        if k.is_multiple_of(u64::from(self.config.telemetry_decimation)) {
+            let t = Telemetry {
+                period: k,
+                sequence: sent.sequence,
+                vector_sent: sent.vector,
+                feedback_period,
+                sample: decided.sample,
+                output: decided.output,
+                speed_ref_rpm: self.speed_ref_rpm,
+                load_measured_nm: self.load_measured_nm,
+                wake_latency_ns: wake.latency_ns,
+                state: self.state,
+            };
+            match self.telemetry.try_send(t) {
+                Ok(()) => self.stats.telemetry_sent += 1,
+                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
+                    self.stats.telemetry_dropped += 1
+                }
+            }
+        }
+        self.monitor.store_periods(self.stats.periods);
+    }
+}

@@ -1,0 +1,224 @@
+//! The loop's side of the wire: sending frames, handling what arrives,
+//! waiting for the due Feedback, and the start and end handshakes.
+
+use crate::config::RtMode;
+use crate::core::{Core, Due};
+use crate::error::RtError;
+use crate::stats::StopReason;
+use pmsm_bus::{BusError, CanBus};
+use pmsm_protocol::{Command, Feedback, Frame, Heartbeat, LoadCommand, NodeId, NodeState};
+use std::time::{Duration, Instant};
+
+/// What waiting for the due Feedback gave.
+pub(crate) enum Wait {
+    Feedback(Feedback),
+    Lost,
+    Closed,
+}
+
+impl<B: CanBus> Core<'_, B> {
+    pub(crate) fn send(&mut self, frame: Frame, node: NodeId) {
+        match self.bus.send(&frame.encode(node)) {
+            Ok(()) => {}
+            Err(BusError::Closed) => self.stop = Some(StopReason::BusClosed),
+            Err(_) => self.stats.send_failures += 1,
+        }
+    }
+
+    pub(crate) fn send_heartbeat(&mut self, state: NodeState) {
+        let hb = Heartbeat {
+            state,
+            counter: self.heartbeat_counter,
+        };
+        self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
+        self.send(Frame::Heartbeat(hb), NodeId::CONTROLLER);
+    }
+
+    /// Sends the pending load command if it is due at period `k`.
+    pub(crate) fn send_due_load(&mut self, k: u64) {
+        let Some(load) = self.pending_load else {
+            return;
+        };
+        if load.at_period.is_some_and(|at| k < at) {
+            return;
+        }
+        self.pending_load = None;
+        let cmd = LoadCommand::new(load.torque_nm, load.rise_time_ms, true, self.load_sequence);
+        self.load_sequence = self.load_sequence.wrapping_add(1);
+        self.send(Frame::LoadCommand(cmd), self.node());
+    }
+
+    /// Handles any frame but the awaited Feedback; returns the drive's
+    /// heartbeat state if it was one.
+    fn handle_other(&mut self, node: NodeId, frame: Frame) -> Option<NodeState> {
+        if node != self.node() {
+            self.stats.ignored_frames += 1;
+            return None;
+        }
+        match frame {
+            Frame::DriveStatus(s) => {
+                self.dc_bus_v = s.dc_bus_v();
+                self.stats.last_drive_status = Some(s);
+            }
+            Frame::LoadFeedback(l) => self.load_measured_nm = l.torque_measured_nm(),
+            Frame::Heartbeat(h) => {
+                self.stats.drive_heartbeats += 1;
+                return Some(h.state);
+            }
+            Frame::Feedback(fb) => {
+                if self.unanswered_last != Some(fb.sequence) {
+                    self.stats.late_feedback += 1;
+                }
+            }
+            Frame::Command(_) | Frame::LoadCommand(_) => self.stats.ignored_frames += 1,
+        }
+        None
+    }
+
+    /// Waits for Feedback `sequence` until `deadline_ns`, handling every
+    /// other frame on the way. A Feedback of `early_sequence` (two-sample
+    /// schedule: the answer to the Command just sent) is kept for the next
+    /// period, and ends the wait: the one awaited, older, cannot follow it.
+    /// What is already queued is taken even past the deadline.
+    pub(crate) fn wait_feedback(
+        &mut self,
+        sequence: u8,
+        deadline_ns: u64,
+        sent_ns: u64,
+        early_sequence: Option<u8>,
+    ) -> Wait {
+        loop {
+            let raw = match self.receive_until(deadline_ns) {
+                Ok(Some(raw)) => raw,
+                Ok(None) => return Wait::Lost,
+                Err(BusError::Closed) => return Wait::Closed,
+                Err(_) => {
+                    self.stats.bus_errors += 1;
+                    return Wait::Lost;
+                }
+            };
+            match Frame::decode(&raw) {
+                Ok((node, Frame::Feedback(fb))) if node == self.node() => {
+                    if fb.sequence == sequence {
+                        let rtt = self.clock.now_ns().saturating_sub(sent_ns);
+                        self.stats.round_trip.record(rtt);
+                        return Wait::Feedback(fb);
+                    }
+                    if Some(fb.sequence) == early_sequence {
+                        self.early_feedback = Some(fb);
+                        return Wait::Lost;
+                    }
+                    // An answer to a period already given up on.
+                    self.stats.late_feedback += 1;
+                }
+                Ok((node, frame)) => {
+                    self.handle_other(node, frame);
+                }
+                Err(_) => self.stats.bad_frames += 1,
+            }
+        }
+    }
+
+    /// The next frame before `deadline_ns` (busy-polling if configured);
+    /// past the deadline, only what is already queued.
+    fn receive_until(&mut self, deadline_ns: u64) -> Result<Option<pmsm_bus::RawFrame>, BusError> {
+        if self.config.feedback_busy_poll {
+            loop {
+                match self.bus.try_recv() {
+                    Ok(None) if self.clock.now_ns() < deadline_ns => core::hint::spin_loop(),
+                    other => return other,
+                }
+            }
+        }
+        if self.clock.now_ns() >= deadline_ns {
+            self.bus.try_recv()
+        } else {
+            self.bus.recv_deadline(self.clock.instant_at(deadline_ns))
+        }
+    }
+
+    /// Two-sample schedule: the Feedback of `due`, from the early slot or
+    /// the bus (until `deadline_ns`).
+    pub(crate) fn take_due_feedback(&mut self, due: Due, deadline_ns: u64, just_sent: u8) -> Wait {
+        if let Some(fb) = self.early_feedback.take() {
+            if fb.sequence == due.sequence {
+                let rtt = self.clock.now_ns().saturating_sub(due.sent_ns);
+                self.stats.round_trip.record(rtt);
+                return Wait::Feedback(fb);
+            }
+            self.stats.late_feedback += 1;
+        }
+        self.wait_feedback(due.sequence, deadline_ns, due.sent_ns, Some(just_sent))
+    }
+
+    /// Waits for a drive heartbeat satisfying `accept` until `deadline`,
+    /// resending ours every 100 ms. Outside the periodic body.
+    fn wait_for_drive_heartbeat(
+        &mut self,
+        ours: NodeState,
+        deadline: Instant,
+        accept: impl Fn(NodeState) -> bool,
+    ) -> Result<bool, RtError> {
+        let mut resend_at = Instant::now();
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(false);
+            }
+            if now >= resend_at {
+                self.send_heartbeat(ours);
+                resend_at = now + Duration::from_millis(100);
+            }
+            match self.bus.recv_deadline(resend_at.min(deadline)) {
+                Ok(Some(raw)) => match Frame::decode(&raw) {
+                    Ok((node, frame)) => {
+                        if let Some(state) = self.handle_other(node, frame) {
+                            if accept(state) {
+                                return Ok(true);
+                            }
+                        }
+                    }
+                    Err(_) => self.stats.bad_frames += 1,
+                },
+                Ok(None) => {}
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+
+    /// Boot-up handshake: our heartbeat (boot-up) tells the drive a run
+    /// begins; its heartbeat answers. Lockstep insists on the drive's
+    /// boot-up answer (it resets the emulator's run), free-running takes
+    /// any heartbeat of the drive.
+    pub(crate) fn startup(&mut self) -> Result<(), RtError> {
+        let lockstep = self.config.mode == RtMode::Lockstep;
+        let deadline = Instant::now() + self.config.startup_timeout;
+        let answered = self.wait_for_drive_heartbeat(NodeState::BootUp, deadline, |s| {
+            !lockstep || s == NodeState::BootUp
+        })?;
+        if !answered {
+            return Err(RtError::DriveNotResponding {
+                node: self.node().get(),
+                timeout_ms: self.config.startup_timeout.as_millis() as u64,
+            });
+        }
+        Ok(())
+    }
+
+    /// End of run: in free-running one last disabled Command (the drive
+    /// turns its gates off at once), then our heartbeat "stopped",
+    /// acknowledged by the drive's "stopped".
+    pub(crate) fn shutdown(&mut self) {
+        if self.stop == Some(StopReason::BusClosed) {
+            return;
+        }
+        if self.config.mode == RtMode::FreeRunning {
+            let c = Command::safe(self.command_sequence);
+            self.send(Frame::Command(c), self.node());
+        }
+        let deadline = Instant::now() + self.config.shutdown_timeout;
+        self.stats.drive_acknowledged_stop = self
+            .wait_for_drive_heartbeat(NodeState::Stopped, deadline, |s| s == NodeState::Stopped)
+            .unwrap_or(false);
+    }
+}
