@@ -18,6 +18,7 @@ impl Default for MonoClock {
 }
 
 impl MonoClock {
+    /// A clock whose zero is now.
     pub fn new() -> MonoClock {
         // Both read CLOCK_MONOTONIC back to back: they differ by the time
         // between the two reads (tens of ns), which offsets every bus

@@ -18,19 +18,25 @@ const MAX_RISE_TIME_S: f64 = u16::MAX as f64 * 1e-3;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RtCommand {
     /// New speed set-point (already range-checked).
-    SetSpeed { speed_rpm: f64 },
+    SetSpeed {
+        /// rpm, within `+-max_speed_rpm`.
+        speed_rpm: f64,
+    },
     /// Command the load stand: `torque_nm` reached after `rise_time_ms`
     /// (0: a step). `at_period`: send it just before Command `at_period`
     /// (the drive applies it from that period's boundary on); `None`: at the
     /// next period.
     LoadStep {
+        /// Load torque to reach, N m.
         torque_nm: f64,
+        /// Rise time, ms (0: a step).
         rise_time_ms: u16,
+        /// Send it just before this Command (`None`: next period).
         at_period: Option<u64>,
     },
     /// Follow the controller (after a Disable or a safe-state trip).
     Enable,
-    /// Safe state: Commands with enable = 0 (the drive applies V0).
+    /// Commands with enable = 0: the drive turns its gates off.
     Disable,
     /// End the loop after this period.
     Stop,
@@ -39,14 +45,31 @@ pub enum RtCommand {
 /// A command the API refused; nothing was sent.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum CommandError {
+    /// The speed set-point is outside the configured limit or not finite.
     #[error("speed set-point {speed_rpm} rpm is outside +-{max_rpm} rpm (or not finite)")]
-    SpeedOutOfRange { speed_rpm: f64, max_rpm: f64 },
+    SpeedOutOfRange {
+        /// What was asked, rpm.
+        speed_rpm: f64,
+        /// The limit, rpm.
+        max_rpm: f64,
+    },
+    /// The load torque does not fit a LoadCommand frame.
     #[error("load torque {torque_nm} N m is outside +-32.767 N m (or not finite)")]
-    LoadTorqueOutOfRange { torque_nm: f64 },
+    LoadTorqueOutOfRange {
+        /// What was asked, N m.
+        torque_nm: f64,
+    },
+    /// The rise time does not fit a LoadCommand frame.
     #[error("load rise time {rise_time_s} s is outside 0 ..= 65.535 s (or not finite)")]
-    RiseTimeOutOfRange { rise_time_s: f64 },
+    RiseTimeOutOfRange {
+        /// What was asked, s.
+        rise_time_s: f64,
+    },
+    /// The command channel is full (the loop takes at most
+    /// `MAX_COMMANDS_PER_PERIOD` a period).
     #[error("the loop's command queue is full; command not sent")]
     QueueFull,
+    /// The loop has ended.
     #[error("the loop has ended; command not sent")]
     LoopEnded,
 }
@@ -103,14 +126,17 @@ impl RtCommander {
         })
     }
 
+    /// Follow the controller (from a fresh start if it was stopped).
     pub fn enable(&self) -> Result<(), CommandError> {
         self.send(RtCommand::Enable)
     }
 
+    /// Commands with enable = 0: the drive turns its gates off.
     pub fn disable(&self) -> Result<(), CommandError> {
         self.send(RtCommand::Disable)
     }
 
+    /// End the loop after this period.
     pub fn stop(&self) -> Result<(), CommandError> {
         self.send(RtCommand::Stop)
     }

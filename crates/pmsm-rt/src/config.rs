@@ -40,20 +40,23 @@ pub struct RtConfig {
     /// Free-running: must leave room for the computation before the next
     /// deadline (validated: `< period`). Lockstep: any positive duration.
     pub feedback_timeout: Duration,
+    /// Real time or lockstep.
     pub mode: RtMode,
     /// Drive node on the bus (1..=15).
     pub node: NodeId,
     /// Consecutive lost feedbacks after which the loop disables the drive
-    /// (enable = 0, the safe state V0) until an `Enable` command, or until
-    /// feedback resumes if `auto_reenable` is on.
+    /// (enable = 0: the drive turns its gates off) until an `Enable`
+    /// command, or until feedback resumes if `auto_reenable` is on.
     pub max_consecutive_lost: u32,
     /// Leave the lost-feedback safe state by itself on the first Feedback
-    /// that arrives again (controller reset, counted). Off by default: a
+    /// that arrives again (counted): the controller steps on it with its
+    /// observers restarted if the safe state was coasted through (at most
+    /// `MAX_SAFE_COAST_PERIODS`), else after a resync. Off by default: a
     /// real drive that lost its controller should wait for an operator.
     pub auto_reenable: bool,
     /// Longest gap the controller is bridged across: missed periods are
-    /// coasted (with V0; the drive lets a vector expire, applies V0 for its
-    /// zero-vector grace, if any, and blocks its gates), after which the
+    /// coasted unpowered (the drive lets a vector expire, applies V0 for its
+    /// zero-vector grace, if any, and turns its gates off), after which the
     /// flux observer restarts from the current model; lost samples are
     /// stepped on the model. A longer gap resyncs the controller (counted):
     /// predictions that long are guesses.

@@ -10,7 +10,12 @@ pub enum RtError {
     Config(&'static str),
     /// `require_realtime` was set and the kernel refused what it asked.
     #[error("real-time setup refused ({what}): {reason}")]
-    RealtimeRefused { what: &'static str, reason: String },
+    RealtimeRefused {
+        /// What was refused (SCHED_FIFO, affinity, mlockall).
+        what: &'static str,
+        /// The kernel's answer.
+        reason: String,
+    },
     /// The loop thread could not be spawned.
     #[error("cannot spawn the loop thread: {0}")]
     Spawn(std::io::Error),
@@ -18,7 +23,12 @@ pub enum RtError {
     #[error(
         "drive {node} did not answer the controller's boot-up heartbeat within {timeout_ms} ms"
     )]
-    DriveNotResponding { node: u8, timeout_ms: u64 },
+    DriveNotResponding {
+        /// The drive's node id.
+        node: u8,
+        /// How long the loop waited, ms.
+        timeout_ms: u64,
+    },
     /// The bus failed.
     #[error("bus error: {0}")]
     Bus(#[from] BusError),

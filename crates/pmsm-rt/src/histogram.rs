@@ -9,10 +9,15 @@ const BINS: usize = 200_000;
 /// Percentiles of a latency distribution, ns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Percentiles {
+    /// Values recorded.
     pub count: u64,
+    /// Median, ns (bin resolution).
     pub p50_ns: u64,
+    /// 99th percentile, ns.
     pub p99_ns: u64,
+    /// 99.9th percentile, ns.
     pub p999_ns: u64,
+    /// Exact maximum, ns.
     pub max_ns: u64,
 }
 
@@ -59,10 +64,12 @@ impl LatencyHistogram {
         }
     }
 
+    /// Values recorded.
     pub fn count(&self) -> u64 {
         self.count
     }
 
+    /// Exact maximum, ns.
     pub fn max_ns(&self) -> u64 {
         self.max_ns
     }
@@ -84,6 +91,7 @@ impl LatencyHistogram {
         self.max_ns
     }
 
+    /// p50, p99, p99.9 and the maximum.
     pub fn percentiles(&self) -> Percentiles {
         Percentiles {
             count: self.count,

@@ -6,13 +6,61 @@
 //! `docs/protocol.md`): at each absolute deadline `t_k` it sends Command k
 //! (the period's SYNC), waits for Feedback k until a deadline, computes the
 //! vector for Command k+1 and publishes telemetry. With the controller's
-//! `ActuationDelay::TwoSample` it steps on Feedback k-1 instead (a
-//! one-cycle pipeline for round trips that do not fit in a period). It talks to the rest of
-//! the process only through bounded crossbeam channels.
+//! `ActuationDelay::TwoSample` it steps on Feedback k-1 instead (a one-cycle
+//! pipeline for round trips that do not fit in a period). It talks to the
+//! rest of the process only through bounded crossbeam channels.
+//!
+//! What the controller does when a Feedback is lost, periods are missed or
+//! the loop enters its safe state is decided in one place, the pure
+//! [`policy`] module.
 //!
 //! What the loop body may do (checked by `tests/no_alloc.rs`): CAN
 //! read/write and poll, the timer, `try_recv`/`try_send` on its channels,
 //! arithmetic. No allocation, no lock, no log call. See `docs/realtime.md`.
+//!
+//! # Example
+//!
+//! The loop in lockstep against the emulated drive on the in-process bus
+//! (a SocketCAN bus opened with [`controller_filters`] runs the same way,
+//! free-running with `RtConfig::default()`):
+//!
+//! ```
+//! use pmsm_bus::{InProcessBus, InProcessConfig};
+//! use pmsm_control::{DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
+//! use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, Emulator};
+//! use pmsm_rt::{controller_filters, RtConfig, RtLoop};
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let rt = RtConfig {
+//!     max_periods: Some(2_000), // 0.1 s, then the loop stops by itself
+//!     ..RtConfig::lockstep()
+//! };
+//! let bus = InProcessBus::new(InProcessConfig::default());
+//! let emulator = Emulator::new(EmuConfig {
+//!     node: rt.node,
+//!     mode: EmuMode::Lockstep,
+//!     ..EmuConfig::default()
+//! })?;
+//! let drive_endpoint = bus.endpoint(&emulator.rx_filters());
+//! let drive = emulator.spawn(drive_endpoint, EmuLimits::default())?;
+//!
+//! let cfg = DriveConfig::default();
+//! let speed = FtcFtdo::new(FtcFtdoConfig::default(), &cfg.motor)?;
+//! let controller = DriveController::new(cfg, speed.into())?;
+//! let rt_loop = RtLoop::new(rt, bus.endpoint(&controller_filters(rt.node)), controller)?;
+//! let commander = rt_loop.commander(); // checked commands, usable before start
+//! commander.set_speed(1000.0)?; // refused outside +-max_speed_rpm
+//! commander.enable()?;
+//! let handle = rt_loop.start()?; // logs the bus budget, spawns "pmsm-rt"
+//! let stats = handle.join()?;
+//! assert_eq!(stats.periods, 2_000);
+//! assert_eq!(stats.lost_feedback, 0);
+//! drive.finish()?;
+//! # Ok(())
+//! # }
+//! ```
+
+#![deny(missing_docs)]
 
 mod clock;
 mod command;
@@ -23,6 +71,9 @@ mod histogram;
 mod period;
 pub mod policy;
 mod run;
+// Its public items are documented where the loop's and the emulator's
+// scheduling set-up is unified.
+#[allow(missing_docs)]
 mod sched;
 mod stats;
 mod telemetry;

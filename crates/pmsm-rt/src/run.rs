@@ -85,10 +85,14 @@ impl<B: CanBus + 'static> RtLoop<B> {
         })
     }
 
+    /// A checked way to command the loop; commands sent before `start`
+    /// are taken at period 0.
     pub fn commander(&self) -> RtCommander {
         RtCommander::new(self.commands_tx.clone(), self.config.max_speed_rpm)
     }
 
+    /// The loop's telemetry (bounded; a full channel drops samples,
+    /// counted in `LoopStats::telemetry_dropped`).
     pub fn telemetry(&self) -> Receiver<Telemetry> {
         self.telemetry_rx.clone()
     }
@@ -175,10 +179,12 @@ impl<B: CanBus + 'static> RtLoop<B> {
 }
 
 impl RtHandle {
+    /// The loop's commander.
     pub fn commander(&self) -> &RtCommander {
         &self.commander
     }
 
+    /// The loop's telemetry.
     pub fn telemetry(&self) -> &Receiver<Telemetry> {
         &self.telemetry
     }
@@ -188,10 +194,12 @@ impl RtHandle {
         self.monitor.periods.load(Ordering::Relaxed)
     }
 
+    /// The loop's state, as of its last period.
     pub fn state(&self) -> LoopState {
         state_from_code(self.monitor.state.load(Ordering::Relaxed))
     }
 
+    /// The loop thread has ended.
     pub fn is_finished(&self) -> bool {
         self.thread.is_finished()
     }

@@ -9,6 +9,7 @@ use pmsm_protocol::DriveStatus;
 /// Why the loop ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum StopReason {
+    /// A `Stop` command.
     #[default]
     StopCommand,
     /// `max_periods` Commands were sent.
@@ -71,6 +72,7 @@ pub struct LoopStats {
     pub send_failures: u64,
     /// Telemetry samples dropped because the channel was full.
     pub telemetry_dropped: u64,
+    /// Telemetry samples sent.
     pub telemetry_sent: u64,
     /// Commands taken off the command channel.
     pub commands_received: u64,
@@ -80,7 +82,9 @@ pub struct LoopStats {
     pub drive_heartbeats: u64,
     /// Whether the drive acknowledged the end of the run.
     pub drive_acknowledged_stop: bool,
+    /// Why the loop ended.
     pub stop_reason: StopReason,
+    /// What the real-time set-up was granted.
     pub realtime: RealtimeSetup,
     /// Lateness of each wake-up against its deadline (free-running).
     pub wake_latency: LatencyHistogram,
@@ -115,10 +119,12 @@ impl LoopStats {
         }
     }
 
+    /// Percentiles of [`LoopStats::wake_latency`].
     pub fn wake_latency_percentiles(&self) -> Percentiles {
         self.wake_latency.percentiles()
     }
 
+    /// Percentiles of [`LoopStats::period_jitter`].
     pub fn period_jitter_percentiles(&self) -> Percentiles {
         self.period_jitter.percentiles()
     }

@@ -6,13 +6,15 @@ use pmsm_core::{SensorSample, VoltageVector};
 /// The loop's control state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum LoopState {
-    /// Commands carry enable = 0 (not yet enabled, or disabled).
+    /// Commands carry enable = 0 (not yet enabled, or disabled): the
+    /// drive's gates are off.
     #[default]
     Disabled,
     /// Following the controller.
     Running,
     /// Disabled by the loop itself after too many consecutive lost
-    /// feedbacks; an `Enable` command resumes.
+    /// feedbacks (gates off); an `Enable` command resumes from a fresh
+    /// start, or, with `auto_reenable`, the next Feedback does.
     SafeStateLostFeedback,
 }
 
@@ -38,10 +40,12 @@ pub struct Telemetry {
     /// (`DriveController::step_on_model`); `None` when nothing was decided.
     /// Its vector goes in the next Command.
     pub output: Option<DriveOutput>,
+    /// The speed set-point, rpm.
     pub speed_ref_rpm: f64,
     /// Last LoadFeedback: measured load torque, N m.
     pub load_measured_nm: f64,
     /// How late the loop woke for t_k, ns (0 in lockstep).
     pub wake_latency_ns: u64,
+    /// The loop's state after the period.
     pub state: LoopState,
 }
