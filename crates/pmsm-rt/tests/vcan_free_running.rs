@@ -8,7 +8,8 @@
 //! harness asserts it where the guest's clock counts the guest's own
 //! instructions (hil/vm/suite-icount.txt, qemu -icount); on plain TCG the
 //! guest's clock is the shared host's and the criterion holds only when the
-//! host is quiet, so there it is printed (docs/realtime.md has the figures).
+//! host is quiet, so there it is printed (figures:
+//! docs/measurements/2026-12-17-free-running-vm.md).
 //!
 //! The steady-state criterion, on the drive's true speed (the emulator's
 //! trace, one row per Command it answered) over the last 2 s of plant
@@ -343,7 +344,7 @@ fn free_running_loop_keeps_control_over_vcan() {
     // observer's voltage model integrating a voltage the motor did not get
     // (gates off, late Commands); the current model, exact with the encoder
     // and known parameters, is not. So the observer leans on it from
-    // 1000 rad/s down instead of 10 Hz (docs/realtime.md has the runs); a
+    // 1000 rad/s down instead of 10 Hz (docs/measurements/ has the runs); a
     // real drive picks this by how well it knows its motor.
     drive_cfg.dtc.flux_crossover_rad_s = env_u64("PMSM_LOOP_FLUX_CROSSOVER", 1000) as f64;
     let (plant_us, control_us) = compute_cost_us(plant_cfg, drive_cfg);

@@ -139,13 +139,6 @@ impl SpeedController for FtcFtdo {
         self.law(input, -1.0)
     }
 
-    fn coast(&mut self) -> f64 {
-        self.ftdo.predict(self.u_history_rad_s2[self.applied]);
-        let held = self.last_torque_nm / self.j_kg_m2;
-        push(&mut self.u_history_rad_s2, held);
-        self.last_torque_nm
-    }
-
     fn coast_unpowered(&mut self) -> f64 {
         self.ftdo.predict(0.0);
         push(&mut self.u_history_rad_s2, 0.0);
@@ -184,8 +177,8 @@ mod tests {
         fn step(&mut self, input: &SpeedLoopInput) -> f64 {
             self.0.law(input, self.1)
         }
-        fn coast(&mut self) -> f64 {
-            self.0.coast()
+        fn coast_unpowered(&mut self) -> f64 {
+            self.0.coast_unpowered()
         }
         fn reset(&mut self) {
             self.0.reset()

@@ -217,14 +217,6 @@ impl SpeedController for FtcFtdoPlus {
         self.last_torque_nm
     }
 
-    fn coast(&mut self) -> f64 {
-        self.ftdo.predict(self.u_history_rad_s2[self.delay_periods]);
-        let held = self.last_torque_nm / self.j_kg_m2;
-        push(&mut self.u_history_rad_s2, held);
-        self.pace_profile();
-        self.last_torque_nm
-    }
-
     fn reset(&mut self) {
         self.ftdo.reset();
         if let Some(s) = self.shaper.as_mut() {

@@ -90,18 +90,12 @@ pub trait SpeedController {
     /// The torque reference Te*, N m, always within the limit. An input
     /// with a NaN or infinity changes no state and repeats the last output.
     fn step(&mut self, input: &SpeedLoopInput) -> f64;
-    /// One period passed without a measurement (the sample was lost): the
-    /// torque reference of the last step is held (the drive acted on it)
-    /// and any observer predicts across the period with that torque, with
-    /// no correction. Returns the held torque reference, N m.
-    fn coast(&mut self) -> f64;
     /// One period passed with the drive unpowered (no Command reached it:
-    /// its gates were off): like [`SpeedController::coast`], but observers
-    /// predict with no torque and record none for the period. Returns the
-    /// held torque reference, N m.
-    fn coast_unpowered(&mut self) -> f64 {
-        self.coast()
-    }
+    /// its gates were off) and without a measurement: the torque reference
+    /// of the last step is held, observers predict across the period with
+    /// no torque and no correction, and record none for the period.
+    /// Returns the held torque reference, N m.
+    fn coast_unpowered(&mut self) -> f64;
     fn reset(&mut self);
     /// The drive's actuation delay, which observers fed with the torque
     /// reference must match (what acted over `[t_{k-1}, t_k]` is
@@ -133,15 +127,6 @@ impl SpeedController for AnySpeedController {
             AnySpeedController::PEso(c) => c.step(input),
             AnySpeedController::FtcFtdo(c) => c.step(input),
             AnySpeedController::FtcFtdoPlus(c) => c.step(input),
-        }
-    }
-
-    fn coast(&mut self) -> f64 {
-        match self {
-            AnySpeedController::Pi(c) => c.coast(),
-            AnySpeedController::PEso(c) => c.coast(),
-            AnySpeedController::FtcFtdo(c) => c.coast(),
-            AnySpeedController::FtcFtdoPlus(c) => c.coast(),
         }
     }
 

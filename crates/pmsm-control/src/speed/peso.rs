@@ -133,21 +133,6 @@ impl SpeedController for PEso {
         self.last_torque_nm
     }
 
-    fn coast(&mut self) -> f64 {
-        if self.initialised {
-            // Prediction only: the innovation needs a measurement.
-            self.z1_rad_s = bound(
-                self.z1_rad_s
-                    + self.period_s * (self.z2_rad_s2 + self.u_history_rad_s2[self.acting]),
-                2.0 * MAX_SPEED_RAD_S,
-            );
-        }
-        // The held torque is this period's input (equal to the newest
-        // entry already, which matters only with two samples of delay).
-        self.u_history_rad_s2 = [self.last_torque_nm / self.j_kg_m2, self.u_history_rad_s2[0]];
-        self.last_torque_nm
-    }
-
     fn reset(&mut self) {
         self.z1_rad_s = 0.0;
         self.z2_rad_s2 = 0.0;

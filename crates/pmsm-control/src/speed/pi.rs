@@ -97,7 +97,7 @@ impl SpeedController for Pi {
     }
 
     /// Holds: integrating an unmeasured error would be a guess.
-    fn coast(&mut self) -> f64 {
+    fn coast_unpowered(&mut self) -> f64 {
         self.last_torque_nm
     }
 
