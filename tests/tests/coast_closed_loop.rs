@@ -26,7 +26,7 @@
 use pmsm_control::{DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig, SpeedReference};
 use pmsm_core::units::{rad_s_to_rpm, rpm_to_rad_s};
 use pmsm_core::VoltageVector;
-use pmsm_plant::{LoadCommand, Plant, PlantConfig};
+use pmsm_plant::{LoadEvent, Plant, PlantConfig};
 
 const SPEED_RPM: f64 = 1000.0;
 const PERIODS: usize = 12_000; // 0.6 s
@@ -67,7 +67,7 @@ fn run(pattern: impl Fn(usize) -> Period, policy: Policy) -> Vec<f64> {
     let mut plant = Plant::new(PlantConfig::default());
     plant
         .load_stand()
-        .schedule(LoadCommand::Step {
+        .schedule(LoadEvent::Step {
             at_s: LOAD_AT_S,
             torque_nm: 2.0,
         })

@@ -3,7 +3,7 @@
 //! wraps any [`CanBus`] with one; [`SeededFaults`] is a deterministic hook
 //! driven by a seed.
 
-use crate::{BusError, BusStats, CanBus, IdFilter, RawFrame};
+use crate::{BusError, BusMedium, BusStats, CanBus, IdFilter, RawFrame};
 use std::time::{Duration, Instant};
 
 /// What happens to one frame.
@@ -258,6 +258,10 @@ impl<B: CanBus, H: FaultHook> FaultyBus<B, H> {
 }
 
 impl<B: CanBus, H: FaultHook> CanBus for FaultyBus<B, H> {
+    fn medium(&self) -> BusMedium {
+        self.inner.medium()
+    }
+
     fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
         crate::validate_frame(frame)?;
         let now = Instant::now();

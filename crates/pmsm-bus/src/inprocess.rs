@@ -6,10 +6,10 @@
 //! refreshed only when endpoints come or go (a generation counter says so),
 //! with `try_lock`, so a sender never waits on a lock.
 
-use crate::filter::any_accepts;
 use crate::timing::{frame_bits, BitTiming, BusLoadMeter};
-use crate::{validate_frame, BusError, BusStats, CanBus, IdFilter, RawFrame};
+use crate::{validate_frame, BusError, BusMedium, BusStats, CanBus, IdFilter, RawFrame};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TryRecvError, TrySendError};
+use pmsm_protocol::any_accepts;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
 use std::time::{Duration, Instant};
@@ -339,6 +339,12 @@ impl InProcessEndpoint {
 }
 
 impl CanBus for InProcessEndpoint {
+    fn medium(&self) -> BusMedium {
+        BusMedium::InProcess {
+            modelled_bitrate_bps: self.medium.config.bit_timing.map(|t| t.bitrate_bps),
+        }
+    }
+
     fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
         validate_frame(frame)?;
         if self.medium.closed.load(Ordering::Acquire) {

@@ -11,17 +11,19 @@
 
 mod error;
 mod fault;
-mod filter;
+mod ifname;
 mod inprocess;
+mod medium;
 mod socketcan_bus;
 mod stats;
 mod timing;
 
 pub use error::BusError;
 pub use fault::{FaultAction, FaultConfig, FaultHook, FaultyBus, SeededFaults, XorShift64};
-pub use filter::{any_accepts, IdFilter};
+pub use ifname::{check_interface_name, MAX_IFNAME_LEN};
 pub use inprocess::{Delivery, InProcessBus, InProcessConfig, InProcessEndpoint};
-pub use pmsm_protocol::RawFrame;
+pub use medium::BusMedium;
+pub use pmsm_protocol::{IdFilter, RawFrame};
 pub use socketcan_bus::{SocketCanBus, MAX_SOCKET_FILTERS};
 pub use stats::BusStats;
 pub use timing::{frame_bits, worst_case_frame_bits, BitTiming, BusLoadMeter, UNSTUFFED_TAIL_BITS};
@@ -40,6 +42,9 @@ pub trait CanBus: Send {
     fn recv_deadline(&mut self, deadline: Instant) -> Result<Option<RawFrame>, BusError>;
     /// Counters since this node was opened.
     fn stats(&self) -> BusStats;
+    /// What carries the frames, and its bit rate if it has one (for the
+    /// bus budget).
+    fn medium(&self) -> BusMedium;
 }
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
@@ -54,6 +59,9 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn stats(&self) -> BusStats {
         (**self).stats()
+    }
+    fn medium(&self) -> BusMedium {
+        (**self).medium()
     }
 }
 

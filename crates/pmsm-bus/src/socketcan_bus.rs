@@ -6,7 +6,9 @@
 //! 11-bit data frames; anything else that still arrives is counted and
 //! skipped.
 
-use crate::{validate_frame, BusError, BusStats, CanBus, IdFilter, RawFrame};
+use crate::{
+    check_interface_name, validate_frame, BusError, BusMedium, BusStats, CanBus, IdFilter, RawFrame,
+};
 use socketcan::{
     CanAddr, CanDataFrame, CanFilter, CanSocket, EmbeddedFrame, Socket, SocketOptions, StandardId,
 };
@@ -18,13 +20,11 @@ use std::time::Instant;
 /// CAN_RAW_FILTER_MAX).
 pub const MAX_SOCKET_FILTERS: usize = 512;
 
-/// Longest Linux interface name (IFNAMSIZ less the terminating NUL).
-const MAX_IFNAME_LEN: usize = 15;
-
 /// A node on a real (or virtual) CAN interface.
 pub struct SocketCanBus {
     socket: CanSocket,
     ifname: String,
+    medium: BusMedium,
     stats: BusStats,
 }
 
@@ -37,24 +37,17 @@ impl std::fmt::Debug for SocketCanBus {
     }
 }
 
-fn check_ifname(ifname: &str) -> Result<(), BusError> {
-    let invalid = |reason| BusError::InvalidInterfaceName {
-        ifname: ifname.to_owned(),
-        reason,
-    };
-    if ifname.is_empty() {
-        return Err(invalid("empty"));
+/// The interface's bit rate as its kernel driver reports it (one netlink
+/// query, at open): a vcan reports none.
+fn interface_medium(ifname: &str) -> BusMedium {
+    medium_of_query(socketcan::CanInterface::open(ifname).and_then(|i| i.bit_rate()))
+}
+
+fn medium_of_query<E>(bitrate: Result<Option<u32>, E>) -> BusMedium {
+    match bitrate {
+        Ok(bitrate_bps) => BusMedium::SocketCan { bitrate_bps },
+        Err(_) => BusMedium::SocketCanUnreadable,
     }
-    if ifname.len() > MAX_IFNAME_LEN {
-        return Err(invalid("longer than 15 bytes"));
-    }
-    if ifname
-        .bytes()
-        .any(|b| b == 0 || b == b'/' || b == b':' || b.is_ascii_whitespace())
-    {
-        return Err(invalid("contains NUL, '/', ':' or whitespace"));
-    }
-    Ok(())
 }
 
 /// Turns an error of opening or binding the socket into what it means.
@@ -143,7 +136,7 @@ impl SocketCanBus {
     /// accept (an empty slice accepts all; [`IdFilter::ACCEPT_NONE`] none)
     /// and never its own.
     pub fn open(ifname: &str, filters: &[IdFilter]) -> Result<SocketCanBus, BusError> {
-        check_ifname(ifname)?;
+        check_interface_name(ifname)?;
         if filters.len() > MAX_SOCKET_FILTERS {
             return Err(BusError::TooManyFilters {
                 count: filters.len(),
@@ -170,6 +163,7 @@ impl SocketCanBus {
         Ok(SocketCanBus {
             socket,
             ifname: ifname.to_owned(),
+            medium: interface_medium(ifname),
             stats: BusStats::default(),
         })
     }
@@ -240,6 +234,10 @@ impl CanBus for SocketCanBus {
         self.stats.frames_sent += 1;
         self.stats.bits_sent += u64::from(crate::frame_bits(frame));
         Ok(())
+    }
+
+    fn medium(&self) -> BusMedium {
+        self.medium
     }
 
     fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
@@ -357,6 +355,21 @@ mod tests {
             SocketCanBus::open("vcan0", &many),
             Err(BusError::TooManyFilters { .. })
         ));
+    }
+
+    #[test]
+    fn the_bit_rate_query_becomes_the_medium() {
+        assert_eq!(
+            medium_of_query::<()>(Ok(Some(500_000))),
+            BusMedium::SocketCan {
+                bitrate_bps: Some(500_000)
+            }
+        );
+        assert_eq!(
+            medium_of_query::<()>(Ok(None)),
+            BusMedium::SocketCan { bitrate_bps: None }
+        );
+        assert_eq!(medium_of_query(Err(())), BusMedium::SocketCanUnreadable);
     }
 
     #[test]

@@ -19,7 +19,7 @@ use pmsm_core::VoltageVector;
 use pmsm_plant::limits::{
     flux_for_torque_mtpa, flux_torque_capability, load_step_drop_bound, time_optimal_settling,
 };
-use pmsm_plant::{LimitsError, LoadCommand, Plant, PlantConfig};
+use pmsm_plant::{LimitsError, LoadEvent, Plant, PlantConfig};
 
 /// Everything a closed-loop run is built from, offline or through the HIL
 /// path: the plant the (emulated) drive runs, the drive controller's
@@ -114,7 +114,7 @@ impl ClosedLoopRunner for OfflineRunner {
         let mut plant = Plant::try_new(cfg.plant).map_err(|e| RunError::setup(controller, e))?;
         plant
             .load_stand()
-            .schedule(LoadCommand::Step {
+            .schedule(LoadEvent::Step {
                 at_s: scenario.load_step_at_s,
                 torque_nm: scenario.load_torque_nm,
             })

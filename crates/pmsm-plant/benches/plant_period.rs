@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
-use pmsm_plant::{LoadCommand, Plant, PlantConfig};
+use pmsm_plant::{LoadEvent, Plant, PlantConfig};
 
 /// A spinning, loaded plant driven by a rotating vector pattern.
 fn running_plant() -> Plant {
@@ -18,7 +18,7 @@ fn running_plant() -> Plant {
         .expect("valid operating point");
     plant
         .load_stand()
-        .schedule(LoadCommand::Step {
+        .schedule(LoadEvent::Step {
             at_s: 1e-3,
             torque_nm: 2.0,
         })

@@ -37,5 +37,5 @@ pub use clock::MAX_TIME_S;
 pub use config::{CurrentSensorModel, EncoderModel, PlantConfig};
 pub use error::{LimitsError, LoadError, PlantError};
 pub use inverter::{gates_off_limit_speed_rad_s, InverterCommand};
-pub use load::{LoadCharacteristic, LoadCommand, LoadStand};
+pub use load::{LoadCharacteristic, LoadEvent, LoadStand};
 pub use plant::{Plant, PlantState, MAX_ADVANCE_S};

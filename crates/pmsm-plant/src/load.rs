@@ -1,9 +1,9 @@
 //! The load stand: a magnetic powder brake with a torque sensor.
 //!
 //! The stand follows a commanded torque profile made of steps and linear
-//! ramps. Commands are either scheduled ahead ([`LoadCommand`], e.g. the
+//! ramps. Its events are either scheduled ahead ([`LoadEvent`], e.g. the
 //! scenario's 2 N m step at 0.3 s) or set immediately
-//! ([`LoadStand::set_target`], what the CAN load frame does). A command that
+//! ([`LoadStand::set_target`], what the CAN load frame does). An event that
 //! falls inside a period takes effect at its own instant: the plant splits
 //! its integration there, so a load can land anywhere in the switching cycle.
 //!
@@ -23,16 +23,18 @@ use crate::error::LoadError;
 pub const MAX_LOAD_TORQUE_NM: f64 = 30.0;
 /// Longest accepted ramp.
 pub const MAX_RISE_TIME_S: f64 = 100.0;
-/// Commands that can wait in the schedule at once (fixed storage: the
+/// Events that can wait in the schedule at once (fixed storage: the
 /// real-time path never allocates).
 pub const LOAD_SCHEDULE_CAPACITY: usize = 16;
 /// Default half-width of the brake's zero-speed band.
 pub const DEFAULT_BRAKE_BAND_RAD_S: f64 = 1.0;
 
-/// A scheduled change of the commanded load torque.
+/// One event of the load profile: a scheduled change of the commanded load
+/// torque (the CAN frame that commands the stand is
+/// `pmsm_protocol::LoadCommand`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
-pub enum LoadCommand {
+pub enum LoadEvent {
     /// Jump to `torque_nm` at `at_s`.
     Step { at_s: f64, torque_nm: f64 },
     /// Move linearly from the value in force at `at_s` to `torque_nm`,
@@ -142,12 +144,12 @@ impl LoadStand {
         }
     }
 
-    /// Schedule a command. One whose instant is already past takes effect
-    /// now. Commands at the same instant apply in the order given.
-    pub fn schedule(&mut self, command: LoadCommand) -> Result<(), LoadError> {
-        let (at_s, torque_nm, rise_time_s) = match command {
-            LoadCommand::Step { at_s, torque_nm } => (at_s, torque_nm, 0.0),
-            LoadCommand::Ramp {
+    /// Schedule an event. One whose instant is already past takes effect
+    /// now. Events at the same instant apply in the order given.
+    pub fn schedule(&mut self, event: LoadEvent) -> Result<(), LoadError> {
+        let (at_s, torque_nm, rise_time_s) = match event {
+            LoadEvent::Step { at_s, torque_nm } => (at_s, torque_nm, 0.0),
+            LoadEvent::Ramp {
                 at_s,
                 torque_nm,
                 rise_time_s,
@@ -172,7 +174,7 @@ impl LoadStand {
     }
 
     /// Command a new target now (the plant's present time), reached after
-    /// `rise_time_s` (0 = a step). Scheduled commands stay scheduled.
+    /// `rise_time_s` (0 = a step). Scheduled events stay scheduled.
     pub fn set_target(&mut self, torque_nm: f64, rise_time_s: f64) -> Result<(), LoadError> {
         let torque_nm = check_torque(torque_nm)?;
         let rise_ps = rise_to_ps(rise_time_s)?;
@@ -180,13 +182,13 @@ impl LoadStand {
         Ok(())
     }
 
-    /// Drop every scheduled command; the profile in force continues.
+    /// Drop every scheduled event; the profile in force continues.
     pub fn clear_schedule(&mut self) {
         self.pending_len = 0;
     }
 
-    /// Commands waiting in the schedule.
-    pub fn pending_commands(&self) -> usize {
+    /// Events waiting in the schedule.
+    pub fn pending_events(&self) -> usize {
         self.pending_len
     }
 
@@ -309,20 +311,20 @@ mod tests {
     fn bad_commands_change_nothing() {
         let mut s = LoadStand::new();
         assert!(matches!(
-            s.schedule(LoadCommand::Step {
+            s.schedule(LoadEvent::Step {
                 at_s: f64::NAN,
                 torque_nm: 1.0
             }),
             Err(LoadError::Time(_))
         ));
         assert!(matches!(
-            s.schedule(LoadCommand::Step {
+            s.schedule(LoadEvent::Step {
                 at_s: -1.0,
                 torque_nm: 1.0
             }),
             Err(LoadError::Time(_))
         ));
-        assert_eq!(s.pending_commands(), 0);
+        assert_eq!(s.pending_events(), 0);
         assert_eq!(s.set_target(100.0, 0.0), Err(LoadError::Torque(100.0)));
         assert_eq!(s.set_target(1.0, -1.0), Err(LoadError::RiseTime(-1.0)));
         assert_eq!(
@@ -339,14 +341,14 @@ mod tests {
     fn schedule_is_ordered_and_bounded() {
         let mut s = LoadStand::new();
         for k in (0..LOAD_SCHEDULE_CAPACITY).rev() {
-            s.schedule(LoadCommand::Step {
+            s.schedule(LoadEvent::Step {
                 at_s: 1.0 + k as f64,
                 torque_nm: k as f64,
             })
             .unwrap();
         }
         assert_eq!(
-            s.schedule(LoadCommand::Step {
+            s.schedule(LoadEvent::Step {
                 at_s: 0.5,
                 torque_nm: 1.0
             }),
@@ -354,7 +356,7 @@ mod tests {
         );
         assert_eq!(s.next_breakpoint_after(0), Some(1_000_000_000_000));
         s.activate_due(2_500_000_000_000);
-        assert_eq!(s.pending_commands(), LOAD_SCHEDULE_CAPACITY - 2);
+        assert_eq!(s.pending_events(), LOAD_SCHEDULE_CAPACITY - 2);
         assert_eq!(s.target_torque_nm(), 1.0);
     }
 
@@ -363,7 +365,7 @@ mod tests {
         let mut s = LoadStand::new();
         s.set_characteristic(LoadCharacteristic::Constant).unwrap();
         s.set_target(1.0, 0.0).unwrap();
-        s.schedule(LoadCommand::Ramp {
+        s.schedule(LoadEvent::Ramp {
             at_s: 1.0,
             torque_nm: 3.0,
             rise_time_s: 2.0,

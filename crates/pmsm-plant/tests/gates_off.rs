@@ -6,7 +6,7 @@
 use pmsm_core::units::{rad_s_to_rpm, rpm_to_rad_s};
 use pmsm_core::{Dq, MotorParams, VoltageVector, SAMPLE_PERIOD_S};
 use pmsm_plant::{
-    gates_off_limit_speed_rad_s, InverterCommand, LoadCommand, Plant, PlantConfig, PlantState,
+    gates_off_limit_speed_rad_s, InverterCommand, LoadEvent, Plant, PlantConfig, PlantState,
 };
 
 const M: MotorParams = MotorParams::PAPER_TABLE1;
@@ -173,7 +173,7 @@ fn at_standstill_without_current_gates_off_is_v0() {
                 ..PlantConfig::default()
             });
             p.load_stand()
-                .schedule(LoadCommand::Step {
+                .schedule(LoadEvent::Step {
                     at_s: 0.01,
                     torque_nm: 2.0,
                 })

@@ -1,7 +1,7 @@
 //! No NaN for any finite input sequence.
 
 use pmsm_core::{Dq, VoltageVector};
-use pmsm_plant::{LoadCharacteristic, LoadCommand, Plant, PlantConfig, PlantState};
+use pmsm_plant::{LoadCharacteristic, LoadEvent, Plant, PlantConfig, PlantState};
 use proptest::prelude::*;
 
 fn finite(s: &PlantState) -> bool {
@@ -47,7 +47,7 @@ proptest! {
         if constant_load {
             plant.load_stand().set_characteristic(LoadCharacteristic::Constant).unwrap();
         }
-        plant.load_stand().schedule(LoadCommand::Ramp { at_s: load_at, torque_nm: load_nm, rise_time_s: rise }).unwrap();
+        plant.load_stand().schedule(LoadEvent::Ramp { at_s: load_at, torque_nm: load_nm, rise_time_s: rise }).unwrap();
         for (k, v) in vectors.iter().enumerate() {
             let v = VoltageVector::from_index(*v).unwrap();
             plant.advance(steps[k % steps.len()], v);

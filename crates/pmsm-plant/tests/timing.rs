@@ -2,7 +2,7 @@
 //! and load instants inside a period.
 
 use pmsm_core::{Dq, MotorParams, VoltageVector, SAMPLE_PERIOD_S};
-use pmsm_plant::{LoadCharacteristic, LoadCommand, Plant, PlantConfig, PlantState};
+use pmsm_plant::{LoadCharacteristic, LoadEvent, Plant, PlantConfig, PlantState};
 
 const TS: f64 = SAMPLE_PERIOD_S;
 
@@ -52,7 +52,7 @@ fn advance_period_is_advance_ts_bit_for_bit() {
     let make = || {
         let mut p = Plant::new(PlantConfig::default());
         p.load_stand()
-            .schedule(LoadCommand::Ramp {
+            .schedule(LoadEvent::Ramp {
                 at_s: 0.0123,
                 torque_nm: 2.0,
                 rise_time_s: 0.00377,
@@ -122,7 +122,7 @@ fn a_load_step_lands_mid_period() {
         let mut p = mechanical_only();
         let at = 10.0 * TS + offset;
         p.load_stand()
-            .schedule(LoadCommand::Step {
+            .schedule(LoadEvent::Step {
                 at_s: at,
                 torque_nm: 2.0,
             })
@@ -160,7 +160,7 @@ fn a_load_ramp_follows_its_own_clock() {
     };
     let mut p = mechanical_only();
     p.load_stand()
-        .schedule(LoadCommand::Ramp {
+        .schedule(LoadEvent::Ramp {
             at_s: at,
             torque_nm: tl,
             rise_time_s: rise,

@@ -5,6 +5,8 @@
 
 use core::fmt;
 
+use crate::filter::IdFilter;
+
 /// A node number, 0..=15, in the low 4 bits of every identifier.
 ///
 /// Drives (and the load stand paired with each drive) use 1..=15; node 0 is
@@ -116,50 +118,31 @@ pub const fn can_id(function: Function, node: NodeId) -> u16 {
     (function.code() as u16) << 4 | node.get() as u16
 }
 
-/// One acceptance filter: a frame passes when `frame_id & mask == id & mask`
-/// (the SocketCAN `can_filter` rule).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub struct CanFilter {
-    pub id: u16,
-    pub mask: u16,
-}
-
-impl CanFilter {
-    /// Exactly one 11-bit identifier.
-    pub const fn exact(id: u16) -> CanFilter {
-        CanFilter { id, mask: 0x7FF }
-    }
-
-    pub const fn matches(&self, frame_id: u16) -> bool {
-        frame_id & self.mask == self.id & self.mask
-    }
-}
-
 /// What the controller receives for drive `node`: its Feedback, DriveStatus,
 /// the paired load stand's LoadFeedback, and the drive's heartbeat.
-pub const fn controller_rx_filters(node: NodeId) -> [CanFilter; 4] {
+pub const fn controller_rx_filters(node: NodeId) -> [IdFilter; 4] {
     [
-        CanFilter::exact(can_id(Function::Feedback, node)),
-        CanFilter::exact(can_id(Function::DriveStatus, node)),
-        CanFilter::exact(can_id(Function::LoadFeedback, node)),
-        CanFilter::exact(can_id(Function::Heartbeat, node)),
+        IdFilter::exact(can_id(Function::Feedback, node)),
+        IdFilter::exact(can_id(Function::DriveStatus, node)),
+        IdFilter::exact(can_id(Function::LoadFeedback, node)),
+        IdFilter::exact(can_id(Function::Heartbeat, node)),
     ]
 }
 
 /// What drive `node` receives: its Command and the controller's heartbeat.
-pub const fn drive_rx_filters(node: NodeId) -> [CanFilter; 2] {
+pub const fn drive_rx_filters(node: NodeId) -> [IdFilter; 2] {
     [
-        CanFilter::exact(can_id(Function::Command, node)),
-        CanFilter::exact(can_id(Function::Heartbeat, NodeId::CONTROLLER)),
+        IdFilter::exact(can_id(Function::Command, node)),
+        IdFilter::exact(can_id(Function::Heartbeat, NodeId::CONTROLLER)),
     ]
 }
 
 /// What the load stand paired with drive `node` receives: its LoadCommand
 /// and the controller's heartbeat.
-pub const fn load_stand_rx_filters(node: NodeId) -> [CanFilter; 2] {
+pub const fn load_stand_rx_filters(node: NodeId) -> [IdFilter; 2] {
     [
-        CanFilter::exact(can_id(Function::LoadCommand, node)),
-        CanFilter::exact(can_id(Function::Heartbeat, NodeId::CONTROLLER)),
+        IdFilter::exact(can_id(Function::LoadCommand, node)),
+        IdFilter::exact(can_id(Function::Heartbeat, NodeId::CONTROLLER)),
     ]
 }
 
@@ -206,7 +189,7 @@ mod tests {
         let n2 = NodeId::new(2).unwrap();
         let ctrl = controller_rx_filters(n1);
         let drive = drive_rx_filters(n1);
-        let passes = |filters: &[CanFilter], id| filters.iter().any(|f| f.matches(id));
+        let passes = |filters: &[IdFilter], id| filters.iter().any(|f| f.accepts_id(id));
         assert!(passes(&ctrl, can_id(Function::Feedback, n1)));
         assert!(!passes(&ctrl, can_id(Function::Feedback, n2)));
         assert!(!passes(&ctrl, can_id(Function::Command, n1)));

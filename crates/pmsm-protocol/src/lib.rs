@@ -10,6 +10,7 @@ pub mod budget;
 pub mod command;
 pub mod error;
 pub mod feedback;
+pub mod filter;
 pub mod frame;
 pub mod heartbeat;
 pub mod id;
@@ -24,10 +25,11 @@ pub use budget::{BusBudget, BusKind, TrafficPlan};
 pub use command::Command;
 pub use error::DecodeError;
 pub use feedback::Feedback;
+pub use filter::{any_accepts, IdFilter};
 pub use frame::Frame;
 pub use heartbeat::{Heartbeat, NodeState};
 pub use id::{
-    can_id, controller_rx_filters, drive_rx_filters, load_stand_rx_filters, CanFilter, Function,
+    can_id, controller_rx_filters, drive_rx_filters, load_stand_rx_filters, Function,
     InvalidNodeId, NodeId,
 };
 pub use load::{LoadCommand, LoadFeedback, LoadState};

@@ -30,10 +30,7 @@ pub const MAX_SAFE_COAST_PERIODS: u64 = 400;
 /// The acceptance filters of the controller's bus endpoint for one drive:
 /// Feedback, DriveStatus, LoadFeedback, Heartbeat of that node.
 pub fn controller_filters(node: NodeId) -> [IdFilter; 4] {
-    controller_rx_filters(node).map(|f| IdFilter {
-        id: f.id,
-        mask: f.mask,
-    })
+    controller_rx_filters(node)
 }
 
 /// Shared with the handle: progress and state, written with relaxed
@@ -94,12 +91,16 @@ impl<B: CanBus + 'static> RtLoop<B> {
         self.telemetry_rx.clone()
     }
 
-    /// The bus budget of this loop's traffic at the configured bit rate.
+    /// The bus budget of this loop's traffic at the bit rate of its bus
+    /// (`bus.medium()`), or at `bus_bitrate_bps` where the bus has none.
     pub fn bus_budget(&self) -> BusBudget {
+        let bitrate_bps = self
+            .bus
+            .medium()
+            .bitrate_bps()
+            .map_or(self.config.bus_bitrate_bps, f64::from);
         BusBudget::compute(
-            BusKind::Classical {
-                bitrate_bps: self.config.bus_bitrate_bps,
-            },
+            BusKind::Classical { bitrate_bps },
             &TrafficPlan {
                 loop_rate_hz: 1e9 / self.config.period_ns() as f64,
                 ..TrafficPlan::default()
@@ -133,19 +134,35 @@ impl<B: CanBus + 'static> RtLoop<B> {
         self.run(&Monitor::default())
     }
 
-    /// Once per process: a program that runs many loops says it once.
+    /// Once per process (a program that runs many loops says it once),
+    /// for the bus in use: a warning only where a real bit rate is
+    /// exceeded or cannot be read. Target `pmsm_rt::bus_budget`.
     fn log_bus_budget(&self) {
         static LOGGED: AtomicBool = AtomicBool::new(false);
         if LOGGED.swap(true, Ordering::Relaxed) {
             return;
         }
+        let medium = self.bus.medium();
         let budget = self.bus_budget();
-        if budget.fits() {
-            tracing::info!("pmsm-rt bus budget: {budget}");
-        } else {
-            tracing::warn!(
-                "pmsm-rt bus budget: {budget} (fine on vcan or in process, which have no bit rate)"
-            );
+        match medium {
+            pmsm_bus::BusMedium::SocketCanUnreadable => tracing::warn!(
+                target: "pmsm_rt::bus_budget",
+                "{medium}: cannot check that it carries the loop; at an assumed \
+                 {} kbit/s: {budget}",
+                self.config.bus_bitrate_bps / 1e3
+            ),
+            _ if medium.has_real_bitrate() && !budget.fits() => {
+                tracing::warn!(target: "pmsm_rt::bus_budget", "{medium}: {budget}")
+            }
+            _ if medium.bitrate_bps().is_some() => {
+                tracing::info!(target: "pmsm_rt::bus_budget", "{medium}: {budget}")
+            }
+            _ => tracing::info!(
+                target: "pmsm_rt::bus_budget",
+                "{medium}: {:.0} frames/s controller->drives, {:.0} frames/s drives->controller",
+                budget.controller_tx_frames_per_s,
+                budget.controller_rx_frames_per_s
+            ),
         }
     }
 

@@ -53,9 +53,6 @@ pub struct PaperArgs {
     /// written here in the same format.
     #[arg(long, value_name = "PATH")]
     pub emu_trace: Option<PathBuf>,
-    /// Bit rate of the real CAN bus the loop's bus load is printed for.
-    #[arg(long, value_name = "BIT/S", default_value_t = 1_000_000.0)]
-    pub bitrate: f64,
     /// Periods from a sample to the start of the vector decided on it: 1
     /// (the paper's timing) or 2 (the real-time loop's two-sample
     /// pipeline, with the DTC's delay compensation on; docs/control.md).
@@ -96,11 +93,13 @@ impl FromStr for BusSpec {
         match s {
             "none" => Ok(BusSpec::None),
             "sim" => Ok(BusSpec::Sim),
-            name if crate::hil::is_interface_name(name) => Ok(BusSpec::Interface(name.to_string())),
-            other => Err(format!(
-                "unsupported bus '{other}': use none, sim or a CAN interface name (1 to 15 \
-                 characters, no '/', ':' or spaces), e.g. vcan0"
-            )),
+            name => match pmsm_bus::check_interface_name(name) {
+                Ok(()) => Ok(BusSpec::Interface(name.to_string())),
+                Err(e) => Err(format!(
+                    "unsupported bus '{name}': {e}; use none, sim or a CAN interface name \
+                     such as vcan0"
+                )),
+            },
         }
     }
 }

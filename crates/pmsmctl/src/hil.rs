@@ -6,17 +6,7 @@ use anyhow::{bail, Result};
 use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
 use pmsm_experiment::offline::ClosedLoopConfig;
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, RunError, Scenario, Trace};
-use pmsm_protocol::{BusBudget, BusKind, TrafficPlan};
 use std::sync::{Arc, Mutex};
-
-/// Could be a Linux network interface name.
-pub fn is_interface_name(name: &str) -> bool {
-    !name.is_empty()
-        && name.len() <= 15
-        && !name
-            .bytes()
-            .any(|b| b == b'/' || b == b':' || b.is_ascii_whitespace() || b == 0)
-}
 
 /// The HIL bus for the arguments, or `None` for the offline run.
 pub fn hil_bus(args: &PaperArgs) -> Result<Option<HilBus>> {
@@ -38,34 +28,19 @@ pub fn hil_bus(args: &PaperArgs) -> Result<Option<HilBus>> {
     })
 }
 
-/// Warnings of the loop (real-time scheduling refused, bus over budget)
-/// go to stderr.
+/// The loop's log goes to stderr: its warnings (real-time scheduling
+/// refused, a real bus over budget) and, once, the budget of the bus in use
+/// (`RUST_LOG` overrides).
 pub fn init_logging() {
     let _ = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| {
+                tracing_subscriber::EnvFilter::new("warn,pmsm_rt::bus_budget=info")
+            }),
         )
         .try_init();
-}
-
-/// What the loop's traffic needs at `bitrate_bps`, with a warning over 100 %.
-pub fn print_bus_budget(bitrate_bps: f64) -> Result<()> {
-    if !(bitrate_bps.is_finite() && bitrate_bps > 0.0) {
-        bail!("--bitrate must be positive");
-    }
-    let budget = BusBudget::compute(BusKind::Classical { bitrate_bps }, &TrafficPlan::default());
-    eprintln!("bus load of the 20 kHz loop: {budget}");
-    if !budget.fits() {
-        eprintln!(
-            "warning: a real {} kbit/s CAN bus cannot carry this loop ({:.0} % load); vcan and \
-             the in-process bus have no bit rate",
-            bitrate_bps / 1e3,
-            budget.load_percent_worst
-        );
-    }
-    Ok(())
 }
 
 /// One HIL runner for the whole experiment (one drive: runs one after

@@ -41,7 +41,6 @@ pub fn run(args: &PaperArgs) -> Result<()> {
         // One drive on the bus: its runs go one after another.
         Some(_) => {
             crate::hil::init_logging();
-            crate::hil::print_bus_budget(args.bitrate)?;
             1
         }
         None => args

@@ -34,8 +34,16 @@ fn sim_is_the_default_and_keeps_the_json_keys_of_the_offline_run() {
     assert!(stdout.contains("hil-sim"), "{stdout}");
     assert!(stdout.contains("throughput"), "{stdout}");
     assert!(stdout.contains("sweep runs offline only"), "{stdout}");
-    // The bus budget of the loop, with its warning for classical CAN.
-    assert!(text(&out.stderr).contains("OVER 100 %"));
+    // The budget of the bus in use, once: the in-process bus has no bit
+    // rate, so nothing to warn about.
+    let stderr = text(&out.stderr);
+    assert_eq!(
+        stderr.matches("in-process bus (no bit rate)").count(),
+        1,
+        "{stderr}"
+    );
+    assert!(!stderr.contains("WARN"), "{stderr}");
+    assert!(!stderr.contains("OVER 100 %"), "{stderr}");
 
     let out = pmsmctl(&[
         "experiment",

@@ -26,7 +26,7 @@ use crate::trace::{EmuRun, TruePoint};
 use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
 use pmsm_core::units::rad_s_to_rpm;
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
-use pmsm_plant::{InverterCommand, LoadCommand as PlantLoad, Plant, MAX_ADVANCE_S};
+use pmsm_plant::{InverterCommand, LoadEvent as PlantLoad, Plant, MAX_ADVANCE_S};
 
 /// Free-running: how long a Command's vector acts without a newer Command,
 /// by default, in periods (one period plus 25 % for a late SYNC); then V0.

@@ -2,7 +2,7 @@
 
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
 use pmsm_emu::{EmuConfig, EmuMode, Emulator, Event};
-use pmsm_plant::{LoadCommand as PlantLoad, Plant, PlantConfig};
+use pmsm_plant::{LoadEvent as PlantLoad, Plant, PlantConfig};
 use pmsm_protocol::{
     Command, DriveState, FaultFlags, Frame, Heartbeat, LoadCommand, NodeId, NodeState, RawFrame,
 };

@@ -1,11 +1,14 @@
-//! Acceptance filters: plain `(id, mask)` pairs, as a CAN controller has them.
+//! Acceptance filters: plain `(id, mask)` pairs, as a CAN controller (and
+//! the SocketCAN `can_filter`) has them.
 
-use pmsm_protocol::RawFrame;
+use crate::raw::{RawFrame, MAX_STANDARD_ID};
 
 /// Accepts a frame when `frame.id & mask == id & mask`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct IdFilter {
+    /// The identifier bits to compare with.
     pub id: u16,
+    /// Which bits of the identifier are compared (1 = must match).
     pub mask: u16,
 }
 
@@ -23,7 +26,7 @@ impl IdFilter {
     pub const fn exact(id: u16) -> IdFilter {
         IdFilter {
             id,
-            mask: pmsm_protocol::raw::MAX_STANDARD_ID,
+            mask: MAX_STANDARD_ID,
         }
     }
 
