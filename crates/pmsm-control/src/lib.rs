@@ -4,7 +4,8 @@
 //! observer, torque estimate, hysteresis comparators, sector and switching
 //! table of direct torque control ([`dtc`]); the speed estimator from the
 //! encoder ([`speed_est`]); the finite-time disturbance observer ([`ftdo`]);
-//! the speed controllers ([`speed`]: PI, P+ESO, FTC+FTDO) and the whole
+//! the speed controllers ([`speed`]: PI, P+ESO, FTC+FTDO, FTC+FTDO+, chosen
+//! by name with [`ControllerKind`]) and the whole
 //! per-sample controller ([`drive`]).
 //!
 //! No I/O, no allocation, no locks in any `step`. Units are in the names;

@@ -20,7 +20,7 @@ pub struct ExperimentPlan {
 }
 
 impl ExperimentPlan {
-    /// The paper's scenario, its eight-instant sweep, all three controllers.
+    /// The paper's scenario, its eight-instant sweep, all four controllers.
     pub fn paper() -> ExperimentPlan {
         let scenario = Scenario::paper();
         ExperimentPlan {

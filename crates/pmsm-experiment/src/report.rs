@@ -194,7 +194,7 @@ pub struct ScenarioReport {
     pub ripple_window_s: [f64; 2],
     /// Offsets of the load instants of the sweep from the nominal one, s.
     pub load_sweep_offsets_s: Vec<f64>,
-    /// Which closed loop ran ("offline", later a bus).
+    /// Which closed loop ran: "offline", "hil-sim" or "hil-socketcan".
     pub runner: String,
 }
 
@@ -203,7 +203,7 @@ pub struct ScenarioReport {
 pub struct ExperimentReport {
     /// The scenario.
     pub scenario: ScenarioReport,
-    /// Per controller key ("pi", "p-eso", "ftc-ftdo").
+    /// Per controller key ("pi", "p-eso", "ftc-ftdo", "ftc-ftdo-plus").
     pub controllers: BTreeMap<String, ControllerReport>,
     /// Physical limits and the flux check.
     pub limits: PhysicalLimits,

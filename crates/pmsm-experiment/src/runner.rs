@@ -1,5 +1,6 @@
 //! The closed loop, behind a trait: offline (plant and controller in this
-//! process) now, over a bus through a real-time loop later.
+//! process, [`crate::offline`]) or over a bus through the real-time loop
+//! and the emulated drive ([`crate::hil`]).
 
 use crate::scenario::{Scenario, ScenarioError};
 use crate::trace::Trace;

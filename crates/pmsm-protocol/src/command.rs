@@ -3,7 +3,7 @@
 //! | byte | bits | field |
 //! |---|---|---|
 //! | 0 | 0..=2 | voltage vector index 0..=7 |
-//! | 0 | 3 | enable (0: the drive applies V0) |
+//! | 0 | 3 | enable (0: the drive turns its gates off, its safe state) |
 //! | 0 | 4..=7 | reserved, 0 |
 //! | 1 | 0..=7 | sequence (u8, rolling) |
 //! | 2..=6 | all | reserved, 0 |
@@ -18,7 +18,8 @@ use crate::DecodeError;
 pub struct Command {
     /// The vector to latch for the coming period (ignored when disabled).
     pub vector: VoltageVector,
-    /// Disabled => the drive applies its safe state V0.
+    /// Disabled => the drive turns its gates off (its safe state), whatever
+    /// the vector says.
     pub enable: bool,
     pub sequence: u8,
 }
@@ -32,12 +33,14 @@ impl Command {
         }
     }
 
-    /// A disabled command: the drive holds V0.
+    /// A disabled command: the drive keeps its gates off.
     pub const fn safe(sequence: u8) -> Command {
         Command::new(VoltageVector::V0, false, sequence)
     }
 
-    /// What the drive applies on this command.
+    /// The vector a drive reports as latched for this command: the
+    /// commanded one, or V0 when disabled (the wire has no code for gates
+    /// off, see [`crate::Feedback`]).
     pub const fn effective_vector(&self) -> VoltageVector {
         if self.enable {
             self.vector

@@ -6,7 +6,7 @@
 //! | 0..=1 | i16 LE | i_a, 1 mA/LSB |
 //! | 2..=3 | i16 LE | i_b, 1 mA/LSB |
 //! | 4..=6 | 0..=16 of the 24-bit LE word | encoder angle, 17-bit counts |
-//! | 4..=6 | 17..=19 | vector latched for the coming period (V0 when safe) |
+//! | 4..=6 | 17..=19 | vector latched for the coming period (V0 when the gates are off) |
 //! | 4..=6 | 20 | enabled (applying commanded vectors) |
 //! | 4..=6 | 21 | fault (any fault bit of DriveStatus set) |
 //! | 4..=6 | 22..=23 | reserved, 0 |

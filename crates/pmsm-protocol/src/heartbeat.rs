@@ -19,7 +19,7 @@ pub enum NodeState {
     /// First heartbeat after start.
     #[default]
     BootUp = 0x00,
-    /// Up, not taking part (a drive holds V0).
+    /// Up, not taking part (a drive keeps its gates off).
     Stopped = 0x04,
     /// Running: the controller's loop runs / the drive follows Commands.
     Operational = 0x05,

@@ -90,8 +90,9 @@ impl SequenceTracker {
         self.lost
     }
 
-    /// Forget the phase (e.g. after the peer restarted); counts are kept.
-    pub fn resync(&mut self) {
+    /// Forget the expected next sequence number (e.g. after the peer
+    /// restarted): the next frame is accepted as it comes; counts are kept.
+    pub fn forget_phase(&mut self) {
         self.expected = None;
     }
 }
@@ -124,7 +125,7 @@ mod tests {
         );
         t.observe(6).unwrap();
         assert_eq!((t.gaps(), t.lost()), (1, 3));
-        t.resync();
+        t.forget_phase();
         t.observe(100).unwrap();
         assert_eq!(t.gaps(), 1);
     }

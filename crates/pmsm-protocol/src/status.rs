@@ -5,7 +5,7 @@
 //! | 0..=1 | u16 LE | DC-bus voltage, 0.1 V/LSB |
 //! | 2 | 0..=4 | fault bits (see [`FaultFlags`]) |
 //! | 2 | 5..=7 | reserved, 0 |
-//! | 3 | u8 | state: 0 safe (V0), 1 enabled |
+//! | 3 | u8 | state: 0 safe (gates off), 1 enabled |
 //! | 4..=5 | u16 LE | watchdog trips since start (saturating) |
 //! | 6..=7 | u16 LE | bad frames seen since start (saturating) |
 
@@ -22,7 +22,7 @@ pub struct FaultFlags(u8);
 impl FaultFlags {
     /// A phase current beyond the drive's trip level.
     pub const OVER_CURRENT: FaultFlags = FaultFlags(1 << 0);
-    /// No valid Command for the watchdog's number of periods: V0 applied.
+    /// No valid Command for the watchdog's number of periods: gates off.
     pub const WATCHDOG: FaultFlags = FaultFlags(1 << 1);
     /// A frame to this drive failed to decode (CRC, length, reserved bits).
     pub const BAD_FRAME: FaultFlags = FaultFlags(1 << 2);
@@ -72,7 +72,7 @@ impl FaultFlags {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 #[repr(u8)]
 pub enum DriveState {
-    /// Zero vector V0 (active short circuit): disabled, or tripped.
+    /// Gates off (pulse inhibit, no vector applied): disabled, or tripped.
     #[default]
     Safe = 0,
     /// Applying the commanded vectors.

@@ -25,7 +25,7 @@ pub enum Command {
 #[derive(Debug, Subcommand)]
 pub enum Experiment {
     /// The paper's scenario (0 -> 1000 rpm, 2 N m load step at 0.3 s, 0.6 s)
-    /// for PI, P+ESO and FTC+FTDO; prints the metrics beside the paper's
+    /// for PI, P+ESO, FTC+FTDO and FTC+FTDO+; prints the metrics beside the paper's
     /// Table 4 and the physical limits.
     Paper(PaperArgs),
 }
