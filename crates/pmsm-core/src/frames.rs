@@ -12,26 +12,34 @@ const SQRT3: f64 = 1.732_050_807_568_877_2;
 /// A vector in the stationary alpha-beta frame (alpha on the phase-a axis).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct AlphaBeta {
+    /// Component on the alpha (phase-a) axis.
     pub alpha: f64,
+    /// Component on the beta axis, 90 degrees ahead of alpha.
     pub beta: f64,
 }
 
 /// A vector in the rotor d-q frame (d on the magnet axis).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Dq {
+    /// Component on the d (magnet) axis.
     pub d: f64,
+    /// Component on the q axis, 90 degrees ahead of d.
     pub q: f64,
 }
 
 /// Three phase currents in amperes; positive into the motor terminal.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PhaseCurrents {
+    /// Phase a current, A.
     pub a_a: f64,
+    /// Phase b current, A.
     pub b_a: f64,
+    /// Phase c current, A.
     pub c_a: f64,
 }
 
 impl AlphaBeta {
+    /// A vector from its two components.
     pub const fn new(alpha: f64, beta: f64) -> Self {
         Self { alpha, beta }
     }
@@ -83,6 +91,7 @@ impl core::ops::Mul<f64> for AlphaBeta {
 }
 
 impl Dq {
+    /// A vector from its two components.
     pub const fn new(d: f64, q: f64) -> Self {
         Self { d, q }
     }

@@ -13,7 +13,24 @@
 //!   length); Park rotates by +theta_e (d on the rotor magnet axis).
 //! - Positive electromagnetic torque accelerates positive speed; a positive
 //!   load torque opposes positive rotation: `J dw/dt = Te - TL - B w`.
+//!
+//! ```
+//! use pmsm_core::{PhaseCurrents, VoltageVector, DEFAULT_DC_BUS_V};
+//!
+//! // A phase-a peak of 2 A (b and c at -1 A) lies on the alpha axis, 2 A long.
+//! let i_ab = PhaseCurrents::from_two(2.0, -1.0).to_alpha_beta();
+//! assert!((i_ab.magnitude() - 2.0).abs() < 1e-12);
+//! // In the rotor frame at 90 degrees it is all on -q.
+//! let i_dq = i_ab.to_dq(core::f64::consts::FRAC_PI_2);
+//! assert!(i_dq.d.abs() < 1e-12 && (i_dq.q + 2.0).abs() < 1e-12);
+//!
+//! // An active vector is 2/3 of the bus long; its index is the wire code.
+//! let v1 = VoltageVector::V1.alpha_beta_v(DEFAULT_DC_BUS_V);
+//! assert!((v1.magnitude() - 2.0 / 3.0 * DEFAULT_DC_BUS_V).abs() < 1e-9);
+//! assert_eq!(VoltageVector::from_index(VoltageVector::V1.index()), Some(VoltageVector::V1));
+//! ```
 #![no_std]
+#![deny(missing_docs)]
 
 pub mod frames;
 pub mod motor;

@@ -59,6 +59,7 @@ pub fn torque_to_raw(torque_nm: f64) -> i16 {
     saturate_i16(torque_nm / TORQUE_LSB_NM)
 }
 
+/// The torque of a raw count, N m.
 pub fn torque_from_raw(raw: i16) -> f64 {
     raw as f64 * TORQUE_LSB_NM
 }
@@ -75,6 +76,7 @@ pub fn dc_bus_to_raw(dc_bus_v: f64) -> u16 {
     }
 }
 
+/// The DC-bus voltage of a raw count, V.
 pub fn dc_bus_from_raw(raw: u16) -> f64 {
     raw as f64 * DC_BUS_LSB_V
 }

@@ -24,15 +24,21 @@ use crate::frames::AlphaBeta;
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 #[repr(u8)]
 pub enum VoltageVector {
-    /// All lower switches on: the zero vector, and the drive's safe state
-    /// (active short circuit).
+    /// All lower switches on: a zero vector, an active short circuit of the
+    /// winding (not the drive's safe state, which is gates off).
     #[default]
     V0 = 0,
+    /// Sa Sb Sc = 1 0 0, at 0 degrees.
     V1 = 1,
+    /// Sa Sb Sc = 1 1 0, at 60 degrees.
     V2 = 2,
+    /// Sa Sb Sc = 0 1 0, at 120 degrees.
     V3 = 3,
+    /// Sa Sb Sc = 0 1 1, at 180 degrees.
     V4 = 4,
+    /// Sa Sb Sc = 0 0 1, at 240 degrees.
     V5 = 5,
+    /// Sa Sb Sc = 1 0 1, at 300 degrees.
     V6 = 6,
     /// All upper switches on: the other zero vector.
     V7 = 7,
@@ -89,10 +95,12 @@ impl VoltageVector {
         }
     }
 
+    /// The vector index 0..=7 (the wire code).
     pub const fn index(self) -> u8 {
         self as u8
     }
 
+    /// V0 or V7: no voltage across the winding.
     pub const fn is_zero(self) -> bool {
         matches!(self, VoltageVector::V0 | VoltageVector::V7)
     }

@@ -10,18 +10,29 @@ use crate::wire::FRAME_LEN;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BusKind {
     /// Classical CAN, one bit rate (1 Mbit/s at most by the standard).
-    Classical { bitrate_bps: f64 },
+    Classical {
+        /// The bit rate, bit/s.
+        bitrate_bps: f64,
+    },
     /// CAN FD with bit-rate switching: arbitration and ACK at the nominal
     /// rate, control/data/CRC at the data rate. Our frames stay 8 bytes.
-    Fd { nominal_bps: f64, data_bps: f64 },
+    Fd {
+        /// Arbitration-phase bit rate, bit/s.
+        nominal_bps: f64,
+        /// Data-phase bit rate, bit/s.
+        data_bps: f64,
+    },
 }
 
 impl BusKind {
+    /// Classical CAN at 1 Mbit/s, the standard's highest rate.
     pub const CLASSICAL_1M: BusKind = BusKind::Classical { bitrate_bps: 1e6 };
+    /// CAN FD, 1 Mbit/s nominal, 5 Mbit/s data.
     pub const FD_1M_5M: BusKind = BusKind::Fd {
         nominal_bps: 1e6,
         data_bps: 5e6,
     };
+    /// CAN FD, 1 Mbit/s nominal, 8 Mbit/s data.
     pub const FD_1M_8M: BusKind = BusKind::Fd {
         nominal_bps: 1e6,
         data_bps: 8e6,
@@ -79,11 +90,14 @@ impl fmt::Display for BusKind {
 /// Bits of one frame by the rate they are sent at.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FrameCost {
+    /// Bits sent at the nominal (arbitration) rate.
     pub nominal_bits: u32,
+    /// Bits sent at the data rate (0 for classical CAN).
     pub data_bits: u32,
 }
 
 impl FrameCost {
+    /// All bits of the frame, both rates.
     pub const fn total_bits(&self) -> u32 {
         self.nominal_bits + self.data_bits
     }
@@ -175,20 +189,27 @@ impl TrafficPlan {
 /// The plan's traffic against one bus.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BusBudget {
+    /// The bus the budget is for.
     pub bus: BusKind,
+    /// The traffic it is for.
     pub plan: TrafficPlan,
+    /// Frames per second the controller sends.
     pub controller_tx_frames_per_s: f64,
+    /// Frames per second the controller receives.
     pub controller_rx_frames_per_s: f64,
     /// Bits of one 8-byte frame, no stuffing (all rates added).
     pub frame_bits_best: u32,
     /// Bits of one 8-byte frame, worst-case stuffing.
     pub frame_bits_worst: u32,
+    /// Time of one frame on the wire, no stuffing, s.
     pub frame_time_best_s: f64,
+    /// Time of one frame on the wire, worst-case stuffing, s.
     pub frame_time_worst_s: f64,
     /// Bits per second the traffic needs (worst-case stuffing, all rates added).
     pub bits_per_s_worst: f64,
     /// Share of the bus's time the traffic needs, percent.
     pub load_percent_best: f64,
+    /// Share of the bus's time the traffic needs with worst-case stuffing, percent.
     pub load_percent_worst: f64,
     /// Command then Feedback back to back, worst case: the least wire time
     /// of one period's round trip, with an idle bus.
@@ -199,6 +220,7 @@ pub struct BusBudget {
 }
 
 impl BusBudget {
+    /// The budget of `plan` on `bus`.
     pub fn compute(bus: BusKind, plan: &TrafficPlan) -> BusBudget {
         let tx = plan.controller_tx_frames_per_s();
         let rx = plan.controller_rx_frames_per_s();

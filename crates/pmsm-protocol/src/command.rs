@@ -15,16 +15,19 @@ use crate::wire::{check_crc, reserved_zero, seal};
 use crate::DecodeError;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// Command: the vector for the coming period, and whether to apply it.
 pub struct Command {
     /// The vector to latch for the coming period (ignored when disabled).
     pub vector: VoltageVector,
     /// Disabled => the drive turns its gates off (its safe state), whatever
     /// the vector says.
     pub enable: bool,
+    /// Rolling sequence number, +1 per period; the Feedback echoes it.
     pub sequence: u8,
 }
 
 impl Command {
+    /// A command from its fields.
     pub const fn new(vector: VoltageVector, enable: bool, sequence: u8) -> Command {
         Command {
             vector,
@@ -49,6 +52,7 @@ impl Command {
         }
     }
 
+    /// The 8 data bytes, CRC included.
     pub fn to_bytes(&self) -> [u8; 8] {
         let mut data = [0u8; 8];
         data[0] = self.vector.index() | (self.enable as u8) << 3;
@@ -57,6 +61,7 @@ impl Command {
         data
     }
 
+    /// Decodes 8 data bytes: CRC, reserved bits, fields.
     pub fn from_bytes(data: &[u8; 8]) -> Result<Command, DecodeError> {
         check_crc(data)?;
         reserved_zero(u32::from(data[0]), 0xF0)?;

@@ -10,16 +10,31 @@ pub enum DecodeError {
     /// The identifier carries no function of this protocol (or is not 11-bit).
     UnknownId(u16),
     /// Every frame of this protocol has 8 data bytes.
-    WrongLength { expected: u8, got: u8 },
+    WrongLength {
+        /// The length of every frame, 8.
+        expected: u8,
+        /// The length received.
+        got: u8,
+    },
     /// The integrity byte does not match the CRC-8 of the other seven bytes.
-    BadCrc { computed: u8, received: u8 },
+    BadCrc {
+        /// The CRC-8 of bytes 0..=6 as received.
+        computed: u8,
+        /// The CRC byte received.
+        received: u8,
+    },
     /// A bit documented as reserved (must be zero) is set.
     ReservedBitsSet,
     /// A voltage-vector index above 7 (cannot happen in a 3-bit field; kept so
     /// a wider future layout stays total).
     BadVector(u8),
     /// An enumerated field holds a value with no meaning.
-    OutOfRange { field: &'static str, value: u8 },
+    OutOfRange {
+        /// The field, as `Frame.field`.
+        field: &'static str,
+        /// The value received.
+        value: u8,
+    },
 }
 
 impl fmt::Display for DecodeError {

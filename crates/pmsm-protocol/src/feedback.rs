@@ -26,6 +26,7 @@ use crate::DecodeError;
 const ANGLE_MASK: u32 = ENCODER_COUNTS_PER_REV - 1;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// Feedback: the drive's sample at t_k, answering Command k.
 pub struct Feedback {
     /// Phase-a current, raw (1 mA/LSB).
     pub i_a_raw: i16,
@@ -35,7 +36,9 @@ pub struct Feedback {
     pub angle_counts: u32,
     /// The vector the drive latched for the coming period.
     pub latched_vector: VoltageVector,
+    /// The drive follows Commands (enabled and not tripped).
     pub enabled: bool,
+    /// Some fault bit of DriveStatus is set.
     pub fault: bool,
     /// Sequence of the Command this answers.
     pub sequence: u8,
@@ -73,18 +76,22 @@ impl Feedback {
         }
     }
 
+    /// Phase-a current, A.
     pub fn i_a_a(&self) -> f64 {
         current_from_raw(self.i_a_raw)
     }
 
+    /// Phase-b current, A.
     pub fn i_b_a(&self) -> f64 {
         current_from_raw(self.i_b_raw)
     }
 
+    /// Mechanical rotor angle of the encoder count, rad.
     pub fn theta_m_rad(&self) -> f64 {
         counts_to_angle_rad(self.angle_counts)
     }
 
+    /// The 8 data bytes.
     pub fn to_bytes(&self) -> [u8; 8] {
         let mut data = [0u8; 8];
         put_i16(&mut data, 0, self.i_a_raw);
@@ -98,6 +105,7 @@ impl Feedback {
         data
     }
 
+    /// Decodes 8 data bytes: reserved bits, fields.
     pub fn from_bytes(data: &[u8; 8]) -> Result<Feedback, DecodeError> {
         let word = u32::from_le_bytes([data[4], data[5], data[6], 0]);
         reserved_zero(word, 0b11 << 22)?;

@@ -8,15 +8,22 @@ use crate::{RawFrame, MAX_STANDARD_ID};
 /// One message of the protocol.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Frame {
+    /// Controller -> drive, every period.
     Command(Command),
+    /// Drive -> controller, every period.
     Feedback(Feedback),
+    /// Controller -> load stand, on change.
     LoadCommand(LoadCommand),
+    /// Load stand -> controller.
     LoadFeedback(LoadFeedback),
+    /// Drive -> controller, slow.
     DriveStatus(DriveStatus),
+    /// Every node's liveness and NMT state.
     Heartbeat(Heartbeat),
 }
 
 impl Frame {
+    /// The function code of this message.
     pub const fn function(&self) -> Function {
         match self {
             Frame::Command(_) => Function::Command,

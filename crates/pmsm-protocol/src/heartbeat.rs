@@ -28,6 +28,7 @@ pub enum NodeState {
 }
 
 impl NodeState {
+    /// The state of a CANopen code, if it is one.
     pub const fn from_code(code: u8) -> Option<NodeState> {
         match code {
             0x00 => Some(NodeState::BootUp),
@@ -40,12 +41,16 @@ impl NodeState {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// Heartbeat: a node's state and a running counter.
 pub struct Heartbeat {
+    /// The sender's NMT state.
     pub state: NodeState,
+    /// Heartbeats sent since the node started.
     pub counter: u32,
 }
 
 impl Heartbeat {
+    /// The 8 data bytes.
     pub fn to_bytes(&self) -> [u8; 8] {
         let mut data = [0u8; 8];
         data[0] = self.state as u8;
@@ -53,6 +58,7 @@ impl Heartbeat {
         data
     }
 
+    /// Decodes 8 data bytes: reserved bits, state.
     pub fn from_bytes(data: &[u8; 8]) -> Result<Heartbeat, DecodeError> {
         reserved_zero(u32::from_le_bytes([data[5], data[6], data[7], 0]), !0)?;
         let state = NodeState::from_code(data[0]).ok_or(DecodeError::OutOfRange {

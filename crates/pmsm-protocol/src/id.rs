@@ -32,6 +32,7 @@ impl NodeId {
     /// The controller (the bus's clock master): its heartbeat is `0x700`.
     pub const CONTROLLER: NodeId = NodeId(0);
 
+    /// A node number, or an error above 15.
     pub const fn new(node: u8) -> Result<NodeId, InvalidNodeId> {
         if node <= Self::MAX {
             Ok(NodeId(node))
@@ -40,6 +41,7 @@ impl NodeId {
         }
     }
 
+    /// The node number.
     pub const fn get(self) -> u8 {
         self.0
     }
@@ -82,6 +84,7 @@ pub enum Function {
 }
 
 impl Function {
+    /// Every function, in id order.
     pub const ALL: [Function; 6] = [
         Function::Command,
         Function::Feedback,
@@ -91,6 +94,7 @@ impl Function {
         Function::Heartbeat,
     ];
 
+    /// The 7-bit function code.
     pub const fn code(self) -> u8 {
         self as u8
     }

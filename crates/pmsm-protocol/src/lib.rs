@@ -3,7 +3,28 @@
 //! Classical CAN, 11-bit ids (`function << 4 | node`), 8 data bytes per frame,
 //! little-endian fixed point with the scalings of [`pmsm_core::scaling`].
 //! Pure: no I/O, no allocation, `no_std`. Decoding is total.
+//!
+//! ```
+//! use pmsm_core::VoltageVector;
+//! use pmsm_protocol::{controller_rx_filters, Command, DecodeError, Frame, NodeId};
+//!
+//! let drive = NodeId::new(1).unwrap();
+//! let raw = Frame::Command(Command::new(VoltageVector::V3, true, 7)).encode(drive);
+//! assert_eq!(raw.id, 0x011);
+//! // The controller's filters for that drive do not take its Commands.
+//! assert!(!controller_rx_filters(drive).iter().any(|f| f.accepts(&raw)));
+//! assert_eq!(
+//!     Frame::decode(&raw),
+//!     Ok((drive, Frame::Command(Command::new(VoltageVector::V3, true, 7))))
+//! );
+//!
+//! // One flipped bit is caught by the CRC-8.
+//! let mut bad = raw;
+//! bad.data[0] ^= 0x01;
+//! assert!(matches!(Frame::decode(&bad), Err(DecodeError::BadCrc { .. })));
+//! ```
 #![cfg_attr(not(test), no_std)]
+#![deny(missing_docs)]
 
 pub mod bits;
 pub mod budget;

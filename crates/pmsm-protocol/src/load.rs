@@ -29,11 +29,15 @@ use crate::wire::{check_crc, get_i16, get_u16, put_i16, put_u16, reserved_zero, 
 use crate::DecodeError;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// LoadCommand: the torque target of the load stand and its rise time.
 pub struct LoadCommand {
     /// Load torque target, raw (1 mN m/LSB).
     pub torque_target_raw: i16,
+    /// Time to reach the target, ms (0 = a step).
     pub rise_time_ms: u16,
+    /// Off (0 N m) when false.
     pub enable: bool,
+    /// Rolling sequence number; LoadFeedback echoes the last accepted one.
     pub sequence: u8,
 }
 
@@ -53,10 +57,12 @@ impl LoadCommand {
         }
     }
 
+    /// The torque target, N m.
     pub fn torque_target_nm(&self) -> f64 {
         torque_from_raw(self.torque_target_raw)
     }
 
+    /// The 8 data bytes, CRC included.
     pub fn to_bytes(&self) -> [u8; 8] {
         let mut data = [0u8; 8];
         put_i16(&mut data, 0, self.torque_target_raw);
@@ -67,6 +73,7 @@ impl LoadCommand {
         data
     }
 
+    /// Decodes 8 data bytes: CRC, reserved bits, fields.
     pub fn from_bytes(data: &[u8; 8]) -> Result<LoadCommand, DecodeError> {
         check_crc(data)?;
         reserved_zero(u32::from(data[5]), 0xFE)?;
@@ -96,6 +103,7 @@ pub enum LoadState {
 }
 
 impl LoadState {
+    /// The state of a wire code, if it is one.
     pub const fn from_code(code: u8) -> Option<LoadState> {
         match code {
             0 => Some(LoadState::Off),
@@ -108,25 +116,30 @@ impl LoadState {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// LoadFeedback: the stand's measured and target torque.
 pub struct LoadFeedback {
     /// Measured load torque, raw (1 mN m/LSB).
     pub torque_measured_raw: i16,
     /// Target being tracked, raw (1 mN m/LSB).
     pub torque_target_raw: i16,
+    /// What the stand is doing.
     pub state: LoadState,
     /// Sequence of the last LoadCommand accepted.
     pub sequence: u8,
 }
 
 impl LoadFeedback {
+    /// Measured load torque, N m.
     pub fn torque_measured_nm(&self) -> f64 {
         torque_from_raw(self.torque_measured_raw)
     }
 
+    /// The target being tracked, N m.
     pub fn torque_target_nm(&self) -> f64 {
         torque_from_raw(self.torque_target_raw)
     }
 
+    /// The 8 data bytes.
     pub fn to_bytes(&self) -> [u8; 8] {
         let mut data = [0u8; 8];
         put_i16(&mut data, 0, self.torque_measured_raw);
@@ -136,6 +149,7 @@ impl LoadFeedback {
         data
     }
 
+    /// Decodes 8 data bytes: reserved bits, fields.
     pub fn from_bytes(data: &[u8; 8]) -> Result<LoadFeedback, DecodeError> {
         reserved_zero(u32::from(get_u16(data, 6)), 0xFFFF)?;
         let state = LoadState::from_code(data[4]).ok_or(DecodeError::OutOfRange {

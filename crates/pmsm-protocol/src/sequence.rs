@@ -6,7 +6,9 @@ use core::fmt;
 /// A frame arrived with another sequence number than the one expected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SequenceError {
+    /// The sequence number expected.
     pub expected: u8,
+    /// The sequence number received.
     pub got: u8,
 }
 
@@ -53,6 +55,7 @@ pub struct SequenceTracker {
 }
 
 impl SequenceTracker {
+    /// A tracker that has seen no frame.
     pub const fn new() -> SequenceTracker {
         SequenceTracker {
             expected: None,

@@ -32,6 +32,7 @@ impl FaultFlags {
     pub const DC_BUS: FaultFlags = FaultFlags(1 << 4);
     /// Every defined bit.
     pub const ALL: FaultFlags = FaultFlags(0x1F);
+    /// No bit.
     pub const NONE: FaultFlags = FaultFlags(0);
 
     /// `None` if a reserved bit is set.
@@ -43,26 +44,32 @@ impl FaultFlags {
         }
     }
 
+    /// The raw bits.
     pub const fn bits(self) -> u8 {
         self.0
     }
 
+    /// Whether every bit of `other` is set.
     pub const fn contains(self, other: FaultFlags) -> bool {
         self.0 & other.0 == other.0
     }
 
+    /// No bit set.
     pub const fn is_empty(self) -> bool {
         self.0 == 0
     }
 
+    /// The bits of both.
     pub const fn union(self, other: FaultFlags) -> FaultFlags {
         FaultFlags(self.0 | other.0)
     }
 
+    /// Sets the bits of `other`.
     pub fn insert(&mut self, other: FaultFlags) {
         self.0 |= other.0;
     }
 
+    /// Clears the bits of `other`.
     pub fn remove(&mut self, other: FaultFlags) {
         self.0 &= !other.0;
     }
@@ -80,6 +87,7 @@ pub enum DriveState {
 }
 
 impl DriveState {
+    /// The state of a wire code, if it is one.
     pub const fn from_code(code: u8) -> Option<DriveState> {
         match code {
             0 => Some(DriveState::Safe),
@@ -90,16 +98,22 @@ impl DriveState {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// DriveStatus: the drive's bus voltage, faults, state and counters.
 pub struct DriveStatus {
     /// DC-bus voltage, raw (0.1 V/LSB).
     pub dc_bus_raw: u16,
+    /// Fault bits set.
     pub faults: FaultFlags,
+    /// Gates off or following Commands.
     pub state: DriveState,
+    /// Watchdog trips since start (saturating).
     pub watchdog_trips: u16,
+    /// Frames to this drive that failed to decode, since start (saturating).
     pub bad_frames: u16,
 }
 
 impl DriveStatus {
+    /// DC-bus voltage, V.
     pub fn dc_bus_v(&self) -> f64 {
         dc_bus_from_raw(self.dc_bus_raw)
     }
@@ -109,6 +123,7 @@ impl DriveStatus {
         self.dc_bus_raw = dc_bus_to_raw(dc_bus_v);
     }
 
+    /// The 8 data bytes.
     pub fn to_bytes(&self) -> [u8; 8] {
         let mut data = [0u8; 8];
         put_u16(&mut data, 0, self.dc_bus_raw);
@@ -119,6 +134,7 @@ impl DriveStatus {
         data
     }
 
+    /// Decodes 8 data bytes: reserved bits, fields.
     pub fn from_bytes(data: &[u8; 8]) -> Result<DriveStatus, DecodeError> {
         let faults = FaultFlags::from_bits(data[2]).ok_or(DecodeError::ReservedBitsSet)?;
         let state = DriveState::from_code(data[3]).ok_or(DecodeError::OutOfRange {
