@@ -12,28 +12,49 @@ pub enum BusError {
          if every name fails this way, this kernel has no CAN support at all \
          (then use the in-process bus, or the vcan VM harness)"
     )]
-    InterfaceNotFound { ifname: String },
+    InterfaceNotFound {
+        /// The interface name given.
+        ifname: String,
+    },
     /// The kernel has no SocketCAN (AF_CAN) support at all.
     #[error(
         "cannot open CAN interface `{ifname}`: this kernel has no SocketCAN support \
          (address family not supported); use the in-process bus, or the vcan VM harness"
     )]
-    CanUnsupported { ifname: String },
+    CanUnsupported {
+        /// The interface name given.
+        ifname: String,
+    },
     /// The interface name cannot be a Linux interface name.
     #[error("invalid CAN interface name `{ifname}`: {reason}")]
     InvalidInterfaceName {
+        /// The name given.
         ifname: String,
+        /// What is wrong with it.
         reason: &'static str,
     },
     /// More acceptance filters than a socket takes.
     #[error("{count} acceptance filters given, at most {max} are supported")]
-    TooManyFilters { count: usize, max: usize },
+    TooManyFilters {
+        /// Filters given.
+        count: usize,
+        /// Filters a socket takes.
+        max: usize,
+    },
     /// A frame that cannot go on a classical CAN bus with an 11-bit id.
     #[error("invalid frame: id {id:#x}, len {len} (need id <= 0x7ff and len <= 8)")]
-    InvalidFrame { id: u16, len: u8 },
+    InvalidFrame {
+        /// Its identifier.
+        id: u16,
+        /// Its data length.
+        len: u8,
+    },
     /// A configuration value out of range.
     #[error("invalid bus configuration: {reason}")]
-    InvalidConfig { reason: &'static str },
+    InvalidConfig {
+        /// Which value, and its range.
+        reason: &'static str,
+    },
     /// The transmit or receive queue is full; the frame was not taken.
     #[error("bus queue full: frame not sent")]
     QueueFull,
@@ -43,7 +64,9 @@ pub enum BusError {
     /// An operating-system error on a socket.
     #[error("CAN socket error while {context}: {source}")]
     Io {
+        /// What the backend was doing.
         context: &'static str,
+        /// The operating system's error.
         #[source]
         source: io::Error,
     },

@@ -20,6 +20,7 @@ pub enum FaultAction {
 /// Decides the fate of each frame a [`FaultyBus`] sends. Runs on the
 /// sender's real-time path: it must not allocate, lock or block.
 pub trait FaultHook: Send {
+    /// What happens to `frame`; the hook may change it in place (a corruption).
     fn on_frame(&mut self, frame: &mut RawFrame) -> FaultAction;
 }
 
@@ -52,6 +53,7 @@ impl XorShift64 {
         }
     }
 
+    /// The next number of the stream.
     pub fn next_u64(&mut self) -> u64 {
         let mut x = self.state;
         x ^= x >> 12;
@@ -85,6 +87,7 @@ pub struct FaultConfig {
     pub delay_probability: f64,
     /// Only frames this filter accepts are faulted; `None`: all frames.
     pub applies_to: Option<IdFilter>,
+    /// Seed of the random stream: the same seed gives the same faults.
     pub seed: u64,
 }
 
@@ -108,6 +111,7 @@ impl FaultConfig {
         Duration::from_secs_f64(f64::from(periods) * pmsm_core::SAMPLE_PERIOD_S)
     }
 
+    /// Checks that every probability lies in [0, 1].
     pub fn validate(&self) -> Result<(), BusError> {
         let probability = |p: f64| (0.0..=1.0).contains(&p);
         if !probability(self.drop_probability)
@@ -132,6 +136,7 @@ pub struct SeededFaults {
 }
 
 impl SeededFaults {
+    /// The hook of a checked configuration.
     pub fn new(config: FaultConfig) -> Result<SeededFaults, BusError> {
         config.validate()?;
         Ok(SeededFaults {
@@ -140,6 +145,7 @@ impl SeededFaults {
         })
     }
 
+    /// Its configuration.
     pub fn config(&self) -> &FaultConfig {
         &self.config
     }
@@ -196,6 +202,7 @@ pub struct FaultyBus<B: CanBus, H: FaultHook = SeededFaults> {
 }
 
 impl<B: CanBus, H: FaultHook> FaultyBus<B, H> {
+    /// Wraps `inner`, with room for the default number of delayed frames.
     pub fn new(inner: B, hook: H) -> FaultyBus<B, H> {
         FaultyBus::with_delay_capacity(inner, hook, DEFAULT_DELAY_CAPACITY)
     }
@@ -212,14 +219,17 @@ impl<B: CanBus, H: FaultHook> FaultyBus<B, H> {
         }
     }
 
+    /// The wrapped bus.
     pub fn inner(&self) -> &B {
         &self.inner
     }
 
+    /// The wrapped bus, mutably.
     pub fn inner_mut(&mut self) -> &mut B {
         &mut self.inner
     }
 
+    /// The hook, e.g. to change its faults between phases of a test.
     pub fn hook_mut(&mut self) -> &mut H {
         &mut self.hook
     }

@@ -33,6 +33,7 @@ pub struct InProcessConfig {
     pub queue_capacity: usize,
     /// Bit rate of the modelled bus; `None`: no bit rate (like vcan).
     pub bit_timing: Option<BitTiming>,
+    /// When a frame reaches the receivers.
     pub delivery: Delivery,
 }
 
@@ -232,10 +233,12 @@ impl InProcessBus {
         }
     }
 
+    /// Whether [`InProcessBus::close`] was called.
     pub fn is_closed(&self) -> bool {
         self.medium.closed.load(Ordering::Acquire)
     }
 
+    /// Its configuration (after the corrections of [`InProcessBus::new`]).
     pub fn config(&self) -> InProcessConfig {
         self.medium.config
     }

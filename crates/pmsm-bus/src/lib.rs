@@ -8,6 +8,35 @@
 //! [`FaultyBus`] wraps either one with a deterministic [`FaultHook`] (drop,
 //! corrupt, delay) for reliability tests. Per-frame paths allocate nothing
 //! and take no lock.
+//!
+//! ```
+//! use pmsm_bus::{BusMedium, CanBus, IdFilter, InProcessBus, InProcessConfig, RawFrame};
+//!
+//! let bus = InProcessBus::new(InProcessConfig::default());
+//! let mut drive = bus.endpoint(&[IdFilter::exact(0x011)]);
+//! let mut controller = bus.endpoint(&[IdFilter::exact(0x021)]);
+//!
+//! controller.send(&RawFrame::new(0x011, &[1, 2, 3]).unwrap()).unwrap();
+//! let got = drive.try_recv().unwrap().expect("the drive's filter takes 0x011");
+//! assert_eq!(got.payload(), &[1, 2, 3]);
+//! // Nothing for the controller: its filter wants 0x021 only.
+//! assert_eq!(controller.try_recv().unwrap(), None);
+//! assert_eq!(controller.medium(), BusMedium::InProcess { modelled_bitrate_bps: None });
+//! ```
+//!
+//! The same node on a SocketCAN interface (needs one, e.g. a vcan):
+//!
+//! ```no_run
+//! use pmsm_bus::{CanBus, IdFilter, SocketCanBus};
+//! use std::time::{Duration, Instant};
+//!
+//! let mut drive = SocketCanBus::open("vcan0", &[IdFilter::exact(0x011)])?;
+//! if let Some(frame) = drive.recv_deadline(Instant::now() + Duration::from_millis(10))? {
+//!     println!("{:#x}: {:?} on {}", frame.id, frame.payload(), drive.medium());
+//! }
+//! # Ok::<(), pmsm_bus::BusError>(())
+//! ```
+#![deny(missing_docs)]
 
 mod error;
 mod fault;

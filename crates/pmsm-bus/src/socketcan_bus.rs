@@ -168,6 +168,7 @@ impl SocketCanBus {
         })
     }
 
+    /// The interface this node is on.
     pub fn ifname(&self) -> &str {
         &self.ifname
     }

@@ -8,9 +8,13 @@ use std::ops::AddAssign;
 /// CAN bus would spend on the frames: see [`crate::frame_bits`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BusStats {
+    /// Frames sent.
     pub frames_sent: u64,
+    /// Bit times of the frames sent.
     pub bits_sent: u64,
+    /// Frames received.
     pub frames_received: u64,
+    /// Bit times of the frames received.
     pub bits_received: u64,
     /// Frames for this endpoint lost because its receive queue was full.
     pub rx_queue_full_drops: u64,

@@ -15,6 +15,7 @@ pub const UNSTUFFED_TAIL_BITS: u32 = 1 + 1 + 1 + 7 + 3;
 /// Bit rate of a modelled bus.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BitTiming {
+    /// The bit rate, bit/s.
     pub bitrate_bps: u32,
 }
 
