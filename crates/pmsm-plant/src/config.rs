@@ -48,7 +48,9 @@ pub struct PlantConfig {
     /// RK4 sub-steps inside each 50 us period (>= 1). A free-running
     /// `advance(dt)` uses steps no longer than `SAMPLE_PERIOD_S / substeps`.
     pub substeps_per_period: u32,
+    /// The encoder's resolution.
     pub encoder: EncoderModel,
+    /// The current sensors' grid and range.
     pub current_sensor: CurrentSensorModel,
     /// Mechanical rotor angle at t = 0, rad (any finite value; wrapped).
     pub initial_theta_m_rad: f64,

@@ -89,6 +89,7 @@ impl From<VoltageVector> for InverterCommand {
 }
 
 impl InverterCommand {
+    /// Whether this is [`InverterCommand::GatesOff`].
     pub const fn is_gates_off(self) -> bool {
         matches!(self, InverterCommand::GatesOff)
     }

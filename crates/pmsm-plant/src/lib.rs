@@ -23,6 +23,25 @@
 //!   (or a constant torque), commanded by steps and ramps.
 //!
 //! The per-period path allocates nothing, locks nothing and logs nothing.
+//!
+//! ```
+//! use pmsm_core::VoltageVector;
+//! use pmsm_plant::{LoadEvent, Plant, PlantConfig};
+//!
+//! let mut plant = Plant::new(PlantConfig::default());
+//! plant.load_stand().schedule(LoadEvent::Step { at_s: 0.3, torque_nm: 2.0 })?;
+//! for _ in 0..20 {
+//!     let sample = plant.sample(); // sensors at t_k
+//!     // A controller decides v_k from the sample; here: V2 (60 degrees
+//!     // ahead of the magnet at angle 0) while the rotor is near its start.
+//!     let v_k = if sample.theta_m_rad < 0.5 { VoltageVector::V2 } else { VoltageVector::V0 };
+//!     plant.advance_period(v_k); // integrates [t_k, t_k+1] under v_{k-1}, latches v_k
+//! }
+//! assert!(plant.state().omega_m_rad_s > 0.0);
+//! assert!((plant.time_s() - 20.0 * pmsm_core::SAMPLE_PERIOD_S).abs() < 1e-12);
+//! # Ok::<(), pmsm_plant::LoadError>(())
+//! ```
+#![deny(missing_docs)]
 
 mod clock;
 pub mod config;

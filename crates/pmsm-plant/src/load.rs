@@ -36,12 +36,20 @@ pub const DEFAULT_BRAKE_BAND_RAD_S: f64 = 1.0;
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum LoadEvent {
     /// Jump to `torque_nm` at `at_s`.
-    Step { at_s: f64, torque_nm: f64 },
+    Step {
+        /// When, s of plant time.
+        at_s: f64,
+        /// The new commanded torque.
+        torque_nm: f64,
+    },
     /// Move linearly from the value in force at `at_s` to `torque_nm`,
     /// reaching it at `at_s + rise_time_s`.
     Ramp {
+        /// When the ramp starts, s of plant time.
         at_s: f64,
+        /// The torque at its end.
         torque_nm: f64,
+        /// Its length.
         rise_time_s: f64,
     },
 }
@@ -58,7 +66,10 @@ pub enum LoadCharacteristic {
     /// The slope inside the band is stiff (`|T_cmd| / (J band)`, 1.5e4 1/s
     /// for 2 N m and 1 rad/s on Table 1), well inside the RK4 stability
     /// limit at the default 8 sub-steps.
-    Brake { zero_speed_band_rad_s: f64 },
+    Brake {
+        /// Half-width of the band where the torque fades to zero.
+        zero_speed_band_rad_s: f64,
+    },
 }
 
 impl Default for LoadCharacteristic {
@@ -192,6 +203,7 @@ impl LoadStand {
         self.pending_len
     }
 
+    /// How the commanded torque reaches the shaft.
     pub fn characteristic(&self) -> LoadCharacteristic {
         self.characteristic
     }

@@ -44,18 +44,25 @@ pub const MAX_ADVANCE_S: f64 = 1.0;
 /// True values of the plant at its present time, for logging.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PlantState {
+    /// The plant's time, s.
     pub time_s: f64,
+    /// Mechanical rotor speed.
     pub omega_m_rad_s: f64,
     /// Mechanical angle in `[0, 2 pi)`.
     pub theta_m_rad: f64,
     /// Electrical angle `np * theta_m`, in `[0, 2 pi)`.
     pub theta_e_rad: f64,
+    /// d-axis current.
     pub i_d_a: f64,
+    /// q-axis current.
     pub i_q_a: f64,
+    /// Stator current in the alpha-beta frame, A.
     pub i_ab: AlphaBeta,
     /// Stator flux linkage `Ls i_ab + psi_r (cos th_e, sin th_e)`.
     pub psi_s_ab: AlphaBeta,
+    /// Stator flux magnitude.
     pub psi_s_wb: f64,
+    /// Electromagnetic torque.
     pub torque_em_nm: f64,
     /// Shaft load torque (positive opposes positive rotation).
     pub load_torque_nm: f64,
@@ -70,6 +77,7 @@ pub struct PlantState {
     /// Phases carrying current: 3 under a vector; with the gates off 3, 2
     /// (one phase open) or 0 (no current).
     pub conducting_phases: u8,
+    /// The rotor is held at standstill ([`Plant::set_rotor_locked`]).
     pub rotor_locked: bool,
 }
 
@@ -119,6 +127,7 @@ impl Plant {
         })
     }
 
+    /// Its configuration.
     pub fn config(&self) -> &PlantConfig {
         &self.cfg
     }
@@ -377,6 +386,7 @@ impl Plant {
         }
     }
 
+    /// The load stand, to schedule or set the load.
     pub fn load_stand(&mut self) -> &mut LoadStand {
         &mut self.stand
     }

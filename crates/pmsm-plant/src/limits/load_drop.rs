@@ -19,7 +19,9 @@ const HORIZON_S: f64 = 1.0;
 pub struct DropBound {
     /// No drive can keep the speed drop below this (see the function docs).
     pub drop_rad_s: f64,
+    /// `drop_rad_s` in rpm.
     pub drop_rpm: f64,
+    /// The lowest speed the fastest drive reaches.
     pub min_speed_rad_s: f64,
     /// When the fastest drive reaches its lowest speed.
     pub time_of_min_s: f64,

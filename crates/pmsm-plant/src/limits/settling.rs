@@ -31,7 +31,9 @@ pub struct SettlingBound {
     pub dead_time_s: f64,
     /// From the end of the dead time until the torque reaches its limit.
     pub torque_rise_s: f64,
+    /// Lower edge of the band.
     pub band_lower_rad_s: f64,
+    /// Upper edge of the band.
     pub band_upper_rad_s: f64,
 }
 
