@@ -16,7 +16,9 @@
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum ActuationDelay {
     #[default]
+    /// During `[t_{k+1}, t_{k+2}]` (the paper's timing).
     OneSample,
+    /// During `[t_{k+2}, t_{k+3}]` (a one-cycle pipeline).
     TwoSample,
 }
 

@@ -45,6 +45,7 @@ pub struct DtcConfig {
     pub flux_band_wb: f64,
     /// Half-width of the torque hysteresis band, N m.
     pub torque_band_nm: f64,
+    /// The flux magnitude the DTC holds, per torque reference.
     pub flux_reference: FluxReference,
     /// Decide on the state predicted one period ahead (off for the paper's
     /// controllers).
@@ -72,14 +73,18 @@ impl Default for DtcConfig {
 /// One DTC decision and what it was based on.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DtcOutput {
+    /// The vector to apply.
     pub vector: VoltageVector,
     /// Torque estimate at `t_k` (or predicted to where the new vector
     /// starts: `t_{k+1}`, `t_{k+2}` with two samples of delay), N m.
     pub torque_est_nm: f64,
     /// `|psi_s|` estimate at `t_k` (or predicted), Wb.
     pub flux_est_wb: f64,
+    /// The flux reference of this decision, Wb.
     pub flux_ref_wb: f64,
+    /// Sector 1..=6 of the flux estimate.
     pub sector: u8,
+    /// The flux comparator asks for more flux.
     pub flux_up: bool,
     /// The torque comparator's demand, before the pull-out guard (which
     /// may reverse it for the table; see `Dtc::step`).
@@ -143,6 +148,7 @@ impl Dtc {
         })
     }
 
+    /// The delay the DTC's history and compensation follow.
     pub fn actuation_delay(&self) -> ActuationDelay {
         self.delay
     }
@@ -314,6 +320,7 @@ impl Dtc {
         self.commit(sent);
     }
 
+    /// Back to the start-up state: observer, comparators and vector history.
     pub fn reset(&mut self) {
         self.observer.reset();
         self.flux_comparator.reset();
@@ -321,10 +328,12 @@ impl Dtc {
         self.history = [VoltageVector::V0; HISTORY_LEN];
     }
 
+    /// The stator-flux observer.
     pub fn observer(&self) -> &FluxObserver {
         &self.observer
     }
 
+    /// Its configuration.
     pub fn config(&self) -> DtcConfig {
         self.config
     }

@@ -7,12 +7,21 @@ use core::fmt;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ConfigError {
     /// The value must be finite and strictly positive.
-    NotPositive { field: &'static str, value: f64 },
+    NotPositive {
+        /// The field, by name.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
     /// The value must lie in the stated range.
     OutOfRange {
+        /// The field, by name.
         field: &'static str,
+        /// Its value.
         value: f64,
+        /// Lowest value accepted.
         min: f64,
+        /// Highest value accepted.
         max: f64,
     },
 }
@@ -39,7 +48,10 @@ impl core::error::Error for ConfigError {}
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum InputError {
     /// A value is NaN or infinite.
-    NotFinite { field: &'static str },
+    NotFinite {
+        /// The field, by name.
+        field: &'static str,
+    },
 }
 
 impl fmt::Display for InputError {

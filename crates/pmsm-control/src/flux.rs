@@ -150,10 +150,12 @@ impl FluxObserver {
         self.psi_wb.angle_rad()
     }
 
+    /// Crossover of the current-model blend, rad/s.
     pub fn crossover_rad_s(&self) -> f64 {
         self.crossover_rad_s
     }
 
+    /// Whether the observer has had its first sample.
     pub fn is_initialised(&self) -> bool {
         self.initialised
     }

@@ -114,6 +114,7 @@ impl Ftdo {
         Self::with_discretisation(config, sample_period_s, FtdoDiscretisation::Implicit)
     }
 
+    /// An FTDO with a chosen discretisation.
     pub fn with_discretisation(
         config: FtdoConfig,
         sample_period_s: f64,
@@ -208,6 +209,7 @@ impl Ftdo {
         );
     }
 
+    /// Back to zero, uninitialised (the next update starts from its speed).
     pub fn reset(&mut self) {
         self.r1_rad_s = 0.0;
         self.r2_rad_s2 = 0.0;
@@ -224,6 +226,7 @@ impl Ftdo {
         self.r2_rad_s2
     }
 
+    /// Its configuration.
     pub fn config(&self) -> FtdoConfig {
         self.config
     }

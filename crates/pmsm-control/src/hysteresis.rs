@@ -34,10 +34,12 @@ impl FluxComparator {
         self.flux_up
     }
 
+    /// The present decision: more flux.
     pub fn flux_up(&self) -> bool {
         self.flux_up
     }
 
+    /// Half-width of the band, Wb.
     pub fn band_wb(&self) -> f64 {
         self.band_wb
     }
@@ -51,9 +53,12 @@ impl FluxComparator {
 /// What the torque comparator asks of the switching table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub enum TorqueDemand {
+    /// Raise the torque.
     Increase,
     #[default]
+    /// Keep the torque (a zero vector).
     Hold,
+    /// Lower the torque.
     Decrease,
 }
 
@@ -94,14 +99,17 @@ impl TorqueComparator {
         self.demand
     }
 
+    /// The present demand.
     pub fn demand(&self) -> TorqueDemand {
         self.demand
     }
 
+    /// Half-width of the band, N m.
     pub fn band_nm(&self) -> f64 {
         self.band_nm
     }
 
+    /// Back to `Hold`.
     pub fn reset(&mut self) {
         self.demand = TorqueDemand::Hold;
     }

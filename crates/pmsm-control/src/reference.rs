@@ -17,6 +17,7 @@ use crate::limits::{bound, MAX_SPEED_RAD_S};
 const BRAKING_MARGIN: f64 = 0.8;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
+/// Limits of a [`ReferenceShaper`] profile.
 pub struct ReferenceShaperConfig {
     /// Acceleration limit, rad/s^2.
     pub max_accel_rad_s2: f64,
@@ -46,6 +47,7 @@ pub struct ReferenceShaper {
 }
 
 impl ReferenceShaper {
+    /// A shaper at rest at 0 rad/s, stepped every `sample_period_s`.
     pub fn new(config: ReferenceShaperConfig, sample_period_s: f64) -> Result<Self, ConfigError> {
         positive("max_accel_rad_s2", config.max_accel_rad_s2)?;
         positive("max_jerk_rad_s3", config.max_jerk_rad_s3)?;
@@ -100,10 +102,12 @@ impl ReferenceShaper {
         self.accel_rad_s2 = 0.0;
     }
 
+    /// The shaped speed reference, rad/s.
     pub fn omega_rad_s(&self) -> f64 {
         self.omega_rad_s
     }
 
+    /// Its acceleration, rad/s^2.
     pub fn accel_rad_s2(&self) -> f64 {
         self.accel_rad_s2
     }

@@ -168,6 +168,7 @@ impl SpeedEstimator {
         self.initialised = false;
     }
 
+    /// The speed estimate, rad/s (mechanical).
     pub fn omega_rad_s(&self) -> f64 {
         self.omega_rad_s
     }
@@ -182,6 +183,7 @@ impl SpeedEstimator {
         self.accel_rad_s2
     }
 
+    /// The observer's bandwidth, rad/s.
     pub fn bandwidth_rad_s(&self) -> f64 {
         self.bandwidth_rad_s
     }

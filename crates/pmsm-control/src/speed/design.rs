@@ -48,9 +48,11 @@ pub struct LoopDesign {
     pub ftc_alpha: f64,
     /// eq. 12's normalising speed, rad/s.
     pub ftc_e0_rad_s: f64,
-    /// FTDO `lambda1`, `lambda2` (dimensionless).
+    /// FTDO `lambda1` (dimensionless).
     pub ftdo_lambda1: f64,
+    /// FTDO `lambda2` (dimensionless).
     pub ftdo_lambda2: f64,
+    /// The torque limit every controller gets.
     pub limit: TorqueLimit,
 }
 
@@ -80,6 +82,7 @@ impl Default for LoopDesign {
     }
 }
 
+/// The PI of the design: `kp = wc`, `ki = wc^2 / 4`.
 pub fn pi(d: &LoopDesign) -> PiConfig {
     let wc = d.bandwidth_rad_s;
     PiConfig {
@@ -89,6 +92,7 @@ pub fn pi(d: &LoopDesign) -> PiConfig {
     }
 }
 
+/// The P+ESO of the design: `kp = wc`, both ESO poles at `m wc`.
 pub fn p_eso(d: &LoopDesign) -> PEsoConfig {
     PEsoConfig {
         kp: d.bandwidth_rad_s,
@@ -118,6 +122,7 @@ pub fn ftdo_l(d: &LoopDesign) -> f64 {
         })
 }
 
+/// The FTC+FTDO of the design: `kp = wc`, eq. 12's `alpha` and `e0`, the FTDO's `l` from [`ftdo_l`].
 pub fn ftc_ftdo(d: &LoopDesign) -> FtcFtdoConfig {
     FtcFtdoConfig {
         kp: d.bandwidth_rad_s,

@@ -23,14 +23,18 @@ pub struct FtcFtdoConfig {
     pub alpha: f64,
     /// Normalising speed e0, rad/s.
     pub e0_rad_s: f64,
-    /// FTDO gains (dimensionless) and Lipschitz bound `l` (rad/s^3).
+    /// FTDO `lambda1` (dimensionless).
     pub lambda1: f64,
+    /// FTDO `lambda2` (dimensionless).
     pub lambda2: f64,
+    /// FTDO Lipschitz bound `l`, rad/s^3.
     pub l: f64,
+    /// Torque-reference limit.
     pub limit: TorqueLimit,
 }
 
 impl FtcFtdoConfig {
+    /// The FTDO part of this configuration.
     pub fn ftdo(&self) -> FtdoConfig {
         FtdoConfig {
             lambda1: self.lambda1,
@@ -71,10 +75,12 @@ pub struct FtcFtdo {
 }
 
 impl FtcFtdo {
+    /// At the project's sample period.
     pub fn new(config: FtcFtdoConfig, motor: &MotorParams) -> Result<Self, ConfigError> {
         Self::with_sample_period(config, motor, SAMPLE_PERIOD_S)
     }
 
+    /// At another sample period, s.
     pub fn with_sample_period(
         config: FtcFtdoConfig,
         motor: &MotorParams,
@@ -94,10 +100,12 @@ impl FtcFtdo {
         })
     }
 
+    /// Its configuration.
     pub fn config(&self) -> FtcFtdoConfig {
         self.config
     }
 
+    /// Its disturbance observer.
     pub fn ftdo(&self) -> &Ftdo {
         &self.ftdo
     }

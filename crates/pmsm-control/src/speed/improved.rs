@@ -47,19 +47,23 @@ pub struct FtcFtdoPlusConfig {
     pub alpha: f64,
     /// Normalising speed, rad/s.
     pub e0_rad_s: f64,
-    /// FTDO gains (dimensionless) and `l` (rad/s^3).
+    /// FTDO `lambda1` (dimensionless).
     pub lambda1: f64,
+    /// FTDO `lambda2` (dimensionless).
     pub lambda2: f64,
+    /// FTDO Lipschitz bound `l`, rad/s^3.
     pub l: f64,
     /// Set-point profile; `None` passes the caller's reference through.
     pub shaper: Option<ReferenceShaperConfig>,
     /// Samples by which the feed-forward leads the feedback reference
     /// (`0..=MAX_LEAD_SAMPLES`).
     pub lead_samples: usize,
+    /// Torque-reference limit.
     pub limit: TorqueLimit,
 }
 
 impl FtcFtdoPlusConfig {
+    /// The FTDO part of this configuration.
     pub fn ftdo(&self) -> FtdoConfig {
         FtdoConfig {
             lambda1: self.lambda1,
@@ -109,10 +113,12 @@ impl FtcFtdoPlus {
         }
     }
 
+    /// At the project's sample period.
     pub fn new(config: FtcFtdoPlusConfig, motor: &MotorParams) -> Result<Self, ConfigError> {
         Self::with_sample_period(config, motor, SAMPLE_PERIOD_S)
     }
 
+    /// At another sample period, s.
     pub fn with_sample_period(
         config: FtcFtdoPlusConfig,
         motor: &MotorParams,
@@ -147,10 +153,12 @@ impl FtcFtdoPlus {
         })
     }
 
+    /// Its configuration.
     pub fn config(&self) -> FtcFtdoPlusConfig {
         self.config
     }
 
+    /// Its disturbance observer.
     pub fn ftdo(&self) -> &Ftdo {
         &self.ftdo
     }

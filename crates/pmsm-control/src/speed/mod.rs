@@ -57,6 +57,7 @@ impl SpeedLoopInput {
 /// Symmetric torque limit shared by all speed controllers.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TorqueLimit {
+    /// Largest `|Te*|`, N m.
     pub max_nm: f64,
 }
 
@@ -102,6 +103,7 @@ pub trait SpeedController {
     fn coast_unpowered(&mut self) -> f64 {
         self.coast()
     }
+    /// Back to the start-up state.
     fn reset(&mut self);
     /// The drive's actuation delay, which observers fed with the torque
     /// reference must match (what acted over `[t_{k-1}, t_k]` is
@@ -109,6 +111,7 @@ pub trait SpeedController {
     /// once, so set it before the first step. No-op for controllers
     /// without such an observer (PI).
     fn set_actuation_delay(&mut self, _delay: ActuationDelay) {}
+    /// Its display name ("PI", "P+ESO", ...).
     fn name(&self) -> &'static str;
     /// The controller's estimate of `d` in `dw/dt = Te*/J + d`, rad/s^2.
     fn disturbance_estimate_rad_s2(&self) -> Option<f64> {
@@ -119,8 +122,11 @@ pub trait SpeedController {
 /// Any of the speed controllers, statically dispatched.
 #[derive(Debug, Clone, PartialEq)]
 pub enum AnySpeedController {
+    /// The paper's PI.
     Pi(Pi),
+    /// The paper's P+ESO.
     PEso(PEso),
+    /// The paper's FTC+FTDO (eq. 12 + eq. 9).
     FtcFtdo(FtcFtdo),
     /// Our improved composite law (not the paper's).
     FtcFtdoPlus(FtcFtdoPlus),

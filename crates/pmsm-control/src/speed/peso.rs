@@ -13,6 +13,7 @@ pub struct PEsoConfig {
     pub kp: f64,
     /// Observer pole p, rad/s (both poles at -p). Requires `p h <= 1`.
     pub observer_pole_rad_s: f64,
+    /// Torque-reference limit.
     pub limit: TorqueLimit,
 }
 
@@ -53,10 +54,12 @@ pub struct PEso {
 }
 
 impl PEso {
+    /// At the project's sample period.
     pub fn new(config: PEsoConfig, motor: &MotorParams) -> Result<Self, ConfigError> {
         Self::with_sample_period(config, motor, SAMPLE_PERIOD_S)
     }
 
+    /// At another sample period, s.
     pub fn with_sample_period(
         config: PEsoConfig,
         motor: &MotorParams,
@@ -82,6 +85,7 @@ impl PEso {
         })
     }
 
+    /// Its configuration.
     pub fn config(&self) -> PEsoConfig {
         self.config
     }

@@ -11,6 +11,7 @@ pub struct PiConfig {
     pub kp: f64,
     /// 1/s^2.
     pub ki: f64,
+    /// Torque-reference limit.
     pub limit: TorqueLimit,
 }
 
@@ -54,6 +55,7 @@ impl Pi {
         Self::with_sample_period(config, motor, SAMPLE_PERIOD_S)
     }
 
+    /// At another sample period, s.
     pub fn with_sample_period(
         config: PiConfig,
         motor: &MotorParams,
@@ -71,6 +73,7 @@ impl Pi {
         })
     }
 
+    /// Its configuration.
     pub fn config(&self) -> PiConfig {
         self.config
     }
