@@ -36,11 +36,19 @@ pub enum HilBus {
     /// An in-process bus with an emulator thread of this process; with
     /// `emu_trace`, the emulator's true-state trace of every run so far is
     /// written there after each run, in the format of `pmsm-emu --trace`.
-    Sim { emu_trace: Option<PathBuf> },
+    Sim {
+        /// Where to write the emulator's trace, if anywhere.
+        emu_trace: Option<PathBuf>,
+    },
     /// A SocketCAN interface; `pmsm-emu --mode lockstep --trace <emu_trace>`
     /// serves it in another process, and its trace file is read back after
     /// each run.
-    SocketCan { ifname: String, emu_trace: PathBuf },
+    SocketCan {
+        /// The interface, e.g. `vcan0`.
+        ifname: String,
+        /// The trace file the emulator process writes.
+        emu_trace: PathBuf,
+    },
 }
 
 /// Everything a HIL run is built from.
@@ -52,6 +60,7 @@ pub struct HilConfig {
     /// The loop's settings; mode, period limit and telemetry capacity are
     /// set per run.
     pub rt: RtConfig,
+    /// Where the drive is.
     pub bus: HilBus,
 }
 
@@ -73,9 +82,13 @@ impl HilConfig {
 /// What the last run measured about its transport.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct HilRunSummary {
+    /// Periods the loop ran.
     pub periods: u64,
+    /// Periods whose Feedback missed its deadline.
     pub lost_feedback: u64,
+    /// Feedbacks that arrived after their period was given up on.
     pub late_feedback: u64,
+    /// Frames that failed to decode.
     pub bad_frames: u64,
     /// Wall-clock time of the periodic part, s.
     pub wall_time_s: f64,
@@ -98,6 +111,7 @@ pub struct HilRunner {
 }
 
 impl HilRunner {
+    /// A runner; nothing runs until [`ClosedLoopRunner::run`].
     pub fn new(config: HilConfig) -> HilRunner {
         HilRunner {
             config,
@@ -107,6 +121,7 @@ impl HilRunner {
         }
     }
 
+    /// Its configuration.
     pub fn config(&self) -> &HilConfig {
         &self.config
     }
