@@ -1,30 +1,13 @@
 //! `pmsmctl experiment paper` end to end: the real binary, the full
 //! scenario (fast enough in a debug build: a few seconds).
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn pmsmctl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pmsmctl"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-/// A fresh scratch directory per test.
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("pmsmctl-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use common::{pmsmctl, scratch, stderr};
+use std::path::Path;
 
 fn is_png(path: &Path) -> bool {
     std::fs::read(path).is_ok_and(|b| b.len() > 1000 && b.starts_with(b"\x89PNG\r\n\x1a\n"))
-}
-
-fn stderr(out: &Output) -> String {
-    String::from_utf8_lossy(&out.stderr).into_owned()
 }
 
 #[test]

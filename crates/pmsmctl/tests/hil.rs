@@ -1,23 +1,13 @@
 //! `pmsmctl experiment paper --bus sim|IFACE`: the HIL path from the
 //! command line.
 
-use std::process::{Command, Output};
+mod common;
 
-fn pmsmctl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pmsmctl"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+use common::{pmsmctl, scratch, stderr, stdout};
 
 #[test]
 fn sim_is_the_default_and_keeps_the_json_keys_of_the_offline_run() {
-    let dir = std::env::temp_dir().join(format!("pmsmctl-hil-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch("hil");
     let hil_json = dir.join("hil.json");
     let offline_json = dir.join("offline.json");
     let emu_trace = dir.join("emu.csv");
@@ -29,21 +19,21 @@ fn sim_is_the_default_and_keeps_the_json_keys_of_the_offline_run() {
         "--emu-trace",
         emu_trace.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
-    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let stdout = stdout(&out);
     assert!(stdout.contains("hil-sim"), "{stdout}");
     assert!(stdout.contains("throughput"), "{stdout}");
     assert!(stdout.contains("sweep runs offline only"), "{stdout}");
     // The budget of the bus in use, once: the in-process bus has no bit
     // rate, so nothing to warn about.
-    let stderr = text(&out.stderr);
+    let log = stderr(&out);
     assert_eq!(
-        stderr.matches("in-process bus (no bit rate)").count(),
+        log.matches("in-process bus (no bit rate)").count(),
         1,
-        "{stderr}"
+        "{log}"
     );
-    assert!(!stderr.contains("WARN"), "{stderr}");
-    assert!(!stderr.contains("OVER 100 %"), "{stderr}");
+    assert!(!log.contains("WARN"), "{log}");
+    assert!(!log.contains("OVER 100 %"), "{log}");
 
     let out = pmsmctl(&[
         "experiment",
@@ -53,7 +43,7 @@ fn sim_is_the_default_and_keeps_the_json_keys_of_the_offline_run() {
         "--json",
         offline_json.to_str().unwrap(),
     ]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(out.status.success(), "{}", stderr(&out));
     let read = |p: &std::path::Path| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
     };
@@ -75,7 +65,7 @@ fn sim_is_the_default_and_keeps_the_json_keys_of_the_offline_run() {
 fn interface_needs_the_emulator_trace_and_says_why() {
     let out = pmsmctl(&["experiment", "paper", "--bus", "vcan0"]);
     assert_eq!(out.status.code(), Some(1));
-    let err = text(&out.stderr);
+    let err = stderr(&out);
     assert!(err.contains("--emu-trace"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
