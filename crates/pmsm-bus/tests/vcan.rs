@@ -2,7 +2,7 @@
 //! kernel has no CAN). `cargo test -p pmsm-bus --features vcan --test vcan`
 #![cfg(feature = "vcan")]
 
-use pmsm_bus::{CanBus, IdFilter, RawFrame, SocketCanBus};
+use pmsm_bus::{BusMedium, CanBus, IdFilter, RawFrame, SocketCanBus};
 use std::time::{Duration, Instant};
 
 /// The interface under test: `PMSM_VCAN` (the VM harness sets it), else vcan0.
@@ -17,6 +17,12 @@ fn far() -> Instant {
 fn frame(id: u16, seq: u32) -> RawFrame {
     let b = seq.to_le_bytes();
     RawFrame::new(id, &[b[0], b[1], b[2], b[3], 0xC3]).unwrap()
+}
+
+#[test]
+fn a_vcan_reports_no_bit_rate() {
+    let bus = SocketCanBus::open(&ifname(), &[IdFilter::ACCEPT_NONE]).unwrap();
+    assert_eq!(bus.medium(), BusMedium::SocketCan { bitrate_bps: None });
 }
 
 #[test]
