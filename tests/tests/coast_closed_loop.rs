@@ -30,7 +30,7 @@
 use pmsm_control::{DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig, SpeedReference};
 use pmsm_core::units::{rad_s_to_rpm, rpm_to_rad_s};
 use pmsm_core::VoltageVector;
-use pmsm_plant::{InverterCommand, LoadCommand, Plant, PlantConfig};
+use pmsm_plant::{InverterCommand, LoadEvent, Plant, PlantConfig};
 use pmsm_rt::policy::{Action, Event, PolicyLimits, Recovery};
 use pmsm_rt::{LoopState, RtConfig};
 
@@ -87,7 +87,7 @@ fn plant() -> Plant {
     let mut plant = Plant::new(PlantConfig::default());
     plant
         .load_stand()
-        .schedule(LoadCommand::Step {
+        .schedule(LoadEvent::Step {
             at_s: LOAD_AT_S,
             torque_nm: 2.0,
         })

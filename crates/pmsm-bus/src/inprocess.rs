@@ -6,10 +6,10 @@
 //! refreshed only when endpoints come or go (a generation counter says so),
 //! with `try_lock`, so a sender never waits on a lock.
 
-use crate::filter::any_accepts;
 use crate::timing::{frame_bits, BitTiming, BusLoadMeter};
-use crate::{validate_frame, BusError, BusStats, CanBus, IdFilter, RawFrame};
+use crate::{validate_frame, BusError, BusMedium, BusStats, CanBus, IdFilter, RawFrame};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TryRecvError, TrySendError};
+use pmsm_protocol::any_accepts;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, TryLockError};
 use std::time::{Duration, Instant};
@@ -33,6 +33,7 @@ pub struct InProcessConfig {
     pub queue_capacity: usize,
     /// Bit rate of the modelled bus; `None`: no bit rate (like vcan).
     pub bit_timing: Option<BitTiming>,
+    /// When a frame reaches the receivers.
     pub delivery: Delivery,
 }
 
@@ -232,10 +233,12 @@ impl InProcessBus {
         }
     }
 
+    /// Whether [`InProcessBus::close`] was called.
     pub fn is_closed(&self) -> bool {
         self.medium.closed.load(Ordering::Acquire)
     }
 
+    /// Its configuration (after the corrections of [`InProcessBus::new`]).
     pub fn config(&self) -> InProcessConfig {
         self.medium.config
     }
@@ -339,6 +342,12 @@ impl InProcessEndpoint {
 }
 
 impl CanBus for InProcessEndpoint {
+    fn medium(&self) -> BusMedium {
+        BusMedium::InProcess {
+            modelled_bitrate_bps: self.medium.config.bit_timing.map(|t| t.bitrate_bps),
+        }
+    }
+
     fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
         validate_frame(frame)?;
         if self.medium.closed.load(Ordering::Acquire) {

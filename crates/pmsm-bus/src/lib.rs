@@ -8,20 +8,51 @@
 //! [`FaultyBus`] wraps either one with a deterministic [`FaultHook`] (drop,
 //! corrupt, delay) for reliability tests. Per-frame paths allocate nothing
 //! and take no lock.
+//!
+//! ```
+//! use pmsm_bus::{BusMedium, CanBus, IdFilter, InProcessBus, InProcessConfig, RawFrame};
+//!
+//! let bus = InProcessBus::new(InProcessConfig::default());
+//! let mut drive = bus.endpoint(&[IdFilter::exact(0x011)]);
+//! let mut controller = bus.endpoint(&[IdFilter::exact(0x021)]);
+//!
+//! controller.send(&RawFrame::new(0x011, &[1, 2, 3]).unwrap()).unwrap();
+//! let got = drive.try_recv().unwrap().expect("the drive's filter takes 0x011");
+//! assert_eq!(got.payload(), &[1, 2, 3]);
+//! // Nothing for the controller: its filter wants 0x021 only.
+//! assert_eq!(controller.try_recv().unwrap(), None);
+//! assert_eq!(controller.medium(), BusMedium::InProcess { modelled_bitrate_bps: None });
+//! ```
+//!
+//! The same node on a SocketCAN interface (needs one, e.g. a vcan):
+//!
+//! ```no_run
+//! use pmsm_bus::{CanBus, IdFilter, SocketCanBus};
+//! use std::time::{Duration, Instant};
+//!
+//! let mut drive = SocketCanBus::open("vcan0", &[IdFilter::exact(0x011)])?;
+//! if let Some(frame) = drive.recv_deadline(Instant::now() + Duration::from_millis(10))? {
+//!     println!("{:#x}: {:?} on {}", frame.id, frame.payload(), drive.medium());
+//! }
+//! # Ok::<(), pmsm_bus::BusError>(())
+//! ```
+#![deny(missing_docs)]
 
 mod error;
 mod fault;
-mod filter;
+mod ifname;
 mod inprocess;
+mod medium;
 mod socketcan_bus;
 mod stats;
 mod timing;
 
 pub use error::BusError;
 pub use fault::{FaultAction, FaultConfig, FaultHook, FaultyBus, SeededFaults, XorShift64};
-pub use filter::{any_accepts, IdFilter};
+pub use ifname::{check_interface_name, MAX_IFNAME_LEN};
 pub use inprocess::{Delivery, InProcessBus, InProcessConfig, InProcessEndpoint};
-pub use pmsm_protocol::RawFrame;
+pub use medium::BusMedium;
+pub use pmsm_protocol::{IdFilter, RawFrame};
 pub use socketcan_bus::{SocketCanBus, MAX_SOCKET_FILTERS};
 pub use stats::BusStats;
 pub use timing::{frame_bits, worst_case_frame_bits, BitTiming, BusLoadMeter, UNSTUFFED_TAIL_BITS};
@@ -40,6 +71,9 @@ pub trait CanBus: Send {
     fn recv_deadline(&mut self, deadline: Instant) -> Result<Option<RawFrame>, BusError>;
     /// Counters since this node was opened.
     fn stats(&self) -> BusStats;
+    /// What carries the frames, and its bit rate if it has one (for the
+    /// bus budget).
+    fn medium(&self) -> BusMedium;
 }
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
@@ -54,6 +88,9 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn stats(&self) -> BusStats {
         (**self).stats()
+    }
+    fn medium(&self) -> BusMedium {
+        (**self).medium()
     }
 }
 

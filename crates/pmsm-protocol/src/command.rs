@@ -3,7 +3,7 @@
 //! | byte | bits | field |
 //! |---|---|---|
 //! | 0 | 0..=2 | voltage vector index 0..=7 |
-//! | 0 | 3 | enable (0: the drive applies V0) |
+//! | 0 | 3 | enable (0: the drive turns its gates off, its safe state) |
 //! | 0 | 4..=7 | reserved, 0 |
 //! | 1 | 0..=7 | sequence (u8, rolling) |
 //! | 2..=6 | all | reserved, 0 |
@@ -15,15 +15,19 @@ use crate::wire::{check_crc, reserved_zero, seal};
 use crate::DecodeError;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+/// Command: the vector for the coming period, and whether to apply it.
 pub struct Command {
     /// The vector to latch for the coming period (ignored when disabled).
     pub vector: VoltageVector,
-    /// Disabled => the drive applies its safe state V0.
+    /// Disabled => the drive turns its gates off (its safe state), whatever
+    /// the vector says.
     pub enable: bool,
+    /// Rolling sequence number, +1 per period; the Feedback echoes it.
     pub sequence: u8,
 }
 
 impl Command {
+    /// A command from its fields.
     pub const fn new(vector: VoltageVector, enable: bool, sequence: u8) -> Command {
         Command {
             vector,
@@ -32,12 +36,14 @@ impl Command {
         }
     }
 
-    /// A disabled command: the drive holds V0.
+    /// A disabled command: the drive keeps its gates off.
     pub const fn safe(sequence: u8) -> Command {
         Command::new(VoltageVector::V0, false, sequence)
     }
 
-    /// What the drive applies on this command.
+    /// The vector a drive reports as latched for this command: the
+    /// commanded one, or V0 when disabled (the wire has no code for gates
+    /// off, see [`crate::Feedback`]).
     pub const fn effective_vector(&self) -> VoltageVector {
         if self.enable {
             self.vector
@@ -46,6 +52,7 @@ impl Command {
         }
     }
 
+    /// The 8 data bytes, CRC included.
     pub fn to_bytes(&self) -> [u8; 8] {
         let mut data = [0u8; 8];
         data[0] = self.vector.index() | (self.enable as u8) << 3;
@@ -54,6 +61,7 @@ impl Command {
         data
     }
 
+    /// Decodes 8 data bytes: CRC, reserved bits, fields.
     pub fn from_bytes(data: &[u8; 8]) -> Result<Command, DecodeError> {
         check_crc(data)?;
         reserved_zero(u32::from(data[0]), 0xF0)?;

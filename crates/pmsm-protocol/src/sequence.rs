@@ -6,7 +6,9 @@ use core::fmt;
 /// A frame arrived with another sequence number than the one expected.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SequenceError {
+    /// The sequence number expected.
     pub expected: u8,
+    /// The sequence number received.
     pub got: u8,
 }
 
@@ -53,6 +55,7 @@ pub struct SequenceTracker {
 }
 
 impl SequenceTracker {
+    /// A tracker that has seen no frame.
     pub const fn new() -> SequenceTracker {
         SequenceTracker {
             expected: None,
@@ -90,8 +93,9 @@ impl SequenceTracker {
         self.lost
     }
 
-    /// Forget the phase (e.g. after the peer restarted); counts are kept.
-    pub fn resync(&mut self) {
+    /// Forget the expected next sequence number (e.g. after the peer
+    /// restarted): the next frame is accepted as it comes; counts are kept.
+    pub fn forget_phase(&mut self) {
         self.expected = None;
     }
 }
@@ -124,7 +128,7 @@ mod tests {
         );
         t.observe(6).unwrap();
         assert_eq!((t.gaps(), t.lost()), (1, 3));
-        t.resync();
+        t.forget_phase();
         t.observe(100).unwrap();
         assert_eq!(t.gaps(), 1);
     }
