@@ -6,6 +6,7 @@ use crate::error::EmuError;
 use crate::trace::{write_runs_csv, EmuRun};
 use pmsm_bus::{BusError, BusStats, CanBus, RawFrame};
 use pmsm_core::SAMPLE_PERIOD_S;
+use pmsm_sched::{RealtimeRequest, RealtimeSetup, ReportRefusals};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -42,7 +43,12 @@ impl Emulator {
         stop: &AtomicBool,
         limits: EmuLimits,
     ) -> Result<(), EmuError> {
-        apply_scheduling(self.config().rt_priority, self.config().cpu);
+        let request = RealtimeRequest {
+            fifo_priority: self.config().rt_priority,
+            cpu: self.config().cpu,
+            lock_memory: false,
+        };
+        let Ok(_) = RealtimeSetup::apply(&ReportRefusals::new(request, "pmsm-emu"));
         pmsm_bus::prepare_thread_for_realtime();
         let base = Instant::now();
         let now_ns = || base.elapsed().as_nanos() as u64;
@@ -174,37 +180,6 @@ impl Emulator {
             })
             .map_err(EmuError::Trace)?;
         Ok(EmuHandle { stop, thread })
-    }
-}
-
-/// SCHED_FIFO and affinity for the calling thread, as asked; a refusal is
-/// said once and the emulator runs on.
-fn apply_scheduling(priority: Option<u8>, cpu: Option<usize>) {
-    if let Some(p) = priority {
-        let param = libc::sched_param {
-            sched_priority: i32::from(p),
-        };
-        // SAFETY: pid 0 is the calling thread; a valid sched_param.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-            eprintln!(
-                "pmsm-emu: SCHED_FIFO {p} refused ({}); running without it",
-                std::io::Error::last_os_error()
-            );
-        }
-    }
-    if let Some(c) = cpu {
-        // SAFETY: plain data; the index was checked against CPU_SETSIZE.
-        let r = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(c, &mut set);
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        };
-        if r != 0 {
-            eprintln!(
-                "pmsm-emu: pinning to cpu {c} refused ({}); running unpinned",
-                std::io::Error::last_os_error()
-            );
-        }
     }
 }
 
