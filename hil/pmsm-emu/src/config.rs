@@ -12,6 +12,12 @@ use std::path::PathBuf;
 /// hiccup would say nothing about the loop.
 pub const DEFAULT_WATCHDOG_PERIODS: u32 = 200;
 
+/// Most rows of true-state trace a run may reserve: 20 million rows
+/// (1000 s at 20 kHz, about 1 GB). Beyond it the buffer would not fit in
+/// the memory of the machines the emulator runs on, and an overcommitting
+/// kernel would grant it only to kill the process once it fills.
+pub const MAX_TRACE_CAPACITY: usize = 20_000_000;
+
 /// How the model advances.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum EmuMode {
@@ -27,7 +33,9 @@ pub enum EmuMode {
 /// Everything an [`crate::Emulator`] is built from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EmuConfig {
+    /// The drive's node id, 1..=15.
     pub node: NodeId,
+    /// Free-running or lockstep.
     pub mode: EmuMode,
     /// Motor, DC bus, sensors, integration; `plant.dc_bus_v` is the bus the
     /// drive reports.
@@ -35,12 +43,14 @@ pub struct EmuConfig {
     /// Periods without a valid Command before the drive trips: gates off
     /// and the watchdog fault until a Command with enable = 1.
     pub watchdog_periods: u32,
-    /// Rows of true-state trace reserved per run (0: no trace). Recording
+    /// Rows of true-state trace reserved per run (0: no trace; at most
+    /// [`MAX_TRACE_CAPACITY`]). Recording
     /// stops, counted, when a run outgrows it: the per-period path never
     /// allocates.
     pub trace_capacity: usize,
     /// Write every finished run's true-state trace here (CSV), rewritten
-    /// at each run's end and at exit.
+    /// at each run's end and at exit. [`crate::Emulator::new`] checks that
+    /// it can be written.
     pub trace_path: Option<PathBuf>,
     /// DriveStatus every this many periods (20 ms).
     pub status_every_periods: u32,
@@ -94,6 +104,8 @@ impl Default for EmuConfig {
 }
 
 impl EmuConfig {
+    /// Checks every value against its range; the first one out of range
+    /// is the error.
     pub fn validate(&self) -> Result<(), EmuError> {
         if self.node == NodeId::CONTROLLER {
             return Err(EmuError::Config("the drive node must be 1..=15"));
@@ -115,6 +127,11 @@ impl EmuConfig {
         if !(self.zero_vector_grace_periods >= 0.0 && self.zero_vector_grace_periods.is_finite()) {
             return Err(EmuError::Config(
                 "zero_vector_grace_periods must be finite and not negative",
+            ));
+        }
+        if self.trace_capacity > MAX_TRACE_CAPACITY {
+            return Err(EmuError::Config(
+                "trace_capacity must be at most 20 000 000 rows (MAX_TRACE_CAPACITY)",
             ));
         }
         if self.rt_priority.is_some_and(|p| !(1..=99).contains(&p)) {

@@ -16,100 +16,52 @@
 //! current dies in a fraction of a millisecond and the motor coasts on
 //! friction and load (below the speed where the line-to-line back-EMF
 //! reaches the bus; `pmsm_plant::inverter`). Free-running, a Command's
-//! vector expires in stages: the vector for `vector_lifetime_periods`, V0
-//! for `zero_vector_grace_periods` (none by default), then the gates off
-//! until the next valid Command.
+//! vector expires in stages ([`expiry`]).
+//!
+//! One job per piece: [`expiry`] (the stages of an expiring vector),
+//! [`slow_frames`] (when DriveStatus, LoadFeedback and Heartbeat go out),
+//! [`recorder`] (the true-state trace), [`run_state`] (what a run starts
+//! afresh), [`stats`] (the counters); this module handles the frames.
+
+mod expiry;
+mod recorder;
+mod run_state;
+mod slow_frames;
+mod stats;
+
+pub use expiry::{VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS};
+pub use stats::EmuStats;
 
 use crate::config::{EmuConfig, EmuMode};
 use crate::error::EmuError;
-use crate::trace::{EmuRun, TruePoint};
+use crate::trace::EmuRun;
+use expiry::{Expiry, VectorExpiry};
 use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
-use pmsm_core::units::rad_s_to_rpm;
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
-use pmsm_plant::{InverterCommand, LoadCommand as PlantLoad, Plant, MAX_ADVANCE_S};
-
-/// Free-running: how long a Command's vector acts without a newer Command,
-/// by default, in periods (one period plus 25 % for a late SYNC); then V0.
-pub const VECTOR_LIFETIME_PERIODS: f64 = 1.25;
-/// Free-running: how long the drive applies V0 after a vector expired, by
-/// default, in periods; then the gates go off. None: at speed V0 brakes
-/// while the gates off let the motor coast, and the controller restarts
-/// its flux observer after a gap either way (docs/protocol.md has the
-/// measurements behind the choice).
-pub const ZERO_VECTOR_GRACE_PERIODS: f64 = 0.0;
+use pmsm_plant::{InverterCommand, LoadCommand as PlantLoad, Plant, PlantError, MAX_ADVANCE_S};
 use pmsm_protocol::{
     Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Function, Heartbeat,
-    LoadCommand, LoadFeedback, LoadState, NodeId, NodeState, RawFrame, SequenceTracker,
+    LoadFeedback, LoadState, NodeId, NodeState, RawFrame,
 };
-
-/// Counters of an emulator since it was built.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct EmuStats {
-    pub commands: u64,
-    /// Frames to this node that failed to decode (counted, ignored).
-    pub bad_frames: u64,
-    /// Frames not addressed to this node, or of functions a drive ignores.
-    pub ignored_frames: u64,
-    /// Commands that arrived out of sequence.
-    pub sequence_gaps: u64,
-    pub watchdog_trips: u64,
-    pub load_commands: u64,
-    /// LoadCommands the stand refused (beyond its rating).
-    pub load_commands_refused: u64,
-    pub runs_started: u64,
-    pub runs_finished: u64,
-    pub frames_sent: u64,
-    /// Sends the bus refused (queue full).
-    pub send_failures: u64,
-    /// Free-running advances longer than the plant takes in one call
-    /// (a stall of over 1 s): the gap was cut to 1 s.
-    pub resyncs: u64,
-    /// Free-running: Commands found queued behind a newer one and skipped
-    /// (the drive acts on the newest SYNC, like a CAN mailbox that a new
-    /// frame overwrites; an old one would apply a stale vector late).
-    pub stale_commands: u64,
-    /// Trace rows not recorded (trace full).
-    pub trace_dropped: u64,
-    /// Free-running: periods where no new Command came within
-    /// `EmuConfig::vector_lifetime_periods`, so the drive fell back to V0.
-    pub vector_expiries: u64,
-    /// Free-running: of those, the ones where no Command came within the
-    /// further `EmuConfig::zero_vector_grace_periods` either, so the drive
-    /// put its gates off.
-    pub gates_off_expiries: u64,
-}
+use recorder::TrueStateRecorder;
+use run_state::RunState;
+use slow_frames::{SlowFrame, SlowFrameSchedule};
 
 /// The emulated drive n and its load stand.
 pub struct Emulator {
     cfg: EmuConfig,
     plant: Plant,
-    /// Commands handled in the present run.
-    run_commands: u64,
-    /// Following commands (enable = 1 and not tripped).
-    enabled: bool,
-    tripped: bool,
-    faults: FaultFlags,
+    expiry: VectorExpiry,
+    run: RunState,
+    slow_frames: SlowFrameSchedule,
+    recorder: TrueStateRecorder,
+    /// Node lifetime: watchdog trips and bad frames as DriveStatus reports
+    /// them (saturating), the last LoadCommand the stand took, the
+    /// heartbeat counter.
     watchdog_trips: u16,
     bad_frames_reported: u16,
-    tracker: SequenceTracker,
-    consecutive_invalid: u32,
-    pending_load: Option<LoadCommand>,
     last_load_sequence: u8,
-    load_refused: bool,
     heartbeat_counter: u32,
-    /// Free-running: CLOCK time (ns) the plant is at, and of the last valid
-    /// Command.
-    plant_at_ns: Option<u64>,
-    last_valid_ns: Option<u64>,
-    /// Free-running: next slow-frame ticks, in periods since `epoch_ns`.
-    epoch_ns: Option<u64>,
-    next_status_tick: u64,
-    next_load_tick: u64,
-    next_heartbeat_tick: u64,
-    /// The period that carried the last slow frame (one per period).
-    slow_frame_tick: Option<u64>,
-    trace: Vec<TruePoint>,
-    trace_dropped: u64,
     runs: Vec<EmuRun>,
     stats: EmuStats,
 }
@@ -117,60 +69,75 @@ pub struct Emulator {
 /// What a frame asked of the caller beyond the frames sent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Event {
+    /// Nothing more to do.
     None,
     /// A run ended (controller heartbeat "stopped"); the caller writes the
     /// trace, then calls [`Emulator::acknowledge_stop`].
     RunEnded,
 }
 
+/// Where a frame's answers go: `true` if the bus took the frame.
+pub type SendFrame<'a> = dyn FnMut(&RawFrame) -> bool + 'a;
+
 impl Emulator {
+    /// A drive at rest with its gates off, from a configuration that
+    /// [`EmuConfig::validate`] accepts; the trace buffer is reserved and
+    /// the trace file (if any) checked for writing here, before any run.
     pub fn new(cfg: EmuConfig) -> Result<Emulator, EmuError> {
         cfg.validate()?;
+        if let Some(path) = &cfg.trace_path {
+            crate::trace::check_writable(path).map_err(|source| EmuError::Trace {
+                path: path.clone(),
+                source,
+            })?;
+        }
         let mut plant = Plant::try_new(cfg.plant).map_err(EmuError::Plant)?;
         // Disabled until the first Command: gates off.
         plant
             .try_advance_inverter(0.0, InverterCommand::GatesOff)
             .map_err(EmuError::Plant)?;
+        let recorder =
+            TrueStateRecorder::new(cfg.trace_capacity).map_err(|source| EmuError::TraceMemory {
+                rows: cfg.trace_capacity,
+                source,
+            })?;
         Ok(Emulator {
-            trace: Vec::with_capacity(cfg.trace_capacity),
             plant,
-            cfg,
-            run_commands: 0,
-            enabled: false,
-            tripped: false,
-            faults: FaultFlags::NONE,
+            expiry: VectorExpiry::from_periods(
+                cfg.vector_lifetime_periods,
+                cfg.zero_vector_grace_periods,
+            ),
+            run: RunState::new(),
+            slow_frames: SlowFrameSchedule::new(
+                cfg.status_every_periods,
+                cfg.load_feedback_every_periods,
+                cfg.heartbeat_every_periods,
+            ),
+            recorder,
             watchdog_trips: 0,
             bad_frames_reported: 0,
-            tracker: SequenceTracker::new(),
-            consecutive_invalid: 0,
-            pending_load: None,
             last_load_sequence: 0,
-            load_refused: false,
             heartbeat_counter: 0,
-            plant_at_ns: None,
-            last_valid_ns: None,
-            epoch_ns: None,
-            next_status_tick: 0,
-            next_load_tick: 0,
-            next_heartbeat_tick: 0,
-            slow_frame_tick: None,
-            trace_dropped: 0,
             runs: Vec::new(),
             stats: EmuStats::default(),
+            cfg,
         })
     }
 
+    /// The configuration it was built from.
     pub fn config(&self) -> &EmuConfig {
         &self.cfg
     }
 
+    /// Counters so far, the present run's dropped trace rows included.
     pub fn stats(&self) -> EmuStats {
         EmuStats {
-            trace_dropped: self.stats.trace_dropped + self.trace_dropped,
+            trace_dropped: self.stats.trace_dropped + self.recorder.dropped(),
             ..self.stats
         }
     }
 
+    /// The motor model as it is now.
     pub fn plant(&self) -> &Plant {
         &self.plant
     }
@@ -211,8 +178,8 @@ impl Emulator {
         ]
     }
 
-    fn emit(&mut self, frame: Frame, node: NodeId, send: &mut dyn FnMut(&RawFrame) -> bool) {
-        if send(&frame.encode(node)) {
+    fn emit(&mut self, frame: Frame, send: &mut SendFrame<'_>) {
+        if send(&frame.encode(self.cfg.node)) {
             self.stats.frames_sent += 1;
         } else {
             self.stats.send_failures += 1;
@@ -229,29 +196,31 @@ impl Emulator {
         self.stats.stale_commands += 1;
     }
 
-    /// Handles one received frame at CLOCK_MONOTONIC time `now_ns`.
+    /// Handles one received frame at CLOCK_MONOTONIC time `now_ns`. An
+    /// error means the model could not follow (the plant refused to
+    /// advance): the emulation is no longer true and must end.
     pub fn handle_frame(
         &mut self,
         raw: &RawFrame,
         now_ns: u64,
-        send: &mut dyn FnMut(&RawFrame) -> bool,
-    ) -> Event {
+        send: &mut SendFrame<'_>,
+    ) -> Result<Event, EmuError> {
         let ours = NodeId::of_id(raw.id) == self.cfg.node;
         let function = Function::of_id(raw.id);
         match Frame::decode(raw) {
             Ok((node, Frame::Command(c))) if node == self.cfg.node => {
-                self.on_command(c, now_ns, send);
-                Event::None
+                self.on_command(c, now_ns, send)?;
+                Ok(Event::None)
             }
             Ok((node, Frame::LoadCommand(l))) if node == self.cfg.node => {
                 self.stats.load_commands += 1;
-                self.pending_load = Some(l);
-                Event::None
+                self.run.pending_load = Some(l);
+                Ok(Event::None)
             }
             Ok((NodeId::CONTROLLER, Frame::Heartbeat(h))) => self.on_controller_heartbeat(h, send),
             Ok(_) => {
                 self.stats.ignored_frames += 1;
-                Event::None
+                Ok(Event::None)
             }
             Err(_) => {
                 // Bad only if it was meant for us (the filters pass only
@@ -262,53 +231,67 @@ impl Emulator {
                     _ => false,
                 };
                 if for_us {
-                    self.on_bad_frame(function == Some(Function::Command), now_ns);
+                    self.on_bad_frame(function == Some(Function::Command), now_ns)?;
                 } else {
                     self.stats.ignored_frames += 1;
                 }
-                Event::None
+                Ok(Event::None)
             }
         }
     }
 
-    fn on_bad_frame(&mut self, was_command: bool, now_ns: u64) {
+    /// The plant refused an advance: counted, and the frame's handling
+    /// fails with the plant time it stopped at.
+    fn plant_failed(&mut self, source: PlantError) -> EmuError {
+        self.stats.plant_errors += 1;
+        EmuError::PlantAdvance {
+            time_s: self.plant.time_s(),
+            source,
+        }
+    }
+
+    fn on_bad_frame(&mut self, was_command: bool, now_ns: u64) -> Result<(), EmuError> {
         self.stats.bad_frames += 1;
         self.bad_frames_reported = self.bad_frames_reported.saturating_add(1);
-        self.faults.insert(FaultFlags::BAD_FRAME);
+        self.run.faults.insert(FaultFlags::BAD_FRAME);
         // Lockstep has no wall clock: a Command that fails to decode is a
         // period without a valid Command.
         if was_command && self.cfg.mode == EmuMode::Lockstep {
-            self.consecutive_invalid += 1;
-            if self.consecutive_invalid >= self.cfg.watchdog_periods && !self.tripped {
-                self.trip(now_ns);
+            self.run.consecutive_invalid += 1;
+            if self.run.consecutive_invalid >= self.cfg.watchdog_periods && !self.run.tripped {
+                self.trip(now_ns)?;
             }
         }
+        Ok(())
     }
 
-    fn trip(&mut self, now_ns: u64) {
+    fn trip(&mut self, now_ns: u64) -> Result<(), EmuError> {
         if self.cfg.mode == EmuMode::FreeRunning {
             // The old vector and its expiry stages acted until now; the
             // gates are off from here on.
-            self.advance_to(now_ns, InverterCommand::GatesOff);
+            self.advance_to(now_ns, InverterCommand::GatesOff)?;
         } else {
-            self.relatch(InverterCommand::GatesOff);
+            self.relatch(InverterCommand::GatesOff)?;
         }
-        self.tripped = true;
-        self.enabled = false;
-        self.faults.insert(FaultFlags::WATCHDOG);
+        self.run.tripped = true;
+        self.run.enabled = false;
+        self.run.faults.insert(FaultFlags::WATCHDOG);
         self.watchdog_trips = self.watchdog_trips.saturating_add(1);
         self.stats.watchdog_trips += 1;
+        Ok(())
     }
 
     /// Replaces the latched command without advancing (lockstep trip).
-    fn relatch(&mut self, next: InverterCommand) {
-        let _ = self.plant.try_advance_inverter(0.0, next);
+    fn relatch(&mut self, next: InverterCommand) -> Result<(), EmuError> {
+        self.plant
+            .try_advance_inverter(0.0, next)
+            .map_err(|e| self.plant_failed(e))
     }
 
     /// Free-running: advance the plant from its clock time to `now_ns` with
     /// the latched command (and its expiry stages), then latch `next`.
-    fn advance_to(&mut self, now_ns: u64, next: InverterCommand) {
-        let dt_s = match self.plant_at_ns {
+    fn advance_to(&mut self, now_ns: u64, next: InverterCommand) -> Result<(), EmuError> {
+        let dt_s = match self.run.plant_at_ns {
             Some(at) => now_ns.saturating_sub(at) as f64 * 1e-9,
             None => 0.0,
         };
@@ -319,40 +302,23 @@ impl Emulator {
             dt_s
         };
         self.schedule_pending_load(dt_s);
-        // A Command's vector is good for one PWM period (plus a tolerance for
-        // a late SYNC): a drive that hears nothing new applies the zero
-        // vector rather than holding an active one, which on a DTC drive
-        // would drive a DC current through the winding until the watchdog.
-        // After its zero-vector grace (none by default: at speed V0 brakes,
-        // docs/protocol.md) the drive blocks its gates.
-        let lifetime_s = self.cfg.vector_lifetime_periods * SAMPLE_PERIOD_S;
-        let grace_s = self.cfg.zero_vector_grace_periods * SAMPLE_PERIOD_S;
-        let expires = !self.plant.latched_command().is_gates_off() && dt_s > lifetime_s;
-        if expires {
-            self.stats.vector_expiries += 1;
-            let zero_s = (dt_s - lifetime_s).min(grace_s);
-            // Below the plant clock's 1 ps there is no gates-off stage.
-            let off_s = dt_s - lifetime_s - zero_s;
-            let _ = self.plant.try_advance(lifetime_s, VoltageVector::V0);
-            if off_s >= 1e-12 {
+        match self.expiry.advance(&mut self.plant, dt_s, next) {
+            Ok(Expiry::None) => {}
+            Ok(Expiry::ZeroVector) => self.stats.vector_expiries += 1,
+            Ok(Expiry::GatesOff) => {
+                self.stats.vector_expiries += 1;
                 self.stats.gates_off_expiries += 1;
-                let _ = self
-                    .plant
-                    .try_advance_inverter(zero_s, InverterCommand::GatesOff);
-                let _ = self.plant.try_advance_inverter(off_s, next);
-            } else {
-                let _ = self.plant.try_advance_inverter(dt_s - lifetime_s, next);
             }
-        } else {
-            let _ = self.plant.try_advance_inverter(dt_s, next);
+            Err(e) => return Err(self.plant_failed(e)),
         }
-        self.plant_at_ns = Some(now_ns);
+        self.run.plant_at_ns = Some(now_ns);
+        Ok(())
     }
 
     /// A LoadCommand received since the last Command acts from the end of
     /// the advance about to run (the boundary of this Command).
     fn schedule_pending_load(&mut self, dt_s: f64) {
-        let Some(l) = self.pending_load.take() else {
+        let Some(l) = self.run.pending_load.take() else {
             return;
         };
         let at_s = self.plant.time_s() + dt_s;
@@ -369,53 +335,60 @@ impl Emulator {
         match self.plant.load_stand().schedule(cmd) {
             Ok(()) => {
                 self.last_load_sequence = l.sequence;
-                self.load_refused = false;
+                self.run.load_refused = false;
             }
             Err(_) => {
                 self.stats.load_commands_refused += 1;
-                self.load_refused = true;
+                self.run.load_refused = true;
             }
         }
     }
 
-    fn on_command(&mut self, c: Command, now_ns: u64, send: &mut dyn FnMut(&RawFrame) -> bool) {
+    fn on_command(
+        &mut self,
+        c: Command,
+        now_ns: u64,
+        send: &mut SendFrame<'_>,
+    ) -> Result<(), EmuError> {
         self.stats.commands += 1;
-        self.consecutive_invalid = 0;
-        if self.tracker.observe(c.sequence).is_err() {
+        self.run.consecutive_invalid = 0;
+        if self.run.tracker.observe(c.sequence).is_err() {
             self.stats.sequence_gaps += 1;
-            self.faults.insert(FaultFlags::SEQUENCE_GAP);
+            self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
         }
-        if c.enable && self.tripped {
-            self.tripped = false;
-            self.faults.remove(FaultFlags::WATCHDOG);
+        if c.enable && self.run.tripped {
+            self.run.tripped = false;
+            self.run.faults.remove(FaultFlags::WATCHDOG);
         }
-        self.enabled = c.enable && !self.tripped;
-        let next = if self.enabled {
+        self.run.enabled = c.enable && !self.run.tripped;
+        let next = if self.run.enabled {
             InverterCommand::Vector(c.vector)
         } else {
             InverterCommand::GatesOff
         };
         match self.cfg.mode {
             EmuMode::Lockstep => {
-                let dt_s = if self.run_commands == 0 {
+                let dt_s = if self.run.commands == 0 {
                     0.0
                 } else {
                     SAMPLE_PERIOD_S
                 };
                 self.schedule_pending_load(dt_s);
                 if dt_s > 0.0 {
-                    self.plant.advance_period_inverter(next);
+                    self.plant
+                        .try_advance_inverter(SAMPLE_PERIOD_S, next)
+                        .map_err(|e| self.plant_failed(e))?;
                 } else {
-                    self.relatch(next);
+                    self.relatch(next)?;
                 }
             }
             EmuMode::FreeRunning => {
-                self.epoch_ns.get_or_insert(now_ns);
-                self.advance_to(now_ns, next);
-                self.last_valid_ns = Some(now_ns);
+                self.run.epoch_ns.get_or_insert(now_ns);
+                self.advance_to(now_ns, next)?;
+                self.run.last_valid_ns = Some(now_ns);
             }
         }
-        self.run_commands += 1;
+        self.run.commands += 1;
 
         let sample = self.plant.sample();
         // The wire has no code for "gates off": a disabled drive reports V0
@@ -423,74 +396,42 @@ impl Emulator {
         let fb = Feedback::from_sample(
             &sample,
             next.vector().unwrap_or(VoltageVector::V0),
-            self.enabled,
-            !self.faults.is_empty(),
+            self.run.enabled,
+            !self.run.faults.is_empty(),
             c.sequence,
         );
-        self.emit(Frame::Feedback(fb), self.cfg.node, send);
-        self.record(c.sequence);
+        self.emit(Frame::Feedback(fb), send);
+        self.recorder.record(c.sequence, &self.plant.state());
         if self.cfg.mode == EmuMode::Lockstep {
             // Slow frames on the period count: deterministic, after the
             // period's Feedback.
-            self.slow_frames(self.run_commands - 1, send);
+            self.slow_frames(self.run.commands - 1, send);
+        }
+        Ok(())
+    }
+
+    /// Sends the slow frame due in period `tick`, if any.
+    fn slow_frames(&mut self, tick: u64, send: &mut SendFrame<'_>) {
+        match self.slow_frames.due(tick) {
+            Some(SlowFrame::Status) => self.send_status(send),
+            Some(SlowFrame::LoadFeedback) => self.send_load_feedback(send),
+            Some(SlowFrame::Heartbeat) => {
+                let state = if self.run.enabled {
+                    NodeState::Operational
+                } else {
+                    NodeState::PreOperational
+                };
+                self.send_heartbeat(state, send);
+            }
+            None => {}
         }
     }
 
-    fn record(&mut self, sequence: u8) {
-        if self.cfg.trace_capacity == 0 {
-            return;
-        }
-        if self.trace.len() == self.trace.capacity() {
-            self.trace_dropped += 1;
-            return;
-        }
-        let s = self.plant.state();
-        self.trace.push(TruePoint {
-            sequence,
-            time_s: s.time_s,
-            speed_rpm: rad_s_to_rpm(s.omega_m_rad_s),
-            torque_em_nm: s.torque_em_nm,
-            load_torque_nm: s.load_torque_nm,
-            flux_wb: s.psi_s_wb,
-        });
-    }
-
-    /// Sends a slow frame whose time has come; `tick` counts periods. At
-    /// most one per period, besides the Feedback: when several are due the
-    /// others wait for the next periods (status first, then load, then
-    /// heartbeat), so that no period carries a burst (on a real bus, and in
-    /// the drive's own time budget: under emulation one send costs several
-    /// microseconds of the 50). Each interval restarts from the period its
-    /// frame went out, so colliding intervals drift apart and stay apart.
-    fn slow_frames(&mut self, tick: u64, send: &mut dyn FnMut(&RawFrame) -> bool) {
-        if self.slow_frame_tick == Some(tick) {
-            return;
-        }
-        if tick >= self.next_status_tick {
-            self.slow_frame_tick = Some(tick);
-            self.next_status_tick = tick + u64::from(self.cfg.status_every_periods);
-            self.send_status(send);
-        } else if tick >= self.next_load_tick {
-            self.slow_frame_tick = Some(tick);
-            self.next_load_tick = tick + u64::from(self.cfg.load_feedback_every_periods);
-            self.send_load_feedback(send);
-        } else if tick >= self.next_heartbeat_tick {
-            self.slow_frame_tick = Some(tick);
-            self.next_heartbeat_tick = tick + u64::from(self.cfg.heartbeat_every_periods);
-            let state = if self.enabled {
-                NodeState::Operational
-            } else {
-                NodeState::PreOperational
-            };
-            self.send_heartbeat(state, send);
-        }
-    }
-
-    fn send_status(&mut self, send: &mut dyn FnMut(&RawFrame) -> bool) {
+    fn send_status(&mut self, send: &mut SendFrame<'_>) {
         let status = DriveStatus {
             dc_bus_raw: dc_bus_to_raw(self.cfg.plant.dc_bus_v),
-            faults: self.faults,
-            state: if self.enabled {
+            faults: self.run.faults,
+            state: if self.run.enabled {
                 DriveState::Enabled
             } else {
                 DriveState::Safe
@@ -498,18 +439,18 @@ impl Emulator {
             watchdog_trips: self.watchdog_trips,
             bad_frames: self.bad_frames_reported,
         };
-        self.emit(Frame::DriveStatus(status), self.cfg.node, send);
+        self.emit(Frame::DriveStatus(status), send);
         // Event bits are latched until reported once; the watchdog bit
         // stays until Commands resume with enable.
-        self.faults.remove(FaultFlags::BAD_FRAME);
-        self.faults.remove(FaultFlags::SEQUENCE_GAP);
+        self.run.faults.remove(FaultFlags::BAD_FRAME);
+        self.run.faults.remove(FaultFlags::SEQUENCE_GAP);
     }
 
-    fn send_load_feedback(&mut self, send: &mut dyn FnMut(&RawFrame) -> bool) {
+    fn send_load_feedback(&mut self, send: &mut SendFrame<'_>) {
         let stand = self.plant.load_stand_ref();
         let commanded = stand.commanded_torque_nm();
         let target = stand.target_torque_nm();
-        let state = if self.load_refused {
+        let state = if self.run.load_refused {
             LoadState::Fault
         } else if commanded != target {
             LoadState::Ramping
@@ -524,123 +465,139 @@ impl Emulator {
             state,
             sequence: self.last_load_sequence,
         };
-        self.emit(Frame::LoadFeedback(fb), self.cfg.node, send);
+        self.emit(Frame::LoadFeedback(fb), send);
     }
 
-    fn send_heartbeat(&mut self, state: NodeState, send: &mut dyn FnMut(&RawFrame) -> bool) {
+    fn send_heartbeat(&mut self, state: NodeState, send: &mut SendFrame<'_>) {
         let hb = Heartbeat {
             state,
             counter: self.heartbeat_counter,
         };
         self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
-        self.emit(Frame::Heartbeat(hb), self.cfg.node, send);
+        self.emit(Frame::Heartbeat(hb), send);
     }
 
     fn on_controller_heartbeat(
         &mut self,
         h: Heartbeat,
-        send: &mut dyn FnMut(&RawFrame) -> bool,
-    ) -> Event {
+        send: &mut SendFrame<'_>,
+    ) -> Result<Event, EmuError> {
         match h.state {
             NodeState::BootUp => {
                 // A new run: fresh plant and counters; status first, so the
                 // controller knows the DC bus before its first period.
-                if self.run_commands > 0 {
+                if self.run.commands > 0 {
                     self.finish_run();
                 }
-                self.reset_run();
+                self.reset_run()?;
                 self.send_status(send);
                 self.send_heartbeat(NodeState::BootUp, send);
-                Event::None
+                Ok(Event::None)
             }
             NodeState::Stopped => {
                 // The controller ended its run: gates off, trace out.
-                self.enabled = false;
-                self.relatch(InverterCommand::GatesOff);
-                if self.run_commands > 0 {
+                self.run.enabled = false;
+                self.relatch(InverterCommand::GatesOff)?;
+                if self.run.commands > 0 {
                     self.finish_run();
-                    self.reset_run();
-                    Event::RunEnded
+                    self.reset_run()?;
+                    Ok(Event::RunEnded)
                 } else {
                     self.send_heartbeat(NodeState::Stopped, send);
-                    Event::None
+                    Ok(Event::None)
                 }
             }
-            NodeState::Operational | NodeState::PreOperational => Event::None,
+            NodeState::Operational | NodeState::PreOperational => Ok(Event::None),
         }
     }
 
     /// After the caller saved the trace of an ended run: tell the
     /// controller (heartbeat "stopped").
-    pub fn acknowledge_stop(&mut self, send: &mut dyn FnMut(&RawFrame) -> bool) {
+    pub fn acknowledge_stop(&mut self, send: &mut SendFrame<'_>) {
         self.send_heartbeat(NodeState::Stopped, send);
     }
 
     fn finish_run(&mut self) {
-        if self.run_commands == 0 && self.trace.is_empty() {
+        if self.run.commands == 0 && self.recorder.is_empty() {
             return;
         }
-        let points =
-            std::mem::replace(&mut self.trace, Vec::with_capacity(self.cfg.trace_capacity));
-        self.runs.push(EmuRun {
-            index: self.runs.len() as u32,
-            points,
-            dropped: self.trace_dropped,
-        });
-        self.stats.trace_dropped += self.trace_dropped;
-        self.trace_dropped = 0;
+        // Fewer than 2^32 runs fit in memory, each with its trace.
+        let index = u32::try_from(self.runs.len()).unwrap_or(u32::MAX);
+        let run = self.recorder.take_run(index);
+        self.stats.trace_dropped += run.dropped;
+        self.runs.push(run);
         self.stats.runs_finished += 1;
-        self.run_commands = 0;
+        self.run.commands = 0;
     }
 
-    fn reset_run(&mut self) {
-        // The config was validated at construction: try_new cannot fail.
-        if let Ok(p) = Plant::try_new(self.cfg.plant) {
-            self.plant = p;
-        }
+    fn reset_run(&mut self) -> Result<(), EmuError> {
+        // The config was validated at construction.
+        self.plant = Plant::try_new(self.cfg.plant).map_err(EmuError::Plant)?;
         self.stats.runs_started += 1;
-        self.run_commands = 0;
-        self.enabled = false;
-        self.tripped = false;
-        self.faults = FaultFlags::NONE;
-        self.tracker = SequenceTracker::new();
-        self.consecutive_invalid = 0;
-        self.pending_load = None;
-        self.load_refused = false;
-        self.plant_at_ns = None;
-        self.last_valid_ns = None;
-        self.epoch_ns = None;
-        self.next_status_tick = 0;
-        self.next_load_tick = 0;
-        self.next_heartbeat_tick = 0;
-        self.slow_frame_tick = None;
+        self.run = RunState::new();
+        self.slow_frames.restart();
         // Disabled until the first Command: gates off (at rest, with no
         // current, the same motion as V0).
-        self.relatch(InverterCommand::GatesOff);
+        self.relatch(InverterCommand::GatesOff)
     }
 
     /// Free-running housekeeping at `now_ns`, called whenever the emulator
-    /// wakes: the watchdog, and the slow frames on the wall clock.
-    pub fn tick(&mut self, now_ns: u64, send: &mut dyn FnMut(&RawFrame) -> bool) {
+    /// wakes: the watchdog, and the slow frames on the wall clock. An error
+    /// is a plant that refused to advance, as for [`Emulator::handle_frame`].
+    pub fn tick(&mut self, now_ns: u64, send: &mut SendFrame<'_>) -> Result<(), EmuError> {
         if self.cfg.mode != EmuMode::FreeRunning {
-            return;
+            return Ok(());
         }
         let period_ns = (SAMPLE_PERIOD_S * 1e9) as u64;
-        if let Some(last) = self.last_valid_ns {
+        if let Some(last) = self.run.last_valid_ns {
             let silent = now_ns.saturating_sub(last);
-            if !self.tripped && silent > u64::from(self.cfg.watchdog_periods) * period_ns {
-                self.trip(now_ns);
-            } else if self.tripped
+            if !self.run.tripped && silent > u64::from(self.cfg.watchdog_periods) * period_ns {
+                self.trip(now_ns)?;
+            } else if self.run.tripped
                 && self
+                    .run
                     .plant_at_ns
                     .is_some_and(|at| now_ns.saturating_sub(at) >= period_ns)
             {
                 // Tripped: the motor coasts in real time, gates off.
-                self.advance_to(now_ns, InverterCommand::GatesOff);
+                self.advance_to(now_ns, InverterCommand::GatesOff)?;
             }
         }
-        let epoch = *self.epoch_ns.get_or_insert(now_ns);
+        let epoch = *self.run.epoch_ns.get_or_insert(now_ns);
         let p = now_ns.saturating_sub(epoch) / period_ns;
         self.slow_frames(p, send);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn command(seq: u8) -> RawFrame {
+        Frame::Command(Command::new(VoltageVector::V2, true, seq)).encode(EmuConfig::default().node)
+    }
+
+    #[test]
+    fn a_plant_that_cannot_advance_fails_the_frame_and_is_counted() {
+        let mut e = Emulator::new(EmuConfig {
+            mode: EmuMode::FreeRunning,
+            ..EmuConfig::default()
+        })
+        .unwrap();
+        let mut send = |_: &RawFrame| true;
+        e.handle_frame(&command(0), 0, &mut send).unwrap();
+        // A lifetime the configuration would refuse makes the plant refuse
+        // the expiry's first stage, as its clock at its end would.
+        e.expiry = VectorExpiry::from_periods(f64::NAN, 0.0);
+        let period_ns = 50_000;
+        let err = e.handle_frame(&command(1), 3 * period_ns, &mut send);
+        assert!(matches!(err, Err(EmuError::PlantAdvance { .. })), "{err:?}");
+        assert_eq!(e.stats().plant_errors, 1);
+        assert!(matches!(
+            e.tick(10_000 * period_ns, &mut send),
+            Err(EmuError::PlantAdvance { .. })
+        ));
+        assert_eq!(e.stats().plant_errors, 2);
     }
 }

@@ -12,6 +12,49 @@
 //! Use it in process ([`Emulator::spawn`] on an in-process bus endpoint)
 //! or through the `pmsm-emu` binary on a SocketCAN interface.
 //! The per-frame path allocates nothing (the trace is reserved per run).
+//!
+//! Frame by frame, without a bus: a lockstep drive answers each Command
+//! with the Feedback of the same sequence.
+//!
+//! ```
+//! use pmsm_core::VoltageVector;
+//! use pmsm_emu::{EmuConfig, Emulator, Event};
+//! use pmsm_protocol::{Command, Frame, Heartbeat, NodeId, NodeState, RawFrame};
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let mut drive = Emulator::new(EmuConfig {
+//!     trace_capacity: 16,
+//!     ..EmuConfig::default()
+//! })?;
+//! let node = drive.config().node;
+//! let mut sent: Vec<RawFrame> = Vec::new();
+//! let boot = Heartbeat { state: NodeState::BootUp, counter: 0 };
+//! let boot = Frame::Heartbeat(boot).encode(NodeId::CONTROLLER);
+//! drive.handle_frame(&boot, 0, &mut |f| { sent.push(*f); true })?;
+//! for k in 0..3u8 {
+//!     let command = Frame::Command(Command::new(VoltageVector::V2, true, k)).encode(node);
+//!     let event = drive.handle_frame(&command, 0, &mut |f| { sent.push(*f); true })?;
+//!     assert_eq!(event, Event::None);
+//! }
+//! let feedbacks: Vec<u8> = sent
+//!     .iter()
+//!     .filter_map(|f| match Frame::decode(f) {
+//!         Ok((_, Frame::Feedback(fb))) => Some(fb.sequence),
+//!         _ => None,
+//!     })
+//!     .collect();
+//! assert_eq!(feedbacks, [0, 1, 2]);
+//!
+//! let stopped = Heartbeat { state: NodeState::Stopped, counter: 1 };
+//! let stopped = Frame::Heartbeat(stopped).encode(NodeId::CONTROLLER);
+//! let ended = drive.handle_frame(&stopped, 0, &mut |_| true)?;
+//! assert_eq!(ended, Event::RunEnded);
+//! assert_eq!(drive.runs()[0].points.len(), 3);
+//! # Ok(())
+//! # }
+//! ```
+
+#![deny(missing_docs)]
 
 mod config;
 mod drive;
@@ -19,8 +62,10 @@ mod error;
 mod run;
 pub mod trace;
 
-pub use config::{EmuConfig, EmuMode, DEFAULT_WATCHDOG_PERIODS};
-pub use drive::{EmuStats, Emulator, Event, VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS};
+pub use config::{EmuConfig, EmuMode, DEFAULT_WATCHDOG_PERIODS, MAX_TRACE_CAPACITY};
+pub use drive::{
+    EmuStats, Emulator, Event, SendFrame, VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS,
+};
 pub use error::EmuError;
 pub use run::{EmuHandle, EmuLimits, EmuReport};
 pub use trace::{EmuRun, TruePoint};

@@ -27,8 +27,11 @@ pub struct EmuLimits {
 /// What an emulator thread leaves behind.
 #[derive(Debug, Clone, Default)]
 pub struct EmuReport {
+    /// The emulator's counters.
     pub stats: EmuStats,
+    /// Every finished run with its trace.
     pub runs: Vec<EmuRun>,
+    /// The bus endpoint's counters.
     pub bus: BusStats,
 }
 
@@ -51,7 +54,7 @@ impl Emulator {
         let Ok(_) = RealtimeSetup::apply(&ReportRefusals::new(request, "pmsm-emu"));
         pmsm_bus::prepare_thread_for_realtime();
         let base = Instant::now();
-        let now_ns = || base.elapsed().as_nanos() as u64;
+        let now_ns = || u64::try_from(base.elapsed().as_nanos()).unwrap_or(u64::MAX);
         let free_running = self.config().mode == EmuMode::FreeRunning;
         let wake_every = if free_running {
             Duration::from_secs_f64(SAMPLE_PERIOD_S)
@@ -59,7 +62,7 @@ impl Emulator {
             Duration::from_millis(20)
         };
         let busy_poll = free_running && self.config().busy_poll;
-        let period_ns = wake_every.as_nanos() as u64;
+        let period_ns = u64::try_from(wake_every.as_nanos()).unwrap_or(u64::MAX);
         let mut last_tick_ns = 0;
         let result = 'serve: loop {
             if stop.load(Ordering::Relaxed)
@@ -100,9 +103,13 @@ impl Emulator {
                         // frame (the run's last one before "stopped")
                         // is served first.
                         if let Some(held) = command.take() {
-                            self.serve(bus, &held, now_ns())?;
+                            if let Err(e) = self.serve(bus, &held, now_ns()) {
+                                break 'serve Err(e);
+                            }
                         }
-                        self.serve(bus, &raw, now_ns())?;
+                        if let Err(e) = self.serve(bus, &raw, now_ns()) {
+                            break 'serve Err(e);
+                        }
                     }
                     next = if free_running && command.is_some() {
                         match bus.try_recv() {
@@ -115,7 +122,9 @@ impl Emulator {
                     };
                 }
                 if let Some(raw) = command {
-                    self.serve(bus, &raw, now_ns())?;
+                    if let Err(e) = self.serve(bus, &raw, now_ns()) {
+                        break Err(e);
+                    }
                 }
             }
             let mut send = |f: &pmsm_bus::RawFrame| bus.send(f).is_ok();
@@ -123,16 +132,20 @@ impl Emulator {
                 // Spinning, the housekeeping still runs about once a period.
                 let now = now_ns();
                 if !busy_poll || received.is_some() || now - last_tick_ns >= period_ns {
-                    self.tick(now, &mut send);
+                    if let Err(e) = self.tick(now, &mut send) {
+                        break Err(e);
+                    }
                     last_tick_ns = now;
                 } else {
                     core::hint::spin_loop();
                 }
             }
         };
+        // Whatever ended the run, the runs so far are saved; the first
+        // error is the one reported.
         self.finish();
-        self.save_trace()?;
-        result
+        let saved = self.save_trace();
+        result.and(saved)
     }
 
     /// One frame: handled, answered, and at a run's end the trace saved
@@ -144,7 +157,7 @@ impl Emulator {
         now_ns: u64,
     ) -> Result<(), EmuError> {
         let mut send = |f: &RawFrame| bus.send(f).is_ok();
-        if self.handle_frame(raw, now_ns, &mut send) == Event::RunEnded {
+        if self.handle_frame(raw, now_ns, &mut send)? == Event::RunEnded {
             self.save_trace()?;
             self.acknowledge_stop(&mut send);
         }
@@ -154,7 +167,10 @@ impl Emulator {
     /// Writes every finished run to the configured trace file.
     pub fn save_trace(&self) -> Result<(), EmuError> {
         if let Some(path) = &self.config().trace_path {
-            write_runs_csv(path, self.runs())?;
+            write_runs_csv(path, self.runs()).map_err(|source| EmuError::Trace {
+                path: path.clone(),
+                source,
+            })?;
         }
         Ok(())
     }
@@ -178,7 +194,7 @@ impl Emulator {
                 };
                 result.map(|()| report)
             })
-            .map_err(EmuError::Trace)?;
+            .map_err(EmuError::Spawn)?;
         Ok(EmuHandle { stop, thread })
     }
 }
@@ -195,6 +211,7 @@ impl EmuHandle {
         self.stop.store(true, Ordering::Relaxed);
     }
 
+    /// Waits for the thread to end by itself (a limit or a closed bus).
     pub fn join(self) -> Result<EmuReport, EmuError> {
         self.thread.join().map_err(|_| EmuError::Panicked)?
     }

@@ -1,26 +1,32 @@
 //! The true state the emulator records: it owns the plant, so it alone
 //! knows the motor's real speed, torque and flux.
 
-use std::fmt::Write as _;
-use std::io::Write as _;
-use std::path::Path;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 
 /// True values at one sample boundary t_k (when Feedback k was sampled).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TruePoint {
     /// Sequence of the Command this sample answered.
     pub sequence: u8,
+    /// Plant time, s.
     pub time_s: f64,
+    /// Mechanical speed, rpm.
     pub speed_rpm: f64,
+    /// Electromagnetic torque, N m.
     pub torque_em_nm: f64,
+    /// Shaft load torque, N m.
     pub load_torque_nm: f64,
+    /// Stator flux linkage magnitude, Wb.
     pub flux_wb: f64,
 }
 
 /// One run: from the controller's boot-up heartbeat to its "stopped".
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct EmuRun {
+    /// Runs of one emulator count from 0.
     pub index: u32,
+    /// One row per Command.
     pub points: Vec<TruePoint>,
     /// Samples not recorded because the trace was full.
     pub dropped: u64,
@@ -28,44 +34,92 @@ pub struct EmuRun {
 
 const HEADER: &str = "run,k,time_s,speed_rpm,torque_em_nm,load_torque_nm,flux_wb";
 
-/// CSV of runs, one row per sample. Floats use Rust's shortest round-trip
-/// form, so equal files mean bit-equal traces.
-pub fn runs_to_csv(runs: &[EmuRun]) -> String {
-    let rows: usize = runs.iter().map(|r| r.points.len()).sum();
-    let mut out = String::with_capacity(64 * (rows + 1));
-    out.push_str(HEADER);
-    out.push('\n');
+/// Writes the CSV of `runs`, one row per sample. Floats use Rust's
+/// shortest round-trip form, so equal files mean bit-equal traces.
+pub fn write_csv(out: &mut dyn Write, runs: &[EmuRun]) -> std::io::Result<()> {
+    writeln!(out, "{HEADER}")?;
     for run in runs {
         for (k, p) in run.points.iter().enumerate() {
-            let _ = writeln!(
+            writeln!(
                 out,
                 "{},{},{:?},{:?},{:?},{:?},{:?}",
                 run.index, k, p.time_s, p.speed_rpm, p.torque_em_nm, p.load_torque_nm, p.flux_wb
-            );
+            )?;
         }
     }
-    out
+    Ok(())
+}
+
+/// The CSV of [`write_csv`] as a string.
+pub fn runs_to_csv(runs: &[EmuRun]) -> String {
+    let rows: usize = runs.iter().map(|r| r.points.len()).sum();
+    let mut out = Vec::with_capacity(64 * (rows + 1));
+    // Writing into a Vec cannot fail, and the CSV is ASCII.
+    let _ = write_csv(&mut out, runs);
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// The temporary file the CSV is written to before it replaces `path`:
+/// the same name with `.tmp` appended, in the same directory (a rename
+/// does not cross file systems).
+fn temporary_path(path: &Path) -> PathBuf {
+    let mut name = path.as_os_str().to_owned();
+    name.push(".tmp");
+    PathBuf::from(name)
+}
+
+/// Checks, before any run, that `path` can take a trace: not a
+/// directory, in a directory where its temporary file can be created.
+/// Nothing is left behind.
+pub fn check_writable(path: &Path) -> std::io::Result<()> {
+    if path.is_dir() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::IsADirectory,
+            "is a directory",
+        ));
+    }
+    let tmp = temporary_path(path);
+    std::fs::File::create(&tmp)?;
+    std::fs::remove_file(&tmp)
 }
 
 /// Writes the CSV atomically (temporary file, then rename): a reader never
-/// sees half a file.
+/// sees half a file. On failure the temporary file is removed.
 pub fn write_runs_csv(path: &Path, runs: &[EmuRun]) -> std::io::Result<()> {
-    let tmp = path.with_extension("csv.tmp");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(runs_to_csv(runs).as_bytes())?;
-        f.sync_all()?;
+    if path.is_dir() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::IsADirectory,
+            "is a directory",
+        ));
     }
-    std::fs::rename(&tmp, path)
+    let tmp = temporary_path(path);
+    let written = (|| {
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        write_csv(&mut f, runs)?;
+        f.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        // Best effort: the error that matters is the write's.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
 }
 
 /// Why a trace file could not be read back.
 #[derive(Debug, thiserror::Error)]
 pub enum TraceParseError {
-    #[error("cannot read the trace file: {0}")]
+    /// The file could not be read.
+    #[error("cannot read the trace file")]
     Io(#[from] std::io::Error),
+    /// A line is not what [`write_runs_csv`] writes.
     #[error("trace line {line}: {reason}")]
-    Format { line: usize, reason: &'static str },
+    Format {
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
 }
 
 /// Reads a CSV written by [`write_runs_csv`] back into runs (sequence
@@ -75,6 +129,7 @@ pub fn read_runs_csv(path: &Path) -> Result<Vec<EmuRun>, TraceParseError> {
     parse_runs_csv(&text)
 }
 
+/// Parses the text of a CSV written by [`write_runs_csv`].
 pub fn parse_runs_csv(text: &str) -> Result<Vec<EmuRun>, TraceParseError> {
     let mut lines = text.lines().enumerate();
     match lines.next() {
@@ -100,6 +155,7 @@ pub fn parse_runs_csv(text: &str) -> Result<Vec<EmuRun>, TraceParseError> {
         let k: usize = f[1].parse().map_err(|_| bad("bad sample index"))?;
         let num = |s: &str| s.parse::<f64>().map_err(|_| bad("bad number"));
         let point = TruePoint {
+            // The wire's sequence counts modulo 256; `k % 256` fits.
             sequence: (k % 256) as u8,
             time_s: num(f[2])?,
             speed_rpm: num(f[3])?,
@@ -107,6 +163,9 @@ pub fn parse_runs_csv(text: &str) -> Result<Vec<EmuRun>, TraceParseError> {
             load_torque_nm: num(f[5])?,
             flux_wb: num(f[6])?,
         };
+        if runs.last().is_some_and(|r| run < r.index) {
+            return Err(bad("run index out of order"));
+        }
         if runs.last().is_none_or(|r| r.index != run) {
             runs.push(EmuRun {
                 index: run,
@@ -154,5 +213,24 @@ mod tests {
         assert!(parse_runs_csv("nope\n").is_err());
         let bad = format!("{HEADER}\n0,1,1,2,3,4,5\n");
         assert!(parse_runs_csv(&bad).is_err());
+        let backwards = format!("{HEADER}\n1,0,1,2,3,4,5\n0,0,1,2,3,4,5\n");
+        assert!(parse_runs_csv(&backwards).is_err());
+    }
+
+    #[test]
+    fn a_directory_is_refused_and_nothing_is_left_behind() {
+        let dir = std::env::temp_dir().join(format!("pmsm-emu-trace-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = check_writable(&dir).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::IsADirectory);
+        assert!(write_runs_csv(&dir, &[]).is_err());
+        assert!(!temporary_path(&dir).exists());
+        // A file in it is fine, and the check leaves nothing.
+        let file = dir.join("t.csv");
+        check_writable(&file).unwrap();
+        assert!(!file.exists() && !temporary_path(&file).exists());
+        write_runs_csv(&file, &[]).unwrap();
+        assert_eq!(read_runs_csv(&file).unwrap(), vec![]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -58,7 +58,8 @@ fn spin_up(e: &mut Emulator, speed_rpm: f64, off_periods: u32) -> (u8, u64) {
         } else {
             v
         };
-        e.handle_frame(&command(v, true, seq), now, &mut send);
+        e.handle_frame(&command(v, true, seq), now, &mut send)
+            .unwrap();
         seq = seq.wrapping_add(1);
         now += PERIOD_NS;
         assert!(
@@ -67,7 +68,8 @@ fn spin_up(e: &mut Emulator, speed_rpm: f64, off_periods: u32) -> (u8, u64) {
         );
     }
     for _ in 0..off_periods {
-        e.handle_frame(&command(VoltageVector::V2, false, seq), now, &mut send);
+        e.handle_frame(&command(VoltageVector::V2, false, seq), now, &mut send)
+            .unwrap();
         seq = seq.wrapping_add(1);
         now += PERIOD_NS;
     }
@@ -85,7 +87,8 @@ fn a_disabled_drive_has_its_gates_off_in_both_modes() {
         assert!(e.plant().state().gates_off, "disabled from the start");
         let (mut seq, mut now) = spin_up(&mut e, 1000.0, 0);
         assert!(!e.plant().state().gates_off);
-        e.handle_frame(&command(VoltageVector::V2, false, seq), now, &mut send);
+        e.handle_frame(&command(VoltageVector::V2, false, seq), now, &mut send)
+            .unwrap();
         seq = seq.wrapping_add(1);
         now += PERIOD_NS;
         assert!(
@@ -96,14 +99,16 @@ fn a_disabled_drive_has_its_gates_off_in_both_modes() {
         // (2 ms: Ls |i| / (Vdc/sqrt 3 - psi_r w_e) is ~0.2 ms per ampere);
         // then only friction acts.
         for _ in 0..40 {
-            e.handle_frame(&command(VoltageVector::V2, false, seq), now, &mut send);
+            e.handle_frame(&command(VoltageVector::V2, false, seq), now, &mut send)
+                .unwrap();
             seq = seq.wrapping_add(1);
             now += PERIOD_NS;
         }
         let s0 = e.plant().state();
         assert_eq!((s0.i_ab.alpha, s0.i_ab.beta), (0.0, 0.0), "{mode:?}");
         for k in 1..=200u32 {
-            e.handle_frame(&command(VoltageVector::V2, false, seq), now, &mut send);
+            e.handle_frame(&command(VoltageVector::V2, false, seq), now, &mut send)
+                .unwrap();
             seq = seq.wrapping_add(1);
             now += PERIOD_NS;
             let want = s0.omega_m_rad_s * friction_factor(f64::from(k) * TS);
@@ -153,7 +158,8 @@ fn free_running_expiry_goes_vector_then_v0_then_gates_off() {
     ];
     for (gap, stages) in cases {
         let v = motoring_vector(e.plant());
-        e.handle_frame(&command(v, true, seq), now, &mut send);
+        e.handle_frame(&command(v, true, seq), now, &mut send)
+            .unwrap();
         seq = seq.wrapping_add(1);
         let before = e.stats();
         let mut offline = e.plant().clone();
@@ -168,7 +174,8 @@ fn free_running_expiry_goes_vector_then_v0_then_gates_off() {
             .try_advance_inverter(gap_s - at, InverterCommand::Vector(next))
             .unwrap();
         now += gap * PERIOD_NS;
-        e.handle_frame(&command(next, true, seq), now, &mut send);
+        e.handle_frame(&command(next, true, seq), now, &mut send)
+            .unwrap();
         seq = seq.wrapping_add(1);
         assert_eq!(e.plant().state(), offline.state(), "gap of {gap} periods");
         let s = e.stats();
@@ -198,12 +205,13 @@ fn thirty_ms_of_silence_at_1000_rpm_cost_friction_not_a_stop() {
     // The controller's last Command, then 30 ms of silence: the drive's
     // housekeeping runs every period, as its receive loop does.
     let v = motoring_vector(e.plant());
-    e.handle_frame(&command(v, true, seq), now, &mut send);
+    e.handle_frame(&command(v, true, seq), now, &mut send)
+        .unwrap();
     let start = e.plant().clone();
     let w0 = start.state().omega_m_rad_s;
     let mut tripped_at: Option<(f64, f64)> = None;
     for k in 1..=600u64 {
-        e.tick(now + k * PERIOD_NS, &mut send);
+        e.tick(now + k * PERIOD_NS, &mut send).unwrap();
         if e.stats().watchdog_trips == 1 {
             let s = e.plant().state();
             match tripped_at {
@@ -270,10 +278,12 @@ fn the_controllers_stop_leaves_the_gates_off() {
     })
     .encode(NodeId::CONTROLLER);
     // Without a run: the gates go off at once.
-    e.handle_frame(&command(VoltageVector::V2, true, 0), 0, &mut send);
-    e.handle_frame(&command(VoltageVector::V2, true, 1), 0, &mut send);
+    e.handle_frame(&command(VoltageVector::V2, true, 0), 0, &mut send)
+        .unwrap();
+    e.handle_frame(&command(VoltageVector::V2, true, 1), 0, &mut send)
+        .unwrap();
     assert!(!e.plant().state().gates_off);
-    e.handle_frame(&stopped, 0, &mut send);
+    e.handle_frame(&stopped, 0, &mut send).unwrap();
     assert!(e.plant().state().gates_off);
     assert_eq!(
         e.plant().state().omega_m_rad_s,

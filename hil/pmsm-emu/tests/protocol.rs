@@ -26,10 +26,12 @@ fn emu(mode: EmuMode, watchdog_periods: u32) -> Emulator {
 /// Feeds one frame, returns the decoded frames the emulator sent.
 fn feed(e: &mut Emulator, raw: &RawFrame, now_ns: u64) -> (Event, Vec<Frame>) {
     let mut out = Vec::new();
-    let ev = e.handle_frame(raw, now_ns, &mut |f: &RawFrame| {
-        out.push(Frame::decode(f).expect("the emulator sends valid frames").1);
-        true
-    });
+    let ev = e
+        .handle_frame(raw, now_ns, &mut |f: &RawFrame| {
+            out.push(Frame::decode(f).expect("the emulator sends valid frames").1);
+            true
+        })
+        .unwrap();
     (ev, out)
 }
 
@@ -161,27 +163,30 @@ fn free_running_watchdog_trips_on_silence_and_advances_by_the_clock() {
         sent.borrow_mut().push(Frame::decode(f).unwrap().1);
         true
     };
-    e.handle_frame(&command(VoltageVector::V0, true, 0), 1_000_000, &mut send);
+    e.handle_frame(&command(VoltageVector::V0, true, 0), 1_000_000, &mut send)
+        .unwrap();
     e.handle_frame(
         &command(VoltageVector::V2, true, 1),
         1_000_000 + PERIOD_NS,
         &mut send,
-    );
+    )
+    .unwrap();
     // Two and a half periods later (free-running: wall-clock dt).
     e.handle_frame(
         &command(VoltageVector::V2, true, 2),
         1_000_000 + 7 * PERIOD_NS / 2,
         &mut send,
-    );
+    )
+    .unwrap();
     let t = e.plant().time_s();
     assert!((t - 3.5 * SAMPLE_PERIOD_S).abs() < 1e-12, "plant at {t}");
-    e.tick(1_000_000 + 7 * PERIOD_NS, &mut send);
+    e.tick(1_000_000 + 7 * PERIOD_NS, &mut send).unwrap();
     assert_eq!(
         e.stats().watchdog_trips,
         0,
         "3.5 periods of silence: not yet"
     );
-    e.tick(1_000_000 + 8 * PERIOD_NS, &mut send);
+    e.tick(1_000_000 + 8 * PERIOD_NS, &mut send).unwrap();
     assert_eq!(e.stats().watchdog_trips, 1);
     assert!(e.plant().state().gates_off, "a trip blocks the gates");
     assert!((e.plant().time_s() - 8.0 * SAMPLE_PERIOD_S).abs() < 1e-12);
@@ -190,7 +195,7 @@ fn free_running_watchdog_trips_on_silence_and_advances_by_the_clock() {
         _ => None,
     });
     assert!(status.is_some(), "status frames flow on the wall clock");
-    e.tick(1_000_000 + 2000 * PERIOD_NS, &mut send);
+    e.tick(1_000_000 + 2000 * PERIOD_NS, &mut send).unwrap();
     let status = sent
         .borrow()
         .iter()

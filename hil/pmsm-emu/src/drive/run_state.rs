@@ -1,0 +1,52 @@
+//! The state of the present run, from the controller's boot-up heartbeat
+//! to its "stopped": what a new run starts afresh (the node's lifetime
+//! counters, such as watchdog trips and the heartbeat counter, live on).
+
+use pmsm_protocol::{FaultFlags, LoadCommand, SequenceTracker};
+
+/// What a drive keeps per run.
+#[derive(Debug, Clone)]
+pub(crate) struct RunState {
+    /// Commands handled in this run.
+    pub(crate) commands: u64,
+    /// Following Commands (enable = 1 and not tripped).
+    pub(crate) enabled: bool,
+    /// The watchdog tripped; cleared by a Command with enable = 1.
+    pub(crate) tripped: bool,
+    /// Fault bits DriveStatus reports.
+    pub(crate) faults: FaultFlags,
+    /// Sequence of the Commands.
+    pub(crate) tracker: SequenceTracker,
+    /// Lockstep: Command frames in a row that failed to decode.
+    pub(crate) consecutive_invalid: u32,
+    /// The LoadCommand received since the last Command, acting from the
+    /// next Command's boundary.
+    pub(crate) pending_load: Option<LoadCommand>,
+    /// The stand refused the last LoadCommand.
+    pub(crate) load_refused: bool,
+    /// Free-running: CLOCK time (ns) the plant is at.
+    pub(crate) plant_at_ns: Option<u64>,
+    /// Free-running: CLOCK time (ns) of the last valid Command.
+    pub(crate) last_valid_ns: Option<u64>,
+    /// Free-running: CLOCK time (ns) of the run's tick 0 (slow frames).
+    pub(crate) epoch_ns: Option<u64>,
+}
+
+impl RunState {
+    /// Before a run's first Command: disabled, no faults.
+    pub(crate) fn new() -> RunState {
+        RunState {
+            commands: 0,
+            enabled: false,
+            tripped: false,
+            faults: FaultFlags::NONE,
+            tracker: SequenceTracker::new(),
+            consecutive_invalid: 0,
+            pending_load: None,
+            load_refused: false,
+            plant_at_ns: None,
+            last_valid_ns: None,
+            epoch_ns: None,
+        }
+    }
+}
