@@ -13,6 +13,17 @@ pub enum BusError {
          (then use the in-process bus, or the vcan VM harness)"
     )]
     InterfaceNotFound { ifname: String },
+    /// The interface exists but is not a CAN interface (e.g. `lo`, `eth0`).
+    #[error(
+        "`{ifname}` is not a CAN interface (link type {link_type}); name a CAN or vcan \
+         interface (`ip -details link show type can` or `type vcan` lists them)"
+    )]
+    NotCanInterface {
+        /// The interface named.
+        ifname: String,
+        /// Its link type (`ARPHRD_*`; 0 when the kernel did not say).
+        link_type: u32,
+    },
     /// The kernel has no SocketCAN (AF_CAN) support at all.
     #[error(
         "cannot open CAN interface `{ifname}`: this kernel has no SocketCAN support \

@@ -57,6 +57,40 @@ fn check_ifname(ifname: &str) -> Result<(), BusError> {
     Ok(())
 }
 
+/// Link type of CAN interfaces (`ARPHRD_CAN` in linux/if_arp.h), vcan
+/// and vxcan included.
+const ARPHRD_CAN: u32 = 280;
+
+/// Refuses an existing interface that is not CAN, by the link type the
+/// kernel shows in sysfs; says nothing when sysfs does not know the name
+/// (the open reports a missing interface) or cannot be read.
+fn check_is_can(ifname: &str) -> Result<(), BusError> {
+    let path = format!("/sys/class/net/{ifname}/type");
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    match text.trim().parse::<u32>() {
+        Ok(ARPHRD_CAN) | Err(_) => Ok(()),
+        Ok(link_type) => Err(BusError::NotCanInterface {
+            ifname: ifname.to_owned(),
+            link_type,
+        }),
+    }
+}
+
+/// Turns an error of binding the socket into what it means: the
+/// interface was found by name just before, so ENODEV here is the kernel
+/// refusing a device that is not CAN.
+fn bind_error(ifname: &str, e: io::Error) -> BusError {
+    match e.raw_os_error() {
+        Some(libc::ENODEV) => BusError::NotCanInterface {
+            ifname: ifname.to_owned(),
+            link_type: 0,
+        },
+        _ => open_error(ifname, e),
+    }
+}
+
 /// Turns an error of opening or binding the socket into what it means.
 fn open_error(ifname: &str, e: io::Error) -> BusError {
     match e.raw_os_error() {
@@ -144,6 +178,7 @@ impl SocketCanBus {
     /// and never its own.
     pub fn open(ifname: &str, filters: &[IdFilter]) -> Result<SocketCanBus, BusError> {
         check_ifname(ifname)?;
+        check_is_can(ifname)?;
         if filters.len() > MAX_SOCKET_FILTERS {
             return Err(BusError::TooManyFilters {
                 count: filters.len(),
@@ -166,7 +201,7 @@ impl SocketCanBus {
         socket
             .as_raw_socket()
             .bind(&addr.into_sock_addr())
-            .map_err(|e| open_error(ifname, e))?;
+            .map_err(|e| bind_error(ifname, e))?;
         Ok(SocketCanBus {
             socket,
             ifname: ifname.to_owned(),
@@ -367,5 +402,21 @@ mod tests {
         let e = open_error("can7", io::Error::from_raw_os_error(libc::EAFNOSUPPORT));
         assert!(matches!(e, BusError::CanUnsupported { .. }));
         assert!(e.to_string().contains("no SocketCAN support"));
+        // ENODEV from bind: the name exists, the device is not CAN.
+        let e = bind_error("lo", io::Error::from_raw_os_error(libc::ENODEV));
+        assert!(matches!(e, BusError::NotCanInterface { ref ifname, .. } if ifname == "lo"));
+        assert!(e.to_string().contains("not a CAN interface"));
+        assert!(!e.to_string().contains("type vcan &&"));
+    }
+
+    #[test]
+    fn an_interface_that_is_not_can_is_named_so() {
+        // The loopback interface exists on every Linux host with sysfs.
+        let e = SocketCanBus::open("lo", &[]).unwrap_err();
+        assert!(
+            matches!(e, BusError::NotCanInterface { link_type: 772, .. }),
+            "{e}"
+        );
+        assert!(check_is_can("no-such-if0").is_ok());
     }
 }

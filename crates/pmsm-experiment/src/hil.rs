@@ -122,10 +122,6 @@ impl HilRunner {
     }
 }
 
-fn transport(reason: impl std::fmt::Display) -> RunError {
-    RunError::Transport(reason.to_string())
-}
-
 /// The period whose boundary the scenario's load step falls on.
 fn load_period(scenario: &Scenario, kind: ControllerKind) -> Result<u64, RunError> {
     let k = scenario.load_step_at_s / scenario.sample_period_s;
@@ -197,32 +193,37 @@ impl ClosedLoopRunner for HilRunner {
                             ..EmuLimits::default()
                         },
                     )
-                    .map_err(transport)?;
+                    .map_err(|e| RunError::transport("starting the emulator thread", e))?;
                 let result = run_loop(rt, loop_endpoint, drive, scenario, load_at, progress);
                 bus.close();
-                let report = emu.finish().map_err(transport)?;
+                let report = emu
+                    .finish()
+                    .map_err(|e| RunError::transport("the emulator thread", e))?;
                 let (stats, torque_ref) = result?;
                 (stats, report.runs, torque_ref)
             }
             HilBus::SocketCan { ifname, emu_trace } => {
-                let socket =
-                    SocketCanBus::open(ifname, &controller_filters(node)).map_err(transport)?;
+                let socket = SocketCanBus::open(ifname, &controller_filters(node))
+                    .map_err(|e| RunError::transport(format!("opening {ifname}"), e))?;
                 let (stats, torque_ref) = run_loop(rt, socket, drive, scenario, load_at, progress)?;
                 if !stats.drive_acknowledged_stop {
-                    return Err(transport(
+                    return Err(RunError::transport_failed(
                         "the drive did not acknowledge the end of the run, so its trace file \
                          cannot be trusted",
                     ));
                 }
                 let runs = pmsm_emu::trace::read_runs_csv(emu_trace).map_err(|e| {
-                    transport(format!("emulator trace {}: {e}", emu_trace.display()))
+                    RunError::transport(
+                        format!("reading the emulator trace {}", emu_trace.display()),
+                        e,
+                    )
                 })?;
                 (stats, runs, torque_ref)
             }
         };
         let run = runs
             .last()
-            .ok_or_else(|| transport("the emulator recorded no run"))?;
+            .ok_or_else(|| RunError::transport_failed("the emulator recorded no run"))?;
         let trace = merge(run, &torque_ref, samples, periods, controller)?;
         if let HilBus::Sim {
             emu_trace: Some(path),
@@ -232,7 +233,7 @@ impl ClosedLoopRunner for HilRunner {
             run.index = self.sim_runs.len() as u32;
             self.sim_runs.push(run);
             pmsm_emu::trace::write_runs_csv(path, &self.sim_runs)
-                .map_err(|e| transport(format!("writing {}: {e}", path.display())))?;
+                .map_err(|e| RunError::transport(format!("writing {}", path.display()), e))?;
         }
         let sim_s = samples as f64 * scenario.sample_period_s;
         let summary = HilRunSummary {
@@ -268,14 +269,17 @@ fn run_loop<B: CanBus + 'static>(
 ) -> Result<(LoopStats, Vec<f64>), RunError> {
     let samples = scenario.sample_count();
     let periods = rt.max_periods.unwrap_or(samples as u64);
-    let rt_loop = RtLoop::new(rt, bus, drive).map_err(transport)?;
+    let rt_loop =
+        RtLoop::new(rt, bus, drive).map_err(|e| RunError::transport("building the loop", e))?;
     let commander = rt_loop.commander();
     let queued = commander
         .set_speed(scenario.speed_ref_rpm)
         .and_then(|()| commander.enable())
         .and_then(|()| commander.load_step_at(scenario.load_torque_nm, 0.0, Some(load_at)));
-    queued.map_err(transport)?;
-    let handle = rt_loop.start().map_err(transport)?;
+    queued.map_err(|e| RunError::transport("queueing the run's commands", e))?;
+    let handle = rt_loop
+        .start()
+        .map_err(|e| RunError::transport("starting the loop", e))?;
     let mut torque_ref = vec![f64::NAN; samples];
     let stride = progress_stride(samples) as u64;
     let mut last_seen = Instant::now();
@@ -302,9 +306,11 @@ fn run_loop<B: CanBus + 'static>(
             }
         }
     }
-    let stats = handle.join().map_err(transport)?;
+    let stats = handle
+        .join()
+        .map_err(|e| RunError::transport("the loop thread", e))?;
     if stats.lost_feedback > 0 || stats.periods != periods || stats.telemetry_dropped > 0 {
-        return Err(transport(format!(
+        return Err(RunError::transport_failed(format!(
             "lockstep run incomplete: {} of {periods} periods, {} lost feedbacks, {} telemetry \
              samples dropped",
             stats.periods, stats.lost_feedback, stats.telemetry_dropped
@@ -332,7 +338,7 @@ fn merge(
     controller: ControllerKind,
 ) -> Result<Trace, RunError> {
     if run.points.len() != periods || run.dropped > 0 {
-        return Err(transport(format!(
+        return Err(RunError::transport_failed(format!(
             "the emulator recorded {} of {periods} samples ({} dropped)",
             run.points.len(),
             run.dropped

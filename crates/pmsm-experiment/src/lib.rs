@@ -23,6 +23,6 @@ pub use plots::{write_plots, PlotError, PlotFiles};
 pub use report::{
     paper_table4, ControllerReport, ExperimentReport, FluxCheck, PaperRow, PhysicalLimits,
 };
-pub use runner::{ClosedLoopRunner, ControllerKind, RunError};
+pub use runner::{ClosedLoopRunner, ControllerKind, ErrorSource, RunError};
 pub use scenario::{LoadSweep, ReferencePoint, Scenario, ScenarioError};
 pub use trace::{Trace, TracePoint};

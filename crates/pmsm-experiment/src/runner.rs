@@ -1,9 +1,11 @@
 //! The closed loop, behind a trait: offline (plant and controller in this
-//! process) now, over a bus through a real-time loop later.
+//! process, [`crate::offline`]) or over a bus through the real-time loop
+//! ([`crate::hil`]).
 
 use crate::scenario::{Scenario, ScenarioError};
 use crate::trace::Trace;
 pub use pmsm_control::ControllerKind;
+use std::sync::Arc;
 
 /// Why a run produced no trace.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -30,8 +32,44 @@ pub enum RunError {
         what: &'static str,
     },
     /// The transport of a remote runner failed (bus down, timeout ...).
-    #[error("closed-loop transport failed: {0}")]
-    Transport(String),
+    #[error("closed-loop transport failed: {what}")]
+    Transport {
+        /// What failed (opening the bus, the emulator thread, ...).
+        what: String,
+        /// The error behind it, if another part reported one.
+        #[source]
+        source: Option<ErrorSource>,
+    },
+}
+
+/// The error behind a [`RunError`], shared so that the run error stays
+/// `Clone`; two are equal when they are the same error.
+#[derive(Debug, Clone)]
+pub struct ErrorSource(Arc<dyn std::error::Error + Send + Sync + 'static>);
+
+impl ErrorSource {
+    /// The error itself.
+    pub fn get(&self) -> &(dyn std::error::Error + Send + Sync + 'static) {
+        &*self.0
+    }
+}
+
+impl PartialEq for ErrorSource {
+    fn eq(&self, other: &ErrorSource) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+impl std::fmt::Display for ErrorSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::error::Error for ErrorSource {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
 }
 
 impl RunError {
@@ -40,6 +78,25 @@ impl RunError {
         RunError::Setup {
             controller: kind.key(),
             reason: reason.to_string(),
+        }
+    }
+
+    /// The transport failed at `what` because of `source`.
+    pub(crate) fn transport(
+        what: impl Into<String>,
+        source: impl std::error::Error + Send + Sync + 'static,
+    ) -> RunError {
+        RunError::Transport {
+            what: what.into(),
+            source: Some(ErrorSource(Arc::new(source))),
+        }
+    }
+
+    /// The transport failed at `what`, found by the runner itself.
+    pub(crate) fn transport_failed(what: impl Into<String>) -> RunError {
+        RunError::Transport {
+            what: what.into(),
+            source: None,
         }
     }
 }

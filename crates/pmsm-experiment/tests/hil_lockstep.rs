@@ -82,3 +82,33 @@ fn sub_period_load_instants_are_refused_with_a_reason() {
         other => panic!("expected a setup error, got {other:?}"),
     }
 }
+
+#[test]
+fn a_failed_transport_keeps_the_error_behind_it() {
+    // `lo` exists on every Linux host but is no CAN interface: the bus
+    // refuses it, and the run error carries the bus error as its source.
+    let mut hil = HilRunner::new(HilConfig::paper(HilBus::SocketCan {
+        ifname: "lo".into(),
+        emu_trace: std::env::temp_dir().join("pmsm-experiment-unused-emu-trace.csv"),
+    }));
+    let err = hil
+        .run(&Scenario::paper(), ControllerKind::Pi, &|_| {})
+        .unwrap_err();
+    let RunError::Transport {
+        ref what,
+        source: Some(ref source),
+    } = err
+    else {
+        panic!("expected a transport error with a source, got {err:?}");
+    };
+    assert_eq!(what, "opening lo");
+    let bus = source.get().downcast_ref::<pmsm_bus::BusError>();
+    assert!(
+        matches!(bus, Some(pmsm_bus::BusError::NotCanInterface { .. })),
+        "{source:?}"
+    );
+    let chain = std::error::Error::source(&err).map(|s| s.to_string());
+    assert_eq!(chain, Some(source.to_string()));
+    // Said once: the message names what failed, the source says why.
+    assert!(!err.to_string().contains("not a CAN interface"), "{err}");
+}

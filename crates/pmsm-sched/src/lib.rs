@@ -21,6 +21,7 @@
 #![deny(missing_docs)]
 
 use std::convert::Infallible;
+use std::io::Write as _;
 
 /// What a thread asks of the kernel before its first period.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -98,7 +99,9 @@ impl RealtimePolicy for ReportRefusals {
     }
     fn report(&self, what: &'static str, outcome: &RealtimeOutcome) -> Result<(), Infallible> {
         if let RealtimeOutcome::Refused(reason) = outcome {
-            eprintln!(
+            // A closed stderr is no reason to stop: the outcome is returned.
+            let _ = writeln!(
+                std::io::stderr(),
                 "{}: {what} refused ({reason}); running without it",
                 self.program
             );

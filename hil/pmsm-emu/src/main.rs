@@ -1,16 +1,23 @@
 //! `pmsm-emu`: the emulated drive on a CAN interface (or in process, for a
 //! quick look at what it would put on a bus).
 
-use anyhow::{bail, Context, Result};
+//!
+//! Exit status: 0 when a limit or a closed bus ended the run (or whoever
+//! read the standard output closed it), 2 for a command line it refuses
+//! (checked before anything runs), 1 when the run itself failed.
+
+use anyhow::{anyhow, Context};
 use clap::{Parser, ValueEnum};
 use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
 use pmsm_emu::{
-    EmuConfig, EmuLimits, EmuMode, Emulator, DEFAULT_WATCHDOG_PERIODS, VECTOR_LIFETIME_PERIODS,
-    ZERO_VECTOR_GRACE_PERIODS,
+    EmuConfig, EmuLimits, EmuMode, Emulator, DEFAULT_WATCHDOG_PERIODS, MAX_TRACE_CAPACITY,
+    VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS,
 };
 use pmsm_plant::PlantConfig;
 use pmsm_protocol::{BusBudget, BusKind, NodeId, TrafficPlan};
+use std::io::Write as _;
 use std::path::PathBuf;
+use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
@@ -29,7 +36,7 @@ struct Args {
     #[arg(long, default_value = "vcan0")]
     bus: String,
     /// Drive node id, 1..=15.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=15))]
     node: u8,
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     mode: Mode,
@@ -53,17 +60,17 @@ struct Args {
     /// and at exit.
     #[arg(long)]
     trace: Option<PathBuf>,
-    /// Stop after this many seconds (wall clock).
-    #[arg(long)]
-    duration: Option<f64>,
+    /// Stop after this many seconds (wall clock), a positive number.
+    #[arg(long, value_parser = parse_duration, allow_negative_numbers = true)]
+    duration: Option<Duration>,
     /// Stop after this many Commands.
     #[arg(long)]
     periods: Option<u64>,
     /// Stop after this many runs ended (controller heartbeat "stopped").
     #[arg(long)]
     runs: Option<u64>,
-    /// Rows of trace reserved per run.
-    #[arg(long, default_value_t = 200_000)]
+    /// Rows of trace reserved per run (at most 20 000 000).
+    #[arg(long, default_value_t = 200_000, value_parser = parse_trace_capacity)]
     trace_capacity: usize,
     /// Serve SCHED_FIFO at this priority (1..=99).
     #[arg(long)]
@@ -76,30 +83,105 @@ struct Args {
     #[arg(long)]
     busy_poll: bool,
     /// Bit rate of the real bus the load is printed for, bit/s.
-    #[arg(long, default_value_t = 1_000_000.0)]
+    #[arg(long, default_value_t = 1_000_000.0, value_parser = parse_bitrate,
+          allow_negative_numbers = true)]
     bitrate: f64,
 }
 
-fn main() -> std::process::ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("pmsm-emu: error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
+/// `--duration`: seconds, positive and finite, at most what a `Duration`
+/// holds.
+fn parse_duration(text: &str) -> Result<Duration, String> {
+    let s: f64 = text
+        .parse()
+        .map_err(|_| format!("`{text}` is not a number of seconds"))?;
+    if !(s.is_finite() && s > 0.0) {
+        return Err(format!(
+            "{text} s: must be a positive, finite number of seconds"
+        ));
+    }
+    Duration::try_from_secs_f64(s).map_err(|_| format!("{text} s is too long"))
+}
+
+/// `--trace-capacity`: rows, up to `MAX_TRACE_CAPACITY`.
+fn parse_trace_capacity(text: &str) -> Result<usize, String> {
+    let rows: usize = text
+        .parse()
+        .map_err(|_| format!("`{text}` is not a number of rows"))?;
+    if rows > MAX_TRACE_CAPACITY {
+        return Err(format!("{rows} rows: at most {MAX_TRACE_CAPACITY}"));
+    }
+    Ok(rows)
+}
+
+/// `--bitrate`: bit/s, positive and finite.
+fn parse_bitrate(text: &str) -> Result<f64, String> {
+    let bps: f64 = text
+        .parse()
+        .map_err(|_| format!("`{text}` is not a bit rate"))?;
+    if !(bps.is_finite() && bps > 0.0) {
+        return Err(format!("{text} bit/s: must be positive and finite"));
+    }
+    Ok(bps)
+}
+
+/// How the program ends when it does not succeed.
+#[derive(Debug)]
+enum Failure {
+    /// The command line asks for something impossible: exit 2, nothing ran.
+    Usage(anyhow::Error),
+    /// The run failed: exit 1.
+    Run(anyhow::Error),
+    /// The standard output was closed (`pmsm-emu ... | head`): stop quietly.
+    StdoutClosed,
+}
+
+impl From<pmsm_emu::EmuError> for Failure {
+    fn from(e: pmsm_emu::EmuError) -> Failure {
+        Failure::Run(e.into())
     }
 }
 
-fn run(args: Args) -> Result<()> {
-    if !(args.bitrate.is_finite() && args.bitrate > 0.0) {
-        bail!("--bitrate must be positive");
+impl From<anyhow::Error> for Failure {
+    fn from(e: anyhow::Error) -> Failure {
+        Failure::Run(e)
     }
-    let duration = match args.duration {
-        Some(d) if d.is_finite() && d > 0.0 => Some(Duration::from_secs_f64(d)),
-        Some(_) => bail!("--duration must be a positive number of seconds"),
-        None => None,
+}
+
+/// A line on the standard output; a closed pipe ends the program quietly.
+macro_rules! say {
+    ($($arg:tt)*) => {
+        writeln!(std::io::stdout(), $($arg)*).map_err(|e| {
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                Failure::StdoutClosed
+            } else {
+                Failure::Run(anyhow!(e).context("writing to the standard output"))
+            }
+        })
     };
-    let node = NodeId::new(args.node).map_err(|e| anyhow::anyhow!("--node: {e}"))?;
+}
+
+fn main() -> ExitCode {
+    let (e, code) = match run(Args::parse()) {
+        Ok(()) | Err(Failure::StdoutClosed) => return ExitCode::SUCCESS,
+        Err(Failure::Usage(e)) => (e, 2),
+        Err(Failure::Run(e)) => (e, 1),
+    };
+    let _ = writeln!(std::io::stderr(), "pmsm-emu: error: {e:#}");
+    ExitCode::from(code)
+}
+
+fn run(args: Args) -> Result<(), Failure> {
+    let limits = EmuLimits {
+        max_commands: args.periods,
+        max_runs: args.runs,
+        duration: args.duration,
+    };
+    if args.bus == "sim" && limits == EmuLimits::default() {
+        return Err(Failure::Usage(anyhow!(
+            "--bus sim needs --duration, --periods or --runs (nobody else is on that bus)"
+        )));
+    }
+    let node = NodeId::new(args.node).map_err(|e| Failure::Usage(anyhow!("--node: {e}")))?;
     let cfg = EmuConfig {
         node,
         mode: match args.mode {
@@ -124,7 +206,7 @@ fn run(args: Args) -> Result<()> {
         busy_poll: args.busy_poll,
         ..EmuConfig::default()
     };
-    let mut emu = Emulator::new(cfg).context("emulator configuration")?;
+    let mut emu = Emulator::new(cfg).map_err(|e| Failure::Usage(e.into()))?;
 
     let budget = BusBudget::compute(
         BusKind::Classical {
@@ -132,24 +214,16 @@ fn run(args: Args) -> Result<()> {
         },
         &TrafficPlan::default(),
     );
-    println!("pmsm-emu: bus load at {} bit/s: {budget}", args.bitrate);
+    say!("pmsm-emu: bus load at {} bit/s: {budget}", args.bitrate)?;
     if !budget.fits() {
-        println!(
+        say!(
             "pmsm-emu: WARNING: the 20 kHz traffic needs {:.0} % of a {} kbit/s bus: only vcan \
              or an in-process bus carries it",
             budget.load_percent_worst,
             args.bitrate / 1e3
-        );
+        )?;
     }
-    let limits = EmuLimits {
-        max_commands: args.periods,
-        max_runs: args.runs,
-        duration,
-    };
-    if args.bus == "sim" && limits == EmuLimits::default() {
-        bail!("--bus sim needs --duration, --periods or --runs (nobody else is on that bus)");
-    }
-    println!(
+    say!(
         "pmsm-emu: node {} on {} ({:?}), watchdog {} periods, vector lifetime {} periods, \
          then V0 for {} periods, then gates off",
         args.node,
@@ -158,7 +232,7 @@ fn run(args: Args) -> Result<()> {
         args.watchdog_periods,
         args.vector_lifetime_periods,
         args.zero_vector_grace_periods
-    );
+    )?;
     let filters = emu.rx_filters();
     let stop = AtomicBool::new(false);
     let bus_stats = if args.bus == "sim" {
@@ -173,10 +247,10 @@ fn run(args: Args) -> Result<()> {
         socket.stats()
     };
     let s = emu.stats();
-    println!(
+    say!(
         "pmsm-emu: {} commands, {} runs, {} bad frames, {} sequence gaps, {} watchdog trips, \
          {} load commands ({} refused), {} resyncs, {} vector expiries ({} to gates off), \
-         {} frames sent ({} refused), {} trace rows dropped; bus {:?}",
+         {} frames sent ({} refused), {} trace rows dropped, {} plant errors; bus {:?}",
         s.commands,
         s.runs_finished,
         s.bad_frames,
@@ -190,14 +264,15 @@ fn run(args: Args) -> Result<()> {
         s.frames_sent,
         s.send_failures,
         s.trace_dropped,
+        s.plant_errors,
         bus_stats
-    );
+    )?;
     if let Some(p) = &args.trace {
-        println!(
+        say!(
             "pmsm-emu: trace of {} run(s) in {}",
             emu.runs().len(),
             p.display()
-        );
+        )?;
     }
     Ok(())
 }

@@ -1,0 +1,158 @@
+//! The `pmsm-emu` binary on inputs that must not panic or vanish: each
+//! gets one clear message and its exit status (2: a refused command line,
+//! nothing ran; 1: the run failed; 0: done, or the reader closed stdout).
+
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+
+fn emu(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_pmsm-emu"))
+        .args(args)
+        .output()
+        .expect("the pmsm-emu binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Refused up front: exit 2, a message mentioning `needle`, no panic, and
+/// nothing on stdout (the run never began).
+fn assert_refused(args: &[&str], needle: &str) {
+    let o = emu(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert!(err.contains(needle), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
+    assert!(o.stdout.is_empty(), "{args:?} printed before refusing");
+}
+
+/// A fresh directory of this test's own.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("pmsm-emu-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn durations_a_duration_cannot_hold_are_refused() {
+    for d in ["1e20", "1e30", "inf", "nan", "-1", "0", "ten"] {
+        assert_refused(&["--bus", "sim", &format!("--duration={d}")], "--duration");
+    }
+    assert_refused(&["--bus", "sim", "--duration", "-1"], "--duration");
+}
+
+#[test]
+fn a_trace_capacity_beyond_the_bound_is_refused() {
+    for rows in ["20000001", "99999999999999999999", "-3"] {
+        assert_refused(
+            &[
+                "--bus",
+                "sim",
+                "--duration",
+                "1",
+                &format!("--trace-capacity={rows}"),
+            ],
+            "--trace-capacity",
+        );
+    }
+}
+
+#[test]
+fn other_values_out_of_range_are_refused() {
+    assert_refused(
+        &["--bus", "sim", "--duration", "1", "--node", "16"],
+        "--node",
+    );
+    assert_refused(
+        &["--bus", "sim", "--duration", "1", "--bitrate=-5"],
+        "--bitrate",
+    );
+    assert_refused(
+        &["--bus", "sim", "--duration", "1", "--rt-priority", "0"],
+        "rt_priority",
+    );
+    assert_refused(
+        &["--bus", "sim", "--duration", "1", "--watchdog-periods", "0"],
+        "watchdog_periods",
+    );
+    assert_refused(&["--bus", "sim"], "--bus sim needs");
+}
+
+#[test]
+fn an_unwritable_trace_path_is_named_once_before_the_run() {
+    let missing = scratch("unwritable").join("no-such-dir").join("t.csv");
+    let path = missing.to_str().unwrap();
+    assert_refused(&["--bus", "sim", "--duration", "30", "--trace", path], path);
+    let err = stderr(&emu(&["--bus", "sim", "--duration", "30", "--trace", path]));
+    assert_eq!(err.matches(path).count(), 1, "{err}");
+    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
+}
+
+#[test]
+fn a_directory_as_trace_is_refused_and_nothing_is_left_behind() {
+    let dir = scratch("dir");
+    let target = dir.join("trace-dir");
+    std::fs::create_dir(&target).unwrap();
+    let path = target.to_str().unwrap();
+    assert_refused(
+        &["--bus", "sim", "--duration", "1", "--trace", path],
+        "is a directory",
+    );
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(left, ["trace-dir"], "stray files next to the directory");
+    assert_eq!(std::fs::read_dir(&target).unwrap().count(), 0);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_closed_stdout_ends_the_program_quietly() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pmsm-emu"))
+        .args(["--bus", "sim", "--duration", "0.3"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away (as `| head` does once it has its lines).
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = stderr(&o);
+    assert!(o.status.success(), "{:?}: {err}", o.status);
+    assert!(err.is_empty(), "{err}");
+}
+
+#[test]
+fn an_interface_that_is_not_can_is_named_so() {
+    let o = emu(&["--bus", "lo", "--periods", "1"]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("`lo` is not a CAN interface"), "{err}");
+    assert!(!err.contains("type vcan &&"), "{err}");
+}
+
+#[test]
+fn a_run_writes_its_trace_and_exits_zero() {
+    let dir = scratch("ok");
+    let trace = dir.join("t.csv");
+    let o = emu(&[
+        "--bus",
+        "sim",
+        "--duration",
+        "0.1",
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let runs = pmsm_emu::trace::read_runs_csv(&trace).unwrap();
+    assert!(runs.is_empty(), "nobody sent a Command");
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        1,
+        "only the trace"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
