@@ -6,6 +6,7 @@ use crate::error::EmuError;
 use crate::trace::{write_runs_csv, EmuRun};
 use pmsm_bus::{BusError, BusStats, CanBus, RawFrame};
 use pmsm_core::SAMPLE_PERIOD_S;
+use pmsm_sched::{RealtimeRequest, RealtimeSetup, ReportRefusals};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -26,8 +27,11 @@ pub struct EmuLimits {
 /// What an emulator thread leaves behind.
 #[derive(Debug, Clone, Default)]
 pub struct EmuReport {
+    /// The emulator's counters.
     pub stats: EmuStats,
+    /// Every finished run with its trace.
     pub runs: Vec<EmuRun>,
+    /// The bus endpoint's counters.
     pub bus: BusStats,
 }
 
@@ -42,10 +46,15 @@ impl Emulator {
         stop: &AtomicBool,
         limits: EmuLimits,
     ) -> Result<(), EmuError> {
-        apply_scheduling(self.config().rt_priority, self.config().cpu);
+        let request = RealtimeRequest {
+            fifo_priority: self.config().rt_priority,
+            cpu: self.config().cpu,
+            lock_memory: false,
+        };
+        let Ok(_) = RealtimeSetup::apply(&ReportRefusals::new(request, "pmsm-emu"));
         pmsm_bus::prepare_thread_for_realtime();
         let base = Instant::now();
-        let now_ns = || base.elapsed().as_nanos() as u64;
+        let now_ns = || u64::try_from(base.elapsed().as_nanos()).unwrap_or(u64::MAX);
         let free_running = self.config().mode == EmuMode::FreeRunning;
         let wake_every = if free_running {
             Duration::from_secs_f64(SAMPLE_PERIOD_S)
@@ -53,7 +62,7 @@ impl Emulator {
             Duration::from_millis(20)
         };
         let busy_poll = free_running && self.config().busy_poll;
-        let period_ns = wake_every.as_nanos() as u64;
+        let period_ns = u64::try_from(wake_every.as_nanos()).unwrap_or(u64::MAX);
         let mut last_tick_ns = 0;
         let result = 'serve: loop {
             if stop.load(Ordering::Relaxed)
@@ -94,9 +103,13 @@ impl Emulator {
                         // frame (the run's last one before "stopped")
                         // is served first.
                         if let Some(held) = command.take() {
-                            self.serve(bus, &held, now_ns())?;
+                            if let Err(e) = self.serve(bus, &held, now_ns()) {
+                                break 'serve Err(e);
+                            }
                         }
-                        self.serve(bus, &raw, now_ns())?;
+                        if let Err(e) = self.serve(bus, &raw, now_ns()) {
+                            break 'serve Err(e);
+                        }
                     }
                     next = if free_running && command.is_some() {
                         match bus.try_recv() {
@@ -109,7 +122,9 @@ impl Emulator {
                     };
                 }
                 if let Some(raw) = command {
-                    self.serve(bus, &raw, now_ns())?;
+                    if let Err(e) = self.serve(bus, &raw, now_ns()) {
+                        break Err(e);
+                    }
                 }
             }
             let mut send = |f: &pmsm_bus::RawFrame| bus.send(f).is_ok();
@@ -117,16 +132,20 @@ impl Emulator {
                 // Spinning, the housekeeping still runs about once a period.
                 let now = now_ns();
                 if !busy_poll || received.is_some() || now - last_tick_ns >= period_ns {
-                    self.tick(now, &mut send);
+                    if let Err(e) = self.tick(now, &mut send) {
+                        break Err(e);
+                    }
                     last_tick_ns = now;
                 } else {
                     core::hint::spin_loop();
                 }
             }
         };
+        // Whatever ended the run, the runs so far are saved; the first
+        // error is the one reported.
         self.finish();
-        self.save_trace()?;
-        result
+        let saved = self.save_trace();
+        result.and(saved)
     }
 
     /// One frame: handled, answered, and at a run's end the trace saved
@@ -138,7 +157,7 @@ impl Emulator {
         now_ns: u64,
     ) -> Result<(), EmuError> {
         let mut send = |f: &RawFrame| bus.send(f).is_ok();
-        if self.handle_frame(raw, now_ns, &mut send) == Event::RunEnded {
+        if self.handle_frame(raw, now_ns, &mut send)? == Event::RunEnded {
             self.save_trace()?;
             self.acknowledge_stop(&mut send);
         }
@@ -148,7 +167,10 @@ impl Emulator {
     /// Writes every finished run to the configured trace file.
     pub fn save_trace(&self) -> Result<(), EmuError> {
         if let Some(path) = &self.config().trace_path {
-            write_runs_csv(path, self.runs())?;
+            write_runs_csv(path, self.runs()).map_err(|source| EmuError::Trace {
+                path: path.clone(),
+                source,
+            })?;
         }
         Ok(())
     }
@@ -172,39 +194,8 @@ impl Emulator {
                 };
                 result.map(|()| report)
             })
-            .map_err(EmuError::Trace)?;
+            .map_err(EmuError::Spawn)?;
         Ok(EmuHandle { stop, thread })
-    }
-}
-
-/// SCHED_FIFO and affinity for the calling thread, as asked; a refusal is
-/// said once and the emulator runs on.
-fn apply_scheduling(priority: Option<u8>, cpu: Option<usize>) {
-    if let Some(p) = priority {
-        let param = libc::sched_param {
-            sched_priority: i32::from(p),
-        };
-        // SAFETY: pid 0 is the calling thread; a valid sched_param.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-            eprintln!(
-                "pmsm-emu: SCHED_FIFO {p} refused ({}); running without it",
-                std::io::Error::last_os_error()
-            );
-        }
-    }
-    if let Some(c) = cpu {
-        // SAFETY: plain data; the index was checked against CPU_SETSIZE.
-        let r = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::CPU_SET(c, &mut set);
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        };
-        if r != 0 {
-            eprintln!(
-                "pmsm-emu: pinning to cpu {c} refused ({}); running unpinned",
-                std::io::Error::last_os_error()
-            );
-        }
     }
 }
 
@@ -220,6 +211,7 @@ impl EmuHandle {
         self.stop.store(true, Ordering::Relaxed);
     }
 
+    /// Waits for the thread to end by itself (a limit or a closed bus).
     pub fn join(self) -> Result<EmuReport, EmuError> {
         self.thread.join().map_err(|_| EmuError::Panicked)?
     }
