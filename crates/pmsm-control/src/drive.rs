@@ -18,7 +18,7 @@ use crate::delay::ActuationDelay;
 use crate::dtc::{Dtc, DtcConfig};
 use crate::error::{positive, ConfigError, InputError};
 use crate::limits::{bound, wrap_angle_exact, MAX_CURRENT_A, MAX_DC_BUS_V};
-use crate::speed::{AnySpeedController, SpeedController, SpeedLoopInput};
+use crate::speed::{AnySpeedController, Handover, SpeedController, SpeedLoopInput};
 use crate::speed_est::SpeedEstimator;
 use pmsm_core::{
     AlphaBeta, MotorParams, PhaseCurrents, SensorSample, VoltageVector, SAMPLE_PERIOD_S,
@@ -111,6 +111,9 @@ pub struct DriveController {
     last_i_ab: AlphaBeta,
     /// The step running is on a predicted sample (`step_on_model`).
     predicting: bool,
+    /// The speed reference of the last step, rad/s (a switched-in speed
+    /// controller starts from it).
+    last_omega_ref_rad_s: f64,
     rejected_samples: u64,
     coasted_periods: u64,
     steps_on_model: u64,
@@ -136,6 +139,7 @@ impl DriveController {
             last_dc_bus_v: 0.0,
             last_i_ab: AlphaBeta::default(),
             predicting: false,
+            last_omega_ref_rad_s: 0.0,
             rejected_samples: 0,
             coasted_periods: 0,
             steps_on_model: 0,
@@ -205,6 +209,7 @@ impl DriveController {
         self.push_torque_ref(torque_ref_nm);
         self.last_dc_bus_v = dc_bus_v;
         self.last_i_ab = i_ab;
+        self.last_omega_ref_rad_s = reference.omega_ref_rad_s;
         let out = DriveOutput {
             vector: dtc.vector,
             torque_ref_nm,
@@ -376,6 +381,7 @@ impl DriveController {
         self.last_output = Self::idle_output(&self.config);
         self.last_dc_bus_v = 0.0;
         self.last_i_ab = AlphaBeta::default();
+        self.last_omega_ref_rad_s = 0.0;
         self.rejected_samples = 0;
         self.coasted_periods = 0;
         self.steps_on_model = 0;
@@ -383,6 +389,28 @@ impl DriveController {
 
     pub fn config(&self) -> &DriveConfig {
         &self.config
+    }
+
+    /// Replaces the speed controller without a bump: `next` takes the
+    /// drive's actuation delay and is preset ([`SpeedController::preset`])
+    /// from the running state, the torque reference of the last step and
+    /// the running controller's disturbance estimate (`-Te*/J`, the steady
+    /// state, if it has none). Returns the controller it replaced. No
+    /// allocation.
+    pub fn switch_speed_controller(&mut self, mut next: AnySpeedController) -> AnySpeedController {
+        next.set_actuation_delay(self.config.actuation_delay);
+        let torque_ref_nm = self.last_output.torque_ref_nm;
+        let handover = Handover {
+            omega_meas_rad_s: self.speed_estimator.omega_rad_s(),
+            omega_ref_rad_s: self.last_omega_ref_rad_s,
+            torque_ref_nm,
+            disturbance_rad_s2: self
+                .speed
+                .disturbance_estimate_rad_s2()
+                .unwrap_or(-torque_ref_nm / self.config.motor.j_kg_m2),
+        };
+        next.preset(&handover);
+        core::mem::replace(&mut self.speed, next)
     }
 
     pub fn speed_controller(&self) -> &AnySpeedController {

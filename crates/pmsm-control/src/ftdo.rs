@@ -208,6 +208,19 @@ impl Ftdo {
         );
     }
 
+    /// Start from `r1 = omega_rad_s`, `r2 = disturbance_rad_s2` (a running
+    /// loop handed over); returns false, changing nothing, if either is not
+    /// finite.
+    pub fn preset(&mut self, omega_rad_s: f64, disturbance_rad_s2: f64) -> bool {
+        if !(omega_rad_s.is_finite() && disturbance_rad_s2.is_finite()) {
+            return false;
+        }
+        self.r1_rad_s = bound(omega_rad_s, MAX_SPEED_RAD_S);
+        self.r2_rad_s2 = bound(disturbance_rad_s2, MAX_ACCEL_RAD_S2);
+        self.initialised = true;
+        true
+    }
+
     pub fn reset(&mut self) {
         self.r1_rad_s = 0.0;
         self.r2_rad_s2 = 0.0;

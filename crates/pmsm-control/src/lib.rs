@@ -46,8 +46,8 @@ pub use reference::{ReferenceShaper, ReferenceShaperConfig};
 pub use sector::sector_of;
 pub use speed::{
     AnySpeedController, ControllerKind, FtcFtdo, FtcFtdoConfig, FtcFtdoPlus, FtcFtdoPlusConfig,
-    PEso, PEsoConfig, Pi, PiConfig, SpeedController, SpeedGains, SpeedLoopInput, TorqueLimit,
-    UnknownController,
+    Handover, PEso, PEsoConfig, Pi, PiConfig, SpeedController, SpeedGains, SpeedLoopInput,
+    TorqueLimit, UnknownController,
 };
 pub use speed_est::SpeedEstimator;
 pub use switching::{switching_table, switching_table_after};

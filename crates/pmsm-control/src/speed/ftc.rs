@@ -1,6 +1,6 @@
 //! The paper's composite law: finite-time controller + FTDO (eq. 12).
 
-use super::{SpeedController, SpeedLoopInput, TorqueLimit};
+use super::{Handover, SpeedController, SpeedLoopInput, TorqueLimit};
 use crate::delay::ActuationDelay;
 use crate::error::{in_range, positive, ConfigError};
 use crate::ftdo::{Ftdo, FtdoConfig};
@@ -145,6 +145,18 @@ impl SpeedController for FtcFtdo {
         self.last_torque_nm
     }
 
+    fn preset(&mut self, h: &Handover) {
+        self.reset();
+        let te = h.torque_ref_nm;
+        if !(te.is_finite() && self.ftdo.preset(h.omega_meas_rad_s, h.disturbance_rad_s2)) {
+            self.ftdo.reset();
+            return;
+        }
+        let te = self.config.limit.clamp(te);
+        self.u_history_rad_s2 = [te / self.j_kg_m2; 3];
+        self.last_torque_nm = te;
+    }
+
     fn reset(&mut self) {
         self.ftdo.reset();
         self.u_history_rad_s2 = [0.0; 3];
@@ -179,6 +191,9 @@ mod tests {
         }
         fn coast_unpowered(&mut self) -> f64 {
             self.0.coast_unpowered()
+        }
+        fn preset(&mut self, h: &super::super::Handover) {
+            self.0.preset(h)
         }
         fn reset(&mut self) {
             self.0.reset()

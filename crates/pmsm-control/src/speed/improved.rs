@@ -24,7 +24,7 @@
 //! `e = w*_{k-lead} - w_k`.
 
 use super::ftc::push;
-use super::{SpeedController, SpeedLoopInput, TorqueLimit};
+use super::{Handover, SpeedController, SpeedLoopInput, TorqueLimit};
 use crate::delay::ActuationDelay;
 use crate::error::{in_range, positive, ConfigError};
 use crate::ftdo::{Ftdo, FtdoConfig};
@@ -215,6 +215,28 @@ impl SpeedController for FtcFtdoPlus {
         push(&mut self.u_history_rad_s2, 0.0);
         self.pace_profile();
         self.last_torque_nm
+    }
+
+    fn preset(&mut self, h: &Handover) {
+        self.reset();
+        let (w, te) = (h.omega_meas_rad_s, h.torque_ref_nm);
+        if !(te.is_finite()
+            && h.omega_ref_rad_s.is_finite()
+            && self.ftdo.preset(w, h.disturbance_rad_s2))
+        {
+            self.ftdo.reset();
+            return;
+        }
+        if let Some(shaper) = self.shaper.as_mut() {
+            // The profile goes on from the measured speed.
+            shaper.reset_to(w);
+            self.profile_rad_s = [shaper.omega_rad_s(); MAX_LEAD_SAMPLES + 1];
+            self.started = true;
+            self.last_target_rad_s = h.omega_ref_rad_s;
+        }
+        let te = self.config.limit.clamp(te);
+        self.u_history_rad_s2 = [te / self.j_kg_m2; 3];
+        self.last_torque_nm = te;
     }
 
     fn reset(&mut self) {

@@ -176,7 +176,7 @@ impl SpeedGains {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::speed::SpeedController;
+    use crate::speed::{Handover, SpeedController, SpeedLoopInput};
     use pmsm_core::SAMPLE_PERIOD_S;
 
     #[test]
@@ -197,6 +197,47 @@ mod tests {
         }
         for bad in ["", "PI", "ftc", "ftc-ftdo+", " pi"] {
             assert_eq!(bad.parse::<ControllerKind>(), Err(UnknownController));
+        }
+    }
+
+    #[test]
+    fn a_preset_controller_goes_on_with_the_torque_it_took_over() {
+        // Steady state at 100 rad/s against a load that takes 1.5 N m:
+        // every controller, preset from it, asks for about that torque.
+        let m = MotorParams::PAPER_TABLE1;
+        let te = 1.5;
+        let handover = Handover {
+            omega_meas_rad_s: 100.0,
+            omega_ref_rad_s: 100.0,
+            torque_ref_nm: te,
+            disturbance_rad_s2: -te / m.j_kg_m2,
+        };
+        let input = SpeedLoopInput {
+            omega_ref_rad_s: 100.0,
+            omega_ref_dot_rad_s2: 0.0,
+            omega_meas_rad_s: 100.0,
+        };
+        for kind in ControllerKind::ALL {
+            let mut c = SpeedGains::default()
+                .build(kind, &m, SAMPLE_PERIOD_S, TorqueLimit::PROJECT)
+                .unwrap();
+            let fresh = c.clone().step(&input);
+            c.preset(&handover);
+            assert_eq!(c.kind(), kind);
+            for k in 0..20 {
+                let out = c.step(&input);
+                assert!((out - te).abs() < 0.05 * te, "{kind}, step {k}: {out} N m");
+            }
+            assert!(
+                (fresh - te).abs() > 0.5,
+                "{kind}: a fresh one would bump ({fresh})"
+            );
+            // Nonsense leaves it reset, not poisoned.
+            c.preset(&Handover {
+                torque_ref_nm: f64::NAN,
+                ..handover
+            });
+            assert!(c.step(&input).is_finite());
         }
     }
 

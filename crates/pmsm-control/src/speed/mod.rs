@@ -54,6 +54,21 @@ impl SpeedLoopInput {
     }
 }
 
+/// Where a controller taking over a running loop starts from
+/// ([`SpeedController::preset`]): the state of the one it replaces.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Handover {
+    /// Measured (estimated) speed, rad/s.
+    pub omega_meas_rad_s: f64,
+    /// Speed reference of the last step, rad/s.
+    pub omega_ref_rad_s: f64,
+    /// The torque reference the drive is acting on, N m.
+    pub torque_ref_nm: f64,
+    /// The disturbance `d` in `dw/dt = Te*/J + d`, rad/s^2: the old
+    /// controller's estimate, or `-Te*/J` (steady state) if it had none.
+    pub disturbance_rad_s2: f64,
+}
+
 /// Symmetric torque limit shared by all speed controllers.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TorqueLimit {
@@ -97,6 +112,13 @@ pub trait SpeedController {
     /// Returns the held torque reference, N m.
     fn coast_unpowered(&mut self) -> f64;
     fn reset(&mut self);
+    /// Take over a running loop without a bump: the state is set so that
+    /// the next step, on the same speeds, asks for about
+    /// `handover.torque_ref_nm` (observers start from the measured speed
+    /// and the handed-over disturbance, an integrator from what holds the
+    /// torque). Non-finite values leave the controller reset. No
+    /// allocation.
+    fn preset(&mut self, handover: &Handover);
     /// The drive's actuation delay, which observers fed with the torque
     /// reference must match (what acted over `[t_{k-1}, t_k]` is
     /// `u_{k-1-d}`). One sample unless told; a change takes effect at
@@ -139,6 +161,15 @@ impl SpeedController for AnySpeedController {
         }
     }
 
+    fn preset(&mut self, handover: &Handover) {
+        match self {
+            AnySpeedController::Pi(c) => c.preset(handover),
+            AnySpeedController::PEso(c) => c.preset(handover),
+            AnySpeedController::FtcFtdo(c) => c.preset(handover),
+            AnySpeedController::FtcFtdoPlus(c) => c.preset(handover),
+        }
+    }
+
     fn reset(&mut self) {
         match self {
             AnySpeedController::Pi(c) => c.reset(),
@@ -177,6 +208,16 @@ impl SpeedController for AnySpeedController {
 }
 
 impl AnySpeedController {
+    /// Which controller this is.
+    pub fn kind(&self) -> ControllerKind {
+        match self {
+            AnySpeedController::Pi(_) => ControllerKind::Pi,
+            AnySpeedController::PEso(_) => ControllerKind::PEso,
+            AnySpeedController::FtcFtdo(_) => ControllerKind::FtcFtdo,
+            AnySpeedController::FtcFtdoPlus(_) => ControllerKind::FtcFtdoPlus,
+        }
+    }
+
     /// The torque limit of the wrapped controller.
     pub fn limit(&self) -> TorqueLimit {
         match self {

@@ -1,6 +1,6 @@
 //! P controller with a second-order linear extended state observer.
 
-use super::{SpeedController, SpeedLoopInput, TorqueLimit};
+use super::{Handover, SpeedController, SpeedLoopInput, TorqueLimit};
 use crate::delay::ActuationDelay;
 use crate::error::{in_range, positive, ConfigError};
 use crate::limits::{bound, MAX_ACCEL_RAD_S2, MAX_SPEED_RAD_S};
@@ -120,6 +120,20 @@ impl SpeedController for PEso {
         self.u_history_rad_s2 = [te / j, self.u_history_rad_s2[0]];
         self.last_torque_nm = te;
         te
+    }
+
+    fn preset(&mut self, h: &Handover) {
+        self.reset();
+        let (w, te, d) = (h.omega_meas_rad_s, h.torque_ref_nm, h.disturbance_rad_s2);
+        if !(w.is_finite() && te.is_finite() && d.is_finite()) {
+            return;
+        }
+        let te = self.config.limit.clamp(te);
+        self.z1_rad_s = bound(w, MAX_SPEED_RAD_S);
+        self.z2_rad_s2 = bound(d, MAX_ACCEL_RAD_S2);
+        self.initialised = true;
+        self.u_history_rad_s2 = [te / self.j_kg_m2; 2];
+        self.last_torque_nm = te;
     }
 
     fn coast_unpowered(&mut self) -> f64 {

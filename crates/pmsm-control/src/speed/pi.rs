@@ -1,6 +1,6 @@
 //! PI speed controller with clamping anti-windup.
 
-use super::{SpeedController, SpeedLoopInput, TorqueLimit};
+use super::{Handover, SpeedController, SpeedLoopInput, TorqueLimit};
 use crate::error::{positive, ConfigError};
 use pmsm_core::{MotorParams, SAMPLE_PERIOD_S};
 
@@ -99,6 +99,19 @@ impl SpeedController for Pi {
     /// Holds: integrating an unmeasured error would be a guess.
     fn coast_unpowered(&mut self) -> f64 {
         self.last_torque_nm
+    }
+
+    fn preset(&mut self, h: &Handover) {
+        self.reset();
+        let (e, te) = (h.omega_ref_rad_s - h.omega_meas_rad_s, h.torque_ref_nm);
+        if !(e.is_finite() && te.is_finite()) {
+            return;
+        }
+        let PiConfig { kp, ki, limit } = self.config;
+        let te = limit.clamp(te);
+        let integral_max = limit.max_nm / (self.j_kg_m2 * ki);
+        self.integral_rad = ((te / self.j_kg_m2 - kp * e) / ki).clamp(-integral_max, integral_max);
+        self.last_torque_nm = te;
     }
 
     fn reset(&mut self) {

@@ -1,0 +1,338 @@
+//! The drive state machine: the subset of CiA 402 (IEC 61800-7-201) that
+//! the loop implements, as pure functions of the state and what happened.
+//!
+//! | command | Disabled | Ready | Running | QuickStop | Fault |
+//! |---|---|---|---|---|---|
+//! | enable | Running | Running | Running | refused | refused |
+//! | disable | Disabled | Disabled | Ready | Ready | Fault |
+//! | quick-stop | Disabled | Ready | QuickStop | QuickStop | Fault |
+//! | clear-faults | Disabled | Ready | Running | QuickStop | Disabled |
+//!
+//! - `enable` from Disabled or Ready starts the drive (Running); from
+//!   QuickStop it is refused until the stop has ended, and from Fault it is
+//!   refused with the fault: `clear-faults` leads to Disabled only, never
+//!   straight back to Running.
+//! - `disable` turns the gates off: Running and QuickStop go to Ready,
+//!   Ready to Disabled; in Fault it changes nothing.
+//! - `quick-stop` ramps the speed reference to zero at the configured
+//!   deceleration (the loop's job), then the drive goes to Disabled.
+//! - A trip (docs/faults.md) puts any state but Fault into Fault with its
+//!   code; the first fault is kept until cleared.
+
+use core::fmt;
+
+/// The loop's state: the drive's CiA 402 state as the loop commands it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LoopState {
+    /// Switch on disabled: not enabled since the start or since a fault was
+    /// cleared; Commands carry enable = 0 (gates off).
+    #[default]
+    Disabled,
+    /// Ready to switch on: disabled by a command or at the end of a quick
+    /// stop; Commands carry enable = 0 (gates off).
+    Ready,
+    /// Operation enabled: the drive follows the controller.
+    Running,
+    /// Quick stop active: the controller ramps the speed to zero, then the
+    /// drive goes to Disabled.
+    QuickStop,
+    /// Fault: gates off, latched until `clear-faults` (with
+    /// `auto_reenable`, a lost-feedback fault clears itself on the next
+    /// Feedback).
+    Fault(FaultCode),
+}
+
+impl LoopState {
+    /// The CiA 402 statusword (0x6041) of the state, with the bits this
+    /// subset defines (ready to switch on, switched on, operation enabled,
+    /// fault, quick stop, switch on disabled).
+    pub fn statusword(self) -> u16 {
+        match self {
+            LoopState::Disabled => 0x0040,
+            LoopState::Ready => 0x0021,
+            LoopState::Running => 0x0027,
+            LoopState::QuickStop => 0x0007,
+            LoopState::Fault(_) => 0x0008,
+        }
+    }
+
+    /// The state's name: `disabled`, `ready`, `running`, `quick-stop`,
+    /// `fault`.
+    pub fn name(self) -> &'static str {
+        match self {
+            LoopState::Disabled => "disabled",
+            LoopState::Ready => "ready",
+            LoopState::Running => "running",
+            LoopState::QuickStop => "quick-stop",
+            LoopState::Fault(_) => "fault",
+        }
+    }
+
+    /// The latched fault, if any.
+    pub fn fault(self) -> Option<FaultCode> {
+        match self {
+            LoopState::Fault(code) => Some(code),
+            _ => None,
+        }
+    }
+
+    /// The drive's gates are on and the controller runs (Running,
+    /// QuickStop).
+    pub fn gates_on(self) -> bool {
+        matches!(self, LoopState::Running | LoopState::QuickStop)
+    }
+}
+
+impl fmt::Display for LoopState {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LoopState::Fault(code) => write!(f, "fault ({})", code.name()),
+            s => f.write_str(s.name()),
+        }
+    }
+}
+
+/// Why the loop entered Fault (docs/faults.md has the table).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u16)]
+pub enum FaultCode {
+    /// `max_consecutive_lost` Feedbacks in a row did not arrive.
+    LostFeedback = 1,
+    /// The drive's watchdog tripped (its DriveStatus counts a new trip): no
+    /// valid Command reached it for its watchdog time.
+    DriveWatchdog = 2,
+    /// The drive reports a hardware fault (over-current or DC bus).
+    DriveHardware = 3,
+    /// No heartbeat of the drive for `drive_heartbeat_timeout`.
+    HeartbeatLost = 4,
+    /// `max_bus_error_periods` periods in a row had a bus error (a receive
+    /// error or a refused send).
+    BusErrors = 5,
+    /// The bus was closed under the loop (the loop ends).
+    BusClosed = 6,
+}
+
+impl FaultCode {
+    /// Every code, in order.
+    pub const ALL: [FaultCode; 6] = [
+        FaultCode::LostFeedback,
+        FaultCode::DriveWatchdog,
+        FaultCode::DriveHardware,
+        FaultCode::HeartbeatLost,
+        FaultCode::BusErrors,
+        FaultCode::BusClosed,
+    ];
+
+    /// The number of the code (docs/faults.md).
+    pub fn code(self) -> u16 {
+        self as u16
+    }
+
+    /// The code for a number.
+    pub fn from_code(code: u16) -> Option<FaultCode> {
+        FaultCode::ALL.into_iter().find(|c| c.code() == code)
+    }
+
+    /// A short name: `lost-feedback`, `drive-watchdog`, `drive-hardware`,
+    /// `heartbeat-lost`, `bus-errors`, `bus-closed`.
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultCode::LostFeedback => "lost-feedback",
+            FaultCode::DriveWatchdog => "drive-watchdog",
+            FaultCode::DriveHardware => "drive-hardware",
+            FaultCode::HeartbeatLost => "heartbeat-lost",
+            FaultCode::BusErrors => "bus-errors",
+            FaultCode::BusClosed => "bus-closed",
+        }
+    }
+
+    /// What was detected, in one line.
+    pub fn description(self) -> &'static str {
+        match self {
+            FaultCode::LostFeedback => "too many consecutive Feedbacks lost",
+            FaultCode::DriveWatchdog => "the drive's watchdog tripped",
+            FaultCode::DriveHardware => "the drive reports over-current or a DC-bus fault",
+            FaultCode::HeartbeatLost => "no heartbeat from the drive",
+            FaultCode::BusErrors => "repeated bus errors",
+            FaultCode::BusClosed => "the bus was closed",
+        }
+    }
+
+    /// The CiA 402 error code (object 0x603F) where one fits: 0x8100
+    /// communication, 0x8130 heartbeat (life guard) error, 0x2300 output
+    /// current, 0x3100 mains voltage; 0x8100 for the bus.
+    pub fn cia402_error_code(self) -> Option<u16> {
+        match self {
+            FaultCode::LostFeedback => Some(0x8100),
+            FaultCode::DriveWatchdog => Some(0x8100),
+            FaultCode::DriveHardware => None,
+            FaultCode::HeartbeatLost => Some(0x8130),
+            FaultCode::BusErrors => Some(0x8100),
+            FaultCode::BusClosed => Some(0x8100),
+        }
+    }
+}
+
+/// A state-machine command from a client.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriveCommand {
+    /// Start the drive (operation enabled).
+    Enable,
+    /// Turn the gates off.
+    Disable,
+    /// Ramp to zero at the quick-stop deceleration, then Disabled.
+    QuickStop,
+    /// Leave Fault for Disabled.
+    ClearFaults,
+}
+
+/// Why a command was refused (nothing changed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// Enable while a fault is latched.
+    FaultLatched(FaultCode),
+    /// Enable while a quick stop is running.
+    QuickStopActive,
+}
+
+impl Refusal {
+    /// The reason, for a client.
+    pub fn reason(self) -> &'static str {
+        match self {
+            Refusal::FaultLatched(_) => "a fault is latched: clear faults first",
+            Refusal::QuickStopActive => "a quick stop is running: wait for it to end",
+        }
+    }
+
+    /// A number for the refusal (1: fault latched, 2: quick stop active).
+    pub fn code(self) -> u16 {
+        match self {
+            Refusal::FaultLatched(_) => 1,
+            Refusal::QuickStopActive => 2,
+        }
+    }
+}
+
+impl fmt::Display for Refusal {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Refusal::FaultLatched(code) => {
+                write!(f, "refused: {} ({})", self.reason(), code.name())
+            }
+            Refusal::QuickStopActive => write!(f, "refused: {}", self.reason()),
+        }
+    }
+}
+
+/// The state after `command` in `state`, or why it was refused.
+pub fn on_command(state: LoopState, command: DriveCommand) -> Result<LoopState, Refusal> {
+    use LoopState::*;
+    match (command, state) {
+        (DriveCommand::Enable, Disabled | Ready | Running) => Ok(Running),
+        (DriveCommand::Enable, QuickStop) => Err(Refusal::QuickStopActive),
+        (DriveCommand::Enable, Fault(code)) => Err(Refusal::FaultLatched(code)),
+        (DriveCommand::Disable, Running | QuickStop) => Ok(Ready),
+        (DriveCommand::Disable, Ready | Disabled) => Ok(Disabled),
+        (DriveCommand::Disable, Fault(code)) => Ok(Fault(code)),
+        (DriveCommand::QuickStop, Running) => Ok(QuickStop),
+        (DriveCommand::QuickStop, s) => Ok(s),
+        (DriveCommand::ClearFaults, Fault(_)) => Ok(Disabled),
+        (DriveCommand::ClearFaults, s) => Ok(s),
+    }
+}
+
+/// The state after a trip with `code`: Fault, unless a fault is latched
+/// already (the first one is kept).
+pub fn on_trip(state: LoopState, code: FaultCode) -> LoopState {
+    match state {
+        LoopState::Fault(first) => LoopState::Fault(first),
+        _ => LoopState::Fault(code),
+    }
+}
+
+/// The state once a quick stop's reference has reached zero.
+pub fn on_quick_stop_done(state: LoopState) -> LoopState {
+    match state {
+        LoopState::QuickStop => LoopState::Disabled,
+        s => s,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use LoopState::*;
+
+    #[test]
+    fn enable_runs_from_disabled_or_ready_and_is_refused_in_fault_or_quick_stop() {
+        assert_eq!(on_command(Disabled, DriveCommand::Enable), Ok(Running));
+        assert_eq!(on_command(Ready, DriveCommand::Enable), Ok(Running));
+        assert_eq!(on_command(Running, DriveCommand::Enable), Ok(Running));
+        assert_eq!(
+            on_command(QuickStop, DriveCommand::Enable),
+            Err(Refusal::QuickStopActive)
+        );
+        let fault = Fault(FaultCode::LostFeedback);
+        let refused = on_command(fault, DriveCommand::Enable).unwrap_err();
+        assert_eq!(refused, Refusal::FaultLatched(FaultCode::LostFeedback));
+        assert_eq!(
+            refused.to_string(),
+            "refused: a fault is latched: clear faults first (lost-feedback)"
+        );
+    }
+
+    #[test]
+    fn clear_faults_leads_to_disabled_never_to_running() {
+        let fault = Fault(FaultCode::HeartbeatLost);
+        assert_eq!(on_command(fault, DriveCommand::ClearFaults), Ok(Disabled));
+        for s in [Disabled, Ready, Running, QuickStop] {
+            assert_eq!(on_command(s, DriveCommand::ClearFaults), Ok(s));
+        }
+    }
+
+    #[test]
+    fn disable_and_quick_stop_turn_the_gates_off() {
+        assert_eq!(on_command(Running, DriveCommand::Disable), Ok(Ready));
+        assert_eq!(on_command(QuickStop, DriveCommand::Disable), Ok(Ready));
+        assert_eq!(on_command(Ready, DriveCommand::Disable), Ok(Disabled));
+        let fault = Fault(FaultCode::BusErrors);
+        assert_eq!(on_command(fault, DriveCommand::Disable), Ok(fault));
+        assert_eq!(on_command(Running, DriveCommand::QuickStop), Ok(QuickStop));
+        assert_eq!(on_command(Ready, DriveCommand::QuickStop), Ok(Ready));
+        assert_eq!(on_quick_stop_done(QuickStop), Disabled);
+        assert_eq!(on_quick_stop_done(Running), Running);
+        assert!(Running.gates_on() && QuickStop.gates_on());
+        assert!(!Ready.gates_on() && !Disabled.gates_on() && !fault.gates_on());
+    }
+
+    #[test]
+    fn a_trip_latches_the_first_fault() {
+        let s = on_trip(Running, FaultCode::DriveWatchdog);
+        assert_eq!(s, Fault(FaultCode::DriveWatchdog));
+        assert_eq!(on_trip(s, FaultCode::BusClosed), s);
+        assert_eq!(on_trip(Disabled, FaultCode::BusClosed).fault(), Some(FaultCode::BusClosed));
+    }
+
+    #[test]
+    fn statuswords_names_and_codes() {
+        let words: Vec<_> = [Disabled, Ready, Running, QuickStop, Fault(FaultCode::BusClosed)]
+            .iter()
+            .map(|s| (s.name(), s.statusword()))
+            .collect();
+        assert_eq!(
+            words,
+            [
+                ("disabled", 0x0040),
+                ("ready", 0x0021),
+                ("running", 0x0027),
+                ("quick-stop", 0x0007),
+                ("fault", 0x0008)
+            ]
+        );
+        for c in FaultCode::ALL {
+            assert_eq!(FaultCode::from_code(c.code()), Some(c));
+        }
+        assert_eq!(FaultCode::from_code(0), None);
+        assert_eq!(Fault(FaultCode::LostFeedback).to_string(), "fault (lost-feedback)");
+    }
+}
