@@ -86,13 +86,13 @@ fn main() {
 
     println!(
         "loop periods {} missed_periods {} overruns {} lost_feedback {} late_feedback {} \
-         safe_state_trips {} wall_s {:.3} actuation_delay {:?} spin_tail_us {spin_us}",
+         fault_trips {} wall_s {:.3} actuation_delay {:?} spin_tail_us {spin_us}",
         stats.periods,
         stats.missed_periods,
         stats.overruns,
         stats.lost_feedback,
         stats.late_feedback,
-        stats.safe_state_trips,
+        stats.fault_trips,
         stats.wall_time_s,
         delay
     );

@@ -1,7 +1,9 @@
 //! Commands into the loop. Validated here, at the API boundary, so the loop
 //! body only ever sees values it can use.
 
+use crate::state::{DriveCommand, Refusal};
 use crossbeam_channel::{Sender, TrySendError};
+use pmsm_control::AnySpeedController;
 use pmsm_core::scaling::TORQUE_LSB_NM;
 
 /// Most commands the loop takes off its channel in one period; the rest
@@ -13,33 +15,96 @@ const MAX_LOAD_TORQUE_NM: f64 = i16::MAX as f64 * TORQUE_LSB_NM;
 /// Longest rise time a LoadCommand frame carries (u16 ms).
 const MAX_RISE_TIME_S: f64 = u16::MAX as f64 * 1e-3;
 
-/// What the loop can be told. Built only through [`RtCommander`]'s checked
-/// methods.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum RtCommand {
-    /// New speed set-point (already range-checked).
+/// A client's tag for a command: the loop reports its outcome under it
+/// ([`crate::Ack`]) and records the last one applied. 0 = none (no ack).
+pub type CommandId = u64;
+
+/// What a client asks of the loop; checked by [`RtCommander::send`].
+#[derive(Debug, Clone, PartialEq)]
+pub enum Request {
+    /// A new speed set-point, rpm. The reference moves to it at
+    /// `ramp_rpm_s` (rpm/s), or at `RtConfig::max_acceleration_rpm_s` if
+    /// `None`, or at once if that is `None` too.
     SetSpeed {
-        /// rpm, within `+-max_speed_rpm`.
+        /// Set-point, rpm.
         speed_rpm: f64,
+        /// Ramp rate, rpm/s.
+        ramp_rpm_s: Option<f64>,
     },
-    /// Command the load stand: `torque_nm` reached after `rise_time_ms`
-    /// (0: a step). `at_period`: send it just before Command `at_period`
-    /// (the drive applies it from that period's boundary on); `None`: at the
-    /// next period.
-    LoadStep {
-        /// Load torque to reach, N m.
+    /// Command the load stand: `torque_nm` reached after `rise_time_s`
+    /// (0: a step), sent just before Command `at_period` (`None`: the next
+    /// period).
+    Load {
+        /// Load torque, N m.
         torque_nm: f64,
-        /// Rise time, ms (0: a step).
-        rise_time_ms: u16,
-        /// Send it just before this Command (`None`: next period).
+        /// Rise time, s (travels in whole milliseconds).
+        rise_time_s: f64,
+        /// Period to send it in.
         at_period: Option<u64>,
     },
-    /// Follow the controller (after a Disable or a safe-state trip).
+    /// Start the drive (state machine: docs/faults.md, `state.rs`).
     Enable,
-    /// Commands with enable = 0: the drive turns its gates off.
+    /// Turn the drive's gates off.
     Disable,
+    /// Ramp the speed to zero at `RtConfig::quick_stop_decel_rpm_s`, then
+    /// turn the gates off.
+    QuickStop,
+    /// Leave Fault for Disabled.
+    ClearFaults,
+    /// Replace the speed controller without a bump
+    /// (`DriveController::switch_speed_controller`). Built by the caller
+    /// (`pmsm_control::SpeedGains::build`); it holds no heap, so the loop
+    /// drops the old one without freeing anything.
+    SwitchController(AnySpeedController),
     /// End the loop after this period.
     Stop,
+}
+
+/// What became of a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// The loop applied it.
+    Applied,
+    /// The loop refused it; nothing changed.
+    Refused(Refusal),
+}
+
+/// The loop's report on a command that carried an id, sent on the ack
+/// channel (`RtLoop::acks`) in the period that took it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Ack {
+    /// The command's id.
+    pub id: CommandId,
+    /// The period it was taken in.
+    pub period: u64,
+    /// Applied, or refused with a reason.
+    pub outcome: Outcome,
+}
+
+/// A checked command as the loop takes it. A controller travels by value:
+/// the loop must not free a box.
+#[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)]
+pub(crate) enum RtCommand {
+    SetSpeed {
+        speed_rpm: f64,
+        ramp_rpm_s: Option<f64>,
+    },
+    LoadStep {
+        torque_nm: f64,
+        rise_time_ms: u16,
+        at_period: Option<u64>,
+    },
+    Drive(DriveCommand),
+    SwitchController(AnySpeedController),
+    Stop,
+}
+
+/// What travels on the command channel.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Envelope {
+    pub(crate) id: CommandId,
+    pub(crate) command: RtCommand,
 }
 
 /// A command the API refused; nothing was sent.
@@ -52,6 +117,15 @@ pub enum CommandError {
         speed_rpm: f64,
         /// The limit, rpm.
         max_rpm: f64,
+    },
+    /// The ramp rate is not finite and positive, or above the configured
+    /// acceleration limit.
+    #[error("ramp {ramp_rpm_s} rpm/s is outside (0, {max_rpm_s}] rpm/s (or not finite)")]
+    RampOutOfRange {
+        /// What was asked, rpm/s.
+        ramp_rpm_s: f64,
+        /// The limit, rpm/s (infinite: none configured).
+        max_rpm_s: f64,
     },
     /// The load torque does not fit a LoadCommand frame.
     #[error("load torque {torque_nm} N m is outside +-32.767 N m (or not finite)")]
@@ -74,27 +148,94 @@ pub enum CommandError {
     LoopEnded,
 }
 
+/// The limits the commander enforces (from `RtConfig`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct CommandLimits {
+    pub(crate) max_speed_rpm: f64,
+    pub(crate) max_acceleration_rpm_s: Option<f64>,
+}
+
 /// The checked way into the loop. Cheap to clone.
 #[derive(Debug, Clone)]
 pub struct RtCommander {
-    tx: Sender<RtCommand>,
-    max_speed_rpm: f64,
+    tx: Sender<Envelope>,
+    limits: CommandLimits,
 }
 
 impl RtCommander {
-    pub(crate) fn new(tx: Sender<RtCommand>, max_speed_rpm: f64) -> RtCommander {
-        RtCommander { tx, max_speed_rpm }
+    pub(crate) fn new(tx: Sender<Envelope>, limits: CommandLimits) -> RtCommander {
+        RtCommander { tx, limits }
+    }
+
+    /// Checks `request` and queues it under `id` (0: no ack). Refused
+    /// (nothing queued) outside the configured limits.
+    pub fn send(&self, id: CommandId, request: Request) -> Result<(), CommandError> {
+        let command = self.check(request)?;
+        self.tx
+            .try_send(Envelope { id, command })
+            .map_err(|e| match e {
+                TrySendError::Full(_) => CommandError::QueueFull,
+                TrySendError::Disconnected(_) => CommandError::LoopEnded,
+            })
+    }
+
+    fn check(&self, request: Request) -> Result<RtCommand, CommandError> {
+        Ok(match request {
+            Request::SetSpeed {
+                speed_rpm,
+                ramp_rpm_s,
+            } => {
+                self.check_speed(speed_rpm)?;
+                if let Some(ramp_rpm_s) = ramp_rpm_s {
+                    self.check_ramp(ramp_rpm_s)?;
+                }
+                RtCommand::SetSpeed {
+                    speed_rpm,
+                    ramp_rpm_s,
+                }
+            }
+            Request::Load {
+                torque_nm,
+                rise_time_s,
+                at_period,
+            } => check_load(torque_nm, rise_time_s, at_period)?,
+            Request::Enable => RtCommand::Drive(DriveCommand::Enable),
+            Request::Disable => RtCommand::Drive(DriveCommand::Disable),
+            Request::QuickStop => RtCommand::Drive(DriveCommand::QuickStop),
+            Request::ClearFaults => RtCommand::Drive(DriveCommand::ClearFaults),
+            Request::SwitchController(c) => RtCommand::SwitchController(c),
+            Request::Stop => RtCommand::Stop,
+        })
+    }
+
+    fn check_speed(&self, speed_rpm: f64) -> Result<(), CommandError> {
+        let max_rpm = self.limits.max_speed_rpm;
+        if !(speed_rpm.is_finite() && speed_rpm.abs() <= max_rpm) {
+            return Err(CommandError::SpeedOutOfRange { speed_rpm, max_rpm });
+        }
+        Ok(())
+    }
+
+    fn check_ramp(&self, ramp_rpm_s: f64) -> Result<(), CommandError> {
+        let max_rpm_s = self.limits.max_acceleration_rpm_s.unwrap_or(f64::INFINITY);
+        if !(ramp_rpm_s.is_finite() && ramp_rpm_s > 0.0 && ramp_rpm_s <= max_rpm_s) {
+            return Err(CommandError::RampOutOfRange {
+                ramp_rpm_s,
+                max_rpm_s,
+            });
+        }
+        Ok(())
     }
 
     /// A new speed set-point, rpm; refused outside `+-max_speed_rpm`.
     pub fn set_speed(&self, speed_rpm: f64) -> Result<(), CommandError> {
-        if !(speed_rpm.is_finite() && speed_rpm.abs() <= self.max_speed_rpm) {
-            return Err(CommandError::SpeedOutOfRange {
+        self.send(
+            0,
+            Request::SetSpeed {
                 speed_rpm,
-                max_rpm: self.max_speed_rpm,
-            });
-        }
-        self.send(RtCommand::SetSpeed { speed_rpm })
+                ramp_rpm_s: None,
+            },
+        )
     }
 
     /// A load step (rise 0) or ramp, at the next period.
@@ -111,57 +252,99 @@ impl RtCommander {
         rise_time_s: f64,
         at_period: Option<u64>,
     ) -> Result<(), CommandError> {
-        // Half an LSB of slack: the frame rounds to the 1 mN m grid.
-        if !(torque_nm.is_finite() && torque_nm.abs() <= MAX_LOAD_TORQUE_NM + 0.5 * TORQUE_LSB_NM) {
-            return Err(CommandError::LoadTorqueOutOfRange { torque_nm });
-        }
-        if !(rise_time_s.is_finite() && (0.0..=MAX_RISE_TIME_S).contains(&rise_time_s)) {
-            return Err(CommandError::RiseTimeOutOfRange { rise_time_s });
-        }
-        let rise_time_ms = (rise_time_s * 1e3).round() as u16;
-        self.send(RtCommand::LoadStep {
-            torque_nm,
-            rise_time_ms,
-            at_period,
-        })
+        self.send(
+            0,
+            Request::Load {
+                torque_nm,
+                rise_time_s,
+                at_period,
+            },
+        )
     }
 
-    /// Follow the controller (from a fresh start if it was stopped).
+    /// Start the drive.
     pub fn enable(&self) -> Result<(), CommandError> {
-        self.send(RtCommand::Enable)
+        self.send(0, Request::Enable)
     }
 
-    /// Commands with enable = 0: the drive turns its gates off.
+    /// Turn the drive's gates off.
     pub fn disable(&self) -> Result<(), CommandError> {
-        self.send(RtCommand::Disable)
+        self.send(0, Request::Disable)
+    }
+
+    /// Ramp to zero, then gates off.
+    pub fn quick_stop(&self) -> Result<(), CommandError> {
+        self.send(0, Request::QuickStop)
+    }
+
+    /// Leave Fault for Disabled.
+    pub fn clear_faults(&self) -> Result<(), CommandError> {
+        self.send(0, Request::ClearFaults)
     }
 
     /// End the loop after this period.
     pub fn stop(&self) -> Result<(), CommandError> {
-        self.send(RtCommand::Stop)
+        self.send(0, Request::Stop)
     }
+}
 
-    fn send(&self, c: RtCommand) -> Result<(), CommandError> {
-        self.tx.try_send(c).map_err(|e| match e {
-            TrySendError::Full(_) => CommandError::QueueFull,
-            TrySendError::Disconnected(_) => CommandError::LoopEnded,
-        })
+fn check_load(
+    torque_nm: f64,
+    rise_time_s: f64,
+    at_period: Option<u64>,
+) -> Result<RtCommand, CommandError> {
+    // Half an LSB of slack: the frame rounds to the 1 mN m grid.
+    if !(torque_nm.is_finite() && torque_nm.abs() <= MAX_LOAD_TORQUE_NM + 0.5 * TORQUE_LSB_NM) {
+        return Err(CommandError::LoadTorqueOutOfRange { torque_nm });
     }
+    if !(rise_time_s.is_finite() && (0.0..=MAX_RISE_TIME_S).contains(&rise_time_s)) {
+        return Err(CommandError::RiseTimeOutOfRange { rise_time_s });
+    }
+    Ok(RtCommand::LoadStep {
+        torque_nm,
+        rise_time_ms: (rise_time_s * 1e3).round() as u16,
+        at_period,
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn commander(capacity: usize) -> (RtCommander, crossbeam_channel::Receiver<Envelope>) {
+        let (tx, rx) = crossbeam_channel::bounded(capacity);
+        let limits = CommandLimits {
+            max_speed_rpm: 3000.0,
+            max_acceleration_rpm_s: Some(5000.0),
+        };
+        (RtCommander::new(tx, limits), rx)
+    }
+
+    fn command(e: Envelope) -> RtCommand {
+        e.command
+    }
+
     #[test]
     fn out_of_range_commands_are_refused_and_nothing_is_queued() {
-        let (tx, rx) = crossbeam_channel::bounded(4);
-        let c = RtCommander::new(tx, 3000.0);
+        let (c, rx) = commander(4);
         for bad in [3000.5, -4000.0, f64::NAN, f64::INFINITY] {
             assert!(matches!(
                 c.set_speed(bad),
                 Err(CommandError::SpeedOutOfRange { .. })
             ));
+        }
+        for bad in [0.0, -1.0, 5000.5, f64::NAN, f64::INFINITY] {
+            let r = c.send(
+                1,
+                Request::SetSpeed {
+                    speed_rpm: 100.0,
+                    ramp_rpm_s: Some(bad),
+                },
+            );
+            assert!(
+                matches!(r, Err(CommandError::RampOutOfRange { .. })),
+                "{bad}"
+            );
         }
         assert!(matches!(
             c.load_step(40.0, 0.0),
@@ -176,24 +359,36 @@ mod tests {
             Err(CommandError::RiseTimeOutOfRange { .. })
         ));
         assert!(rx.is_empty());
-        c.set_speed(-3000.0).unwrap();
+        c.send(
+            7,
+            Request::SetSpeed {
+                speed_rpm: -3000.0,
+                ramp_rpm_s: Some(5000.0),
+            },
+        )
+        .unwrap();
         c.load_step_at(2.0, 0.0105, Some(7)).unwrap();
+        let first = rx.try_recv().unwrap();
+        assert_eq!(first.id, 7);
         assert_eq!(
-            rx.try_recv(),
-            Ok(RtCommand::SetSpeed { speed_rpm: -3000.0 })
+            first.command,
+            RtCommand::SetSpeed {
+                speed_rpm: -3000.0,
+                ramp_rpm_s: Some(5000.0)
+            }
         );
         assert_eq!(
-            rx.try_recv(),
-            Ok(RtCommand::LoadStep {
+            command(rx.try_recv().unwrap()),
+            RtCommand::LoadStep {
                 torque_nm: 2.0,
                 rise_time_ms: 11,
                 at_period: Some(7)
-            })
+            }
         );
         c.stop().unwrap();
         c.enable().unwrap();
-        c.disable().unwrap();
-        c.stop().unwrap();
+        c.quick_stop().unwrap();
+        c.clear_faults().unwrap();
         assert_eq!(c.stop(), Err(CommandError::QueueFull));
         drop(rx);
         assert_eq!(c.enable(), Err(CommandError::LoopEnded));

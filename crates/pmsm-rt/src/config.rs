@@ -13,9 +13,10 @@ pub enum RtMode {
     /// deadline is lost.
     #[default]
     FreeRunning,
-    /// Slow motion of the same event sequence: the next Command leaves as
-    /// soon as the previous period is computed, the drive advances exactly
-    /// one period per Command; results do not depend on the machine's speed.
+    /// Slow motion of the same event sequence: the drive advances exactly
+    /// one period per Command; results do not depend on the machine's
+    /// speed. The next Command leaves as soon as the previous period is
+    /// computed, or, with `RtConfig::pace`, at its time on a paced grid.
     Lockstep,
 }
 
@@ -85,6 +86,26 @@ pub struct RtConfig {
     pub shutdown_timeout: Duration,
     /// Bit rate of the bus the budget is printed for (classical CAN).
     pub bus_bitrate_bps: f64,
+    /// Lockstep only: run at `pace` times real time (period k starts at
+    /// `t0 + k * period / pace`; a late period is not skipped, the loop
+    /// catches up and reports its lag). `None`: as fast as it computes.
+    pub pace: Option<f64>,
+    /// Fastest the speed reference moves, rpm/s: a set-point without a
+    /// ramp moves at this rate, a faster ramp is refused. `None`: a
+    /// set-point without a ramp is a step.
+    pub max_acceleration_rpm_s: Option<f64>,
+    /// Deceleration of a quick stop, rpm/s.
+    pub quick_stop_decel_rpm_s: f64,
+    /// Capacity of the ack channel (full => ack dropped, counted).
+    pub ack_capacity: usize,
+    /// Publish the status snapshot every n-th period (>= 1).
+    pub status_every_periods: u32,
+    /// No drive heartbeat for this long is a fault (`HeartbeatLost`);
+    /// counted in periods, so lockstep counts the drive's time.
+    pub drive_heartbeat_timeout: Duration,
+    /// Periods in a row with a bus error (a receive error or a refused
+    /// send) that are a fault (`BusErrors`).
+    pub max_bus_error_periods: u32,
 }
 
 impl Default for RtConfig {
@@ -116,6 +137,13 @@ impl Default for RtConfig {
             startup_timeout: Duration::from_secs(2),
             shutdown_timeout: Duration::from_secs(1),
             bus_bitrate_bps: 1e6,
+            pace: None,
+            max_acceleration_rpm_s: None,
+            quick_stop_decel_rpm_s: 2000.0,
+            ack_capacity: 256,
+            status_every_periods: 200,
+            drive_heartbeat_timeout: Duration::from_secs(1),
+            max_bus_error_periods: 20,
         }
     }
 }
@@ -177,6 +205,27 @@ impl RtConfig {
         if !(self.bus_bitrate_bps.is_finite() && self.bus_bitrate_bps > 0.0) {
             return bad("bus_bitrate_bps must be finite and positive");
         }
+        if self.pace.is_some_and(|p| !(p.is_finite() && p > 0.0)) {
+            return bad("pace must be finite and positive (None: as fast as it computes)");
+        }
+        if self
+            .max_acceleration_rpm_s
+            .is_some_and(|a| !(a.is_finite() && a > 0.0))
+        {
+            return bad("max_acceleration_rpm_s must be finite and positive");
+        }
+        if !(self.quick_stop_decel_rpm_s.is_finite() && self.quick_stop_decel_rpm_s > 0.0) {
+            return bad("quick_stop_decel_rpm_s must be finite and positive");
+        }
+        if self.ack_capacity == 0 {
+            return bad("channel capacities must be at least 1");
+        }
+        if self.status_every_periods == 0 || self.max_bus_error_periods == 0 {
+            return bad("status_every_periods and max_bus_error_periods must be at least 1");
+        }
+        if self.drive_heartbeat_timeout < self.period {
+            return bad("drive_heartbeat_timeout must be at least one period");
+        }
         if let Some(cpu) = self.cpu {
             if cpu >= libc::CPU_SETSIZE as usize {
                 return bad("cpu index beyond CPU_SETSIZE");
@@ -188,6 +237,11 @@ impl RtConfig {
     /// Period in nanoseconds.
     pub fn period_ns(&self) -> u64 {
         self.period.as_nanos() as u64
+    }
+
+    /// Period in seconds.
+    pub fn period_s(&self) -> f64 {
+        self.period.as_secs_f64()
     }
 }
 
@@ -225,6 +279,22 @@ mod tests {
             },
             RtConfig {
                 cpu: Some(1 << 20),
+                ..d
+            },
+            RtConfig {
+                pace: Some(0.0),
+                ..d
+            },
+            RtConfig {
+                max_acceleration_rpm_s: Some(f64::INFINITY),
+                ..d
+            },
+            RtConfig {
+                quick_stop_decel_rpm_s: -1.0,
+                ..d
+            },
+            RtConfig {
+                drive_heartbeat_timeout: Duration::ZERO,
                 ..d
             },
         ];

@@ -103,9 +103,87 @@ impl LatencyHistogram {
     }
 }
 
+/// The percentiles of a histogram that keeps growing, computed a slice of
+/// bins at a time so that the loop can refresh them without a long pass:
+/// each call scans `bins_per_call` bins; a full pass gives the percentiles
+/// of the histogram as it was when the pass began (bins recorded into
+/// during the pass may count towards it: a bin's resolution at most).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct PercentileScan {
+    next_bin: usize,
+    seen: u64,
+    count: u64,
+    max_ns: u64,
+    ranks: [u64; 3],
+    found: [Option<u64>; 3],
+    last: Percentiles,
+}
+
+impl PercentileScan {
+    /// Scans the next `bins_per_call` bins of `h`; returns the percentiles
+    /// of the last finished pass. No allocation.
+    pub(crate) fn advance(&mut self, h: &LatencyHistogram, bins_per_call: usize) -> Percentiles {
+        if self.next_bin == 0 {
+            self.count = h.count;
+            self.max_ns = h.max_ns;
+            self.seen = 0;
+            self.found = [None; 3];
+            for (rank, q) in self.ranks.iter_mut().zip([0.5, 0.99, 0.999]) {
+                *rank = ((q * h.count as f64).ceil() as u64).max(1);
+            }
+        }
+        let end = (self.next_bin + bins_per_call).min(h.bins.len());
+        for i in self.next_bin..end {
+            self.seen += u64::from(h.bins[i]);
+            for (found, &rank) in self.found.iter_mut().zip(&self.ranks) {
+                if found.is_none() && self.seen >= rank {
+                    *found = Some(((i as u64 + 1) * BIN_NS).min(self.max_ns));
+                }
+            }
+        }
+        self.next_bin = end;
+        if self.found[2].is_some() || end == h.bins.len() || self.count == 0 {
+            self.finish();
+        }
+        self.last
+    }
+
+    fn finish(&mut self) {
+        let q = |i: usize| match self.count {
+            0 => 0,
+            _ => self.found[i].unwrap_or(self.max_ns),
+        };
+        self.last = Percentiles {
+            count: self.count,
+            p50_ns: q(0),
+            p99_ns: q(1),
+            p999_ns: q(2),
+            max_ns: self.max_ns,
+        };
+        self.next_bin = 0;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_scan_in_slices_gives_the_percentiles_of_a_full_pass() {
+        let mut h = LatencyHistogram::new();
+        let mut scan = PercentileScan::default();
+        assert_eq!(scan.advance(&h, 512), Percentiles::default());
+        for i in 1..=5000u64 {
+            h.record((i * 7919) % 3_000_000); // up to 3 ms, scattered
+        }
+        h.record(50_000_000); // beyond the bins
+        let want = h.percentiles();
+        let mut got = Percentiles::default();
+        for _ in 0..BINS / 512 + 2 {
+            got = scan.advance(&h, 512);
+        }
+        assert_eq!(got, want);
+    }
 
     #[test]
     fn percentiles_of_a_known_distribution() {

@@ -65,9 +65,9 @@
 mod clock;
 mod command;
 mod config;
-mod core;
 mod error;
 mod histogram;
+mod loop_core;
 mod period;
 pub mod policy;
 mod run;
@@ -75,17 +75,23 @@ mod run;
 // scheduling set-up is unified.
 #[allow(missing_docs)]
 mod sched;
+mod state;
 mod stats;
+mod status;
 mod telemetry;
 mod wire;
 
 pub use clock::MonoClock;
-pub use command::{CommandError, RtCommand, RtCommander, MAX_COMMANDS_PER_PERIOD};
+pub use command::{
+    Ack, CommandError, CommandId, Outcome, Request, RtCommander, MAX_COMMANDS_PER_PERIOD,
+};
 pub use config::{RtConfig, RtMode};
 pub use error::RtError;
 pub use histogram::{LatencyHistogram, Percentiles};
 pub use policy::MAX_SAFE_COAST_PERIODS;
 pub use run::{controller_filters, RtHandle, RtLoop};
 pub use sched::{RealtimeOutcome, RealtimeSetup};
+pub use state::{DriveCommand, FaultCode, LoopState, Refusal};
 pub use stats::{LoopStats, StopReason};
-pub use telemetry::{LoopState, Telemetry};
+pub use status::{BusCounters, LoopStatus, StatusReader};
+pub use telemetry::Telemetry;

@@ -1,11 +1,14 @@
 //! One period of the loop, step by step: wake and account, drain commands,
-//! send, wait, decide, publish. Allocation-, lock- and log-free.
+//! move the reference, send, wait, decide, supervise, publish.
+//! Allocation-, lock- and log-free.
 
 use crate::config::RtMode;
-use crate::core::{Core, Due};
+use crate::loop_core::{Core, Due};
 use crate::policy::Event;
+use crate::state::{on_quick_stop_done, FaultCode, LoopState};
 use crate::stats::StopReason;
-use crate::telemetry::{LoopState, Telemetry};
+use crate::status::{BusCounters, LoopStatus};
+use crate::telemetry::Telemetry;
 use crate::wire::Wait;
 use crossbeam_channel::TrySendError;
 use pmsm_bus::CanBus;
@@ -25,6 +28,10 @@ struct Grid {
     /// next period steps on.
     due: Option<Due>,
 }
+
+/// Bins of the wake-up latency histogram scanned per status publication
+/// (a full pass of 200 000 bins takes 391 publications at most).
+const LATENCY_BINS_PER_STATUS: usize = 512;
 
 /// How period k began.
 struct Wake {
@@ -84,12 +91,15 @@ impl<B: CanBus> Core<'_, B> {
         };
         loop {
             let wake = self.wake_and_account(&mut grid);
+            self.period = grid.k;
             let missed_after_step = self.bridge_overrun(wake.missed);
             self.drain_commands();
             if self.stop_due() {
                 self.unanswered_last = grid.due.map(|d| d.sequence);
+                self.publish_status();
                 return;
             }
+            self.move_reference();
             let sent = self.send_period(grid.k);
             let awaited = self.wait(&mut grid, &wake, &sent);
             let decided = self.decide(awaited.wait, &sent);
@@ -101,6 +111,7 @@ impl<B: CanBus> Core<'_, B> {
                     VoltageVector::V0,
                 );
             }
+            self.supervise();
             self.publish(grid.k, &sent, &wake, awaited.feedback_period, decided);
             grid.k += 1;
         }
@@ -112,11 +123,7 @@ impl<B: CanBus> Core<'_, B> {
     fn wake_and_account(&mut self, grid: &mut Grid) -> Wake {
         let deadline_ns = grid.t0_ns + grid.k * grid.period_ns;
         if !self.free_running() {
-            return Wake {
-                deadline_ns,
-                latency_ns: 0,
-                missed: 0,
-            };
+            return self.wake_paced(grid, deadline_ns);
         }
         let spin_ns = self.config.spin_tail.map_or(0, |d| d.as_nanos() as u64);
         let woke = self.clock.sleep_until(deadline_ns, spin_ns);
@@ -141,6 +148,63 @@ impl<B: CanBus> Core<'_, B> {
             deadline_ns: deadline_ns + missed * grid.period_ns,
             latency_ns,
             missed,
+        }
+    }
+
+    /// Lockstep: with a pace, sleeps until period k's time on the paced grid
+    /// `t0 + k * period / pace`; a late period starts at once (nothing is
+    /// skipped: the drive advances one period per Command) and its lag is
+    /// recorded. Without a pace, starts at once.
+    fn wake_paced(&mut self, grid: &Grid, unpaced_deadline_ns: u64) -> Wake {
+        let Some(pace) = self.config.pace else {
+            return Wake {
+                deadline_ns: unpaced_deadline_ns,
+                latency_ns: 0,
+                missed: 0,
+            };
+        };
+        let offset_ns = (grid.k as f64 * grid.period_ns as f64 / pace) as u64;
+        let deadline_ns = grid.t0_ns + offset_ns;
+        let woke = self.clock.sleep_until(deadline_ns, 0);
+        let latency_ns = woke.saturating_sub(deadline_ns);
+        self.stats.wake_latency.record(latency_ns);
+        self.lag_ns = latency_ns;
+        self.stats.max_lag_ns = self.stats.max_lag_ns.max(latency_ns);
+        Wake {
+            deadline_ns,
+            latency_ns,
+            missed: 0,
+        }
+    }
+
+    /// Moves the speed reference towards its set-point at its rate (a step
+    /// without one) while the gates are on, and ends a quick stop once it
+    /// is at zero.
+    fn move_reference(&mut self) {
+        if !self.state.gates_on() {
+            self.reference.slope_rpm_s = 0.0;
+            return;
+        }
+        let r = &mut self.reference;
+        let delta = r.setpoint_rpm - r.now_rpm;
+        let period_s = self.config.period_s();
+        match r.rate_rpm_s {
+            Some(rate) if delta.abs() > rate * period_s => {
+                r.now_rpm += (rate * period_s).copysign(delta);
+                r.slope_rpm_s = rate.copysign(delta);
+            }
+            Some(_) => {
+                r.slope_rpm_s = delta / period_s;
+                r.now_rpm = r.setpoint_rpm;
+            }
+            None => {
+                r.slope_rpm_s = 0.0;
+                r.now_rpm = r.setpoint_rpm;
+            }
+        }
+        if self.state == LoopState::QuickStop && self.reference.now_rpm == 0.0 {
+            self.reference.slope_rpm_s = 0.0;
+            self.set_state(on_quick_stop_done(self.state));
         }
     }
 
@@ -174,12 +238,41 @@ impl<B: CanBus> Core<'_, B> {
         self.stop.is_some()
     }
 
+    /// The trips that are not the recovery policy's: the drive's heartbeat
+    /// gone, bus errors period after period, the drive's own faults, the
+    /// bus closed (docs/faults.md).
+    fn supervise(&mut self) {
+        let timeout_periods =
+            self.config.drive_heartbeat_timeout.as_nanos() as u64 / self.config.period_ns();
+        if self
+            .period
+            .saturating_sub(self.health.last_heartbeat_period)
+            > timeout_periods
+        {
+            self.trip(FaultCode::HeartbeatLost);
+        }
+        if std::mem::take(&mut self.health.bus_error) {
+            self.health.bus_error_periods += 1;
+        } else {
+            self.health.bus_error_periods = 0;
+        }
+        if self.health.bus_error_periods >= self.config.max_bus_error_periods {
+            self.trip(FaultCode::BusErrors);
+        }
+        if let Some(code) = self.health.pending_trip.take() {
+            self.trip(code);
+        }
+        if self.stop == Some(StopReason::BusClosed) {
+            self.trip(FaultCode::BusClosed);
+        }
+    }
+
     /// Sends the due load command, Command k (enabled while running, else
     /// with enable = 0: the drive turns its gates off) and, every
     /// `heartbeat_every_periods`, the heartbeat.
     fn send_period(&mut self, k: u64) -> Sent {
         self.send_due_load(k);
-        let enabled = self.state == LoopState::Running;
+        let enabled = self.state.gates_on();
         let vector = if enabled {
             self.next_vector
         } else {
@@ -295,15 +388,18 @@ impl<B: CanBus> Core<'_, B> {
         if k.is_multiple_of(u64::from(self.config.telemetry_decimation)) {
             let t = Telemetry {
                 period: k,
+                time_s: k as f64 * self.config.period_s(),
                 sequence: sent.sequence,
                 vector_sent: sent.vector,
                 feedback_period,
                 sample: decided.sample,
                 output: decided.output,
-                speed_ref_rpm: self.speed_ref_rpm,
+                speed_setpoint_rpm: self.reference.setpoint_rpm,
+                speed_ref_rpm: self.reference.now_rpm,
                 load_measured_nm: self.load_measured_nm,
                 wake_latency_ns: wake.latency_ns,
                 state: self.state,
+                last_applied_id: self.last_applied_id,
             };
             match self.telemetry.try_send(t) {
                 Ok(()) => self.stats.telemetry_sent += 1,
@@ -312,6 +408,51 @@ impl<B: CanBus> Core<'_, B> {
                 }
             }
         }
-        self.monitor.store_periods(self.stats.periods);
+        self.board.store_periods(self.stats.periods);
+        if k.is_multiple_of(u64::from(self.config.status_every_periods)) {
+            self.publish_status();
+        }
+    }
+
+    /// The status snapshot for readers on other threads (a seqlock: no
+    /// lock, no allocation); the latency percentiles advance one slice.
+    pub(crate) fn publish_status(&mut self) {
+        let wake_latency = self
+            .latency_scan
+            .advance(&self.stats.wake_latency, LATENCY_BINS_PER_STATUS);
+        let last = self.controller.last_output();
+        let s = &self.stats;
+        let status = LoopStatus {
+            period: self.period,
+            periods: s.periods,
+            overruns: s.overruns,
+            missed_periods: s.missed_periods,
+            lost_feedback: s.lost_feedback,
+            late_feedback: s.late_feedback,
+            bad_frames: s.bad_frames,
+            bus_errors: s.bus_errors,
+            send_failures: s.send_failures,
+            telemetry_dropped: s.telemetry_dropped,
+            acks_dropped: s.acks_dropped,
+            steps_on_model: s.steps_on_model,
+            coasted_unpowered_periods: s.coasted_unpowered_periods,
+            controller_resyncs: s.controller_resyncs,
+            fault_trips: s.fault_trips,
+            state: self.state,
+            last_applied_id: self.last_applied_id,
+            last_refused_id: self.last_refused.map_or(0, |(id, _)| id),
+            last_refusal: self.last_refused.map(|(_, r)| r),
+            speed_setpoint_rpm: self.reference.setpoint_rpm,
+            speed_ref_rpm: self.reference.now_rpm,
+            speed_rpm: pmsm_core::units::rad_s_to_rpm(last.omega_est_rad_s),
+            torque_ref_nm: last.torque_ref_nm,
+            load_measured_nm: self.load_measured_nm,
+            controller: self.controller.speed_controller().kind(),
+            wake_latency,
+            lag_ns: self.lag_ns,
+            max_lag_ns: s.max_lag_ns,
+            bus: BusCounters::from(&self.bus.stats()),
+        };
+        self.board.publish(&status);
     }
 }

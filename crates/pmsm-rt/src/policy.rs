@@ -3,9 +3,11 @@
 //!
 //! The loop reports each event of a period ([`Event`]: whole periods missed
 //! by an overrun, the due Feedback arrived or was lost, an Enable or
-//! Disable command) to [`Recovery::decide`], which answers with a
+//! the drive being enabled) to [`Recovery::decide`], which answers with a
 //! [`Decision`]: one [`Action`] for the controller and whether the loop
-//! enters its lost-feedback safe state. [`Action::apply`] runs the action on
+//! trips into Fault (lost feedback). The drive's states themselves
+//! (enable, disable, quick stop, faults) are the state machine's
+//! (`crate::state`); the policy decides what the controller does in them. [`Action::apply`] runs the action on
 //! a [`DriveController`]; the loop and the closed-loop tests on the plant
 //! both go through it, so the tests check what the product does.
 //!
@@ -17,24 +19,25 @@
 //! - A lost Feedback while running: the controller steps on the model's
 //!   prediction of the sample, for at most `max_coast_periods` losses in a
 //!   row; the next loss resyncs it. After `max_consecutive_lost` losses in a
-//!   row the loop enters the safe state (gates off). With `auto_reenable`
-//!   the controller is coasted unpowered through the safe state for at most
-//!   [`MAX_SAFE_COAST_PERIODS`], and the first Feedback that arrives again
-//!   re-enables: observers restarted if the whole spell was coasted, else a
-//!   resync.
-//! - Enable from a stopped drive: a fresh start (the controller is reset if
-//!   it has stepped since its last restart).
+//!   row the loop trips into `Fault(LostFeedback)` (gates off). With
+//!   `auto_reenable` the controller is coasted unpowered through that fault
+//!   for at most [`MAX_SAFE_COAST_PERIODS`], and the first Feedback that
+//!   arrives again re-enables: observers restarted if the whole spell was
+//!   coasted, else a resync.
+//! - "Running" here is any state with the gates on (Running, QuickStop).
+//! - Enabling a stopped drive: a fresh start (the controller is reset if it
+//!   has stepped since its last restart).
 //! - The next Command carries the action's decision; an action that
 //!   changes the controller without deciding (a coast, a resync, an
 //!   enable) leaves V0 for it: no Command on a stale decision
 //!   ([`Action::next_vector`]).
 
 use crate::config::RtConfig;
-use crate::telemetry::LoopState;
+use crate::state::{on_trip, FaultCode, LoopState};
 use pmsm_control::{DriveController, DriveOutput, SpeedReference};
 use pmsm_core::{SensorSample, VoltageVector};
 
-/// Longest lost-feedback safe state (gates off) the controller is coasted
+/// Longest lost-feedback fault (gates off) the controller is coasted
 /// through with `auto_reenable`: 20 ms. Unpowered, the motor only feels
 /// friction and load, which the estimators predict well that long.
 pub const MAX_SAFE_COAST_PERIODS: u64 = 400;
@@ -45,9 +48,9 @@ pub struct PolicyLimits {
     /// Longest gap bridged, in periods: missed periods coasted unpowered,
     /// lost samples stepped on the model in a row (`RtConfig::max_coast`).
     pub max_coast_periods: u64,
-    /// Consecutive lost Feedbacks that put the loop in the safe state.
+    /// Consecutive lost Feedbacks that trip the loop into Fault.
     pub max_consecutive_lost: u32,
-    /// Leave the safe state by itself on the next Feedback.
+    /// Leave a lost-feedback fault by itself on the next Feedback.
     pub auto_reenable: bool,
 }
 
@@ -74,10 +77,8 @@ pub enum Event {
     Feedback(SensorSample),
     /// The due Feedback did not arrive by its deadline.
     Lost,
-    /// An Enable command.
+    /// The drive is enabled from a state with the gates off.
     Enable,
-    /// A Disable command.
-    Disable,
 }
 
 /// How the controller restarts before it steps again.
@@ -97,7 +98,8 @@ pub enum Action {
     Hold,
     /// Step on the sample.
     Step(SensorSample),
-    /// Leave the safe state by itself: restart, then step on the sample.
+    /// Leave a lost-feedback fault by itself: restart, then step on the
+    /// sample.
     Reenable {
         /// How the controller restarts.
         restart: Restart,
@@ -124,8 +126,6 @@ pub enum Action {
         /// Reset the controller first.
         reset: bool,
     },
-    /// Disable the drive.
-    Disable,
 }
 
 /// The policy's answer to one event.
@@ -133,26 +133,22 @@ pub enum Action {
 pub struct Decision {
     /// What the controller does.
     pub action: Action,
-    /// The loop enters the lost-feedback safe state after this period.
-    pub enter_safe_state: bool,
+    /// The loop trips into Fault with this code after this period.
+    pub trip: Option<FaultCode>,
 }
 
 impl Decision {
     fn only(action: Action) -> Decision {
-        Decision {
-            action,
-            enter_safe_state: false,
-        }
+        Decision { action, trip: None }
     }
 
     /// The loop's state after this decision.
     pub fn state_after(&self, state: LoopState) -> LoopState {
-        if self.enter_safe_state {
-            return LoopState::SafeStateLostFeedback;
+        if let Some(code) = self.trip {
+            return on_trip(state, code);
         }
         match self.action {
             Action::Enable { .. } | Action::Reenable { .. } => LoopState::Running,
-            Action::Disable => LoopState::Disabled,
             _ => state,
         }
     }
@@ -170,7 +166,7 @@ impl Action {
         reference: &SpeedReference,
     ) -> Option<DriveOutput> {
         match *self {
-            Action::Hold | Action::Disable => None,
+            Action::Hold => None,
             Action::Step(sample) => Some(step(controller, sent, &sample, reference)),
             Action::Reenable { restart, sample } => {
                 match restart {
@@ -242,11 +238,11 @@ pub struct Recovery {
     /// The controller stepped on a sample since its last reset or resync:
     /// its state is worth bridging a gap with.
     primed: bool,
-    /// Periods coasted unpowered in the current safe state.
-    safe_coasted_periods: u64,
-    /// The whole current safe state has been coasted through (with
+    /// Periods coasted unpowered in the current lost-feedback fault.
+    fault_coasted_periods: u64,
+    /// The whole current lost-feedback fault has been coasted through (with
     /// `auto_reenable`): the re-enable needs no resync.
-    safe_coasting: bool,
+    fault_coasting: bool,
 }
 
 impl Recovery {
@@ -256,8 +252,8 @@ impl Recovery {
             limits,
             consecutive_lost: 0,
             primed: false,
-            safe_coasted_periods: 0,
-            safe_coasting: false,
+            fault_coasted_periods: 0,
+            fault_coasting: false,
         }
     }
 
@@ -274,12 +270,11 @@ impl Recovery {
             Event::Feedback(sample) => Decision::only(self.on_feedback(state, sample)),
             Event::Lost => self.on_lost(state),
             Event::Enable => Decision::only(self.on_enable(state)),
-            Event::Disable => Decision::only(Action::Disable),
         }
     }
 
     fn on_missed(&mut self, state: LoopState, periods: u64) -> Action {
-        if state != LoopState::Running || !self.primed {
+        if !state.gates_on() || !self.primed {
             return Action::Hold;
         }
         if periods <= self.limits.max_coast_periods {
@@ -296,17 +291,17 @@ impl Recovery {
     fn on_feedback(&mut self, state: LoopState, sample: SensorSample) -> Action {
         self.consecutive_lost = 0;
         match state {
-            LoopState::Running => {
+            s if s.gates_on() => {
                 self.primed = true;
                 Action::Step(sample)
             }
-            LoopState::SafeStateLostFeedback if self.limits.auto_reenable => {
-                let restart = if self.safe_coasting {
+            LoopState::Fault(FaultCode::LostFeedback) if self.limits.auto_reenable => {
+                let restart = if self.fault_coasting {
                     Restart::Observers
                 } else {
                     Restart::Resync
                 };
-                self.safe_coasting = false;
+                self.fault_coasting = false;
                 self.primed = true;
                 Action::Reenable { restart, sample }
             }
@@ -317,7 +312,7 @@ impl Recovery {
     fn on_lost(&mut self, state: LoopState) -> Decision {
         self.consecutive_lost = self.consecutive_lost.saturating_add(1);
         let action = match state {
-            LoopState::Running if self.primed => {
+            s if s.gates_on() && self.primed => {
                 if u64::from(self.consecutive_lost) <= self.limits.max_coast_periods {
                     Action::StepOnModel
                 } else {
@@ -325,40 +320,39 @@ impl Recovery {
                     Action::Resync
                 }
             }
-            LoopState::SafeStateLostFeedback if self.safe_coasting => {
-                if self.safe_coasted_periods < MAX_SAFE_COAST_PERIODS {
-                    self.safe_coasted_periods += 1;
+            LoopState::Fault(FaultCode::LostFeedback) if self.fault_coasting => {
+                if self.fault_coasted_periods < MAX_SAFE_COAST_PERIODS {
+                    self.fault_coasted_periods += 1;
                     Action::CoastUnpowered {
                         periods: 1,
                         restart_flux: false,
                     }
                 } else {
-                    self.safe_coasting = false;
+                    self.fault_coasting = false;
                     Action::Hold
                 }
             }
             _ => Action::Hold,
         };
-        let enter_safe_state = state == LoopState::Running
-            && self.consecutive_lost >= self.limits.max_consecutive_lost;
-        if enter_safe_state {
-            self.safe_coasted_periods = 0;
-            self.safe_coasting = self.limits.auto_reenable && self.primed;
+        let trip = state.gates_on() && self.consecutive_lost >= self.limits.max_consecutive_lost;
+        if trip {
+            self.fault_coasted_periods = 0;
+            self.fault_coasting = self.limits.auto_reenable && self.primed;
         }
         Decision {
             action,
-            enter_safe_state,
+            trip: trip.then_some(FaultCode::LostFeedback),
         }
     }
 
     fn on_enable(&mut self, state: LoopState) -> Action {
-        if state == LoopState::Running {
+        if state.gates_on() {
             return Action::Hold;
         }
         let reset = self.primed;
         self.primed = false;
         self.consecutive_lost = 0;
-        self.safe_coasting = false;
+        self.fault_coasting = false;
         Action::Enable { reset }
     }
 }
@@ -366,6 +360,8 @@ impl Recovery {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const LOST: LoopState = LoopState::Fault(FaultCode::LostFeedback);
 
     const LIMITS: PolicyLimits = PolicyLimits {
         max_coast_periods: 3,
@@ -405,8 +401,8 @@ mod tests {
         assert_eq!(d.state_after(LoopState::Disabled), LoopState::Disabled);
         let d = r.decide(LoopState::Running, Event::Feedback(sample()));
         assert_eq!(d.action, Action::Step(sample()));
-        // Without auto_reenable the safe state waits for an Enable.
-        let d = r.decide(LoopState::SafeStateLostFeedback, Event::Feedback(sample()));
+        // Without auto_reenable the fault stays latched.
+        let d = r.decide(LOST, Event::Feedback(sample()));
         assert_eq!(d.action, Action::Hold);
     }
 
@@ -424,14 +420,15 @@ mod tests {
         );
         let d = r.decide(LoopState::Running, Event::Lost);
         assert_eq!(d.action, Action::Hold);
-        assert!(d.enter_safe_state, "the fifth loss in a row trips");
         assert_eq!(
-            d.state_after(LoopState::Running),
-            LoopState::SafeStateLostFeedback
+            d.trip,
+            Some(FaultCode::LostFeedback),
+            "the fifth loss in a row trips"
         );
+        assert_eq!(d.state_after(LoopState::Running), LOST);
         assert_eq!(r.consecutive_lost(), 5);
-        // In the safe state without auto_reenable nothing is coasted.
-        let d = r.decide(LoopState::SafeStateLostFeedback, Event::Lost);
+        // In the fault without auto_reenable nothing is coasted.
+        let d = r.decide(LOST, Event::Lost);
         assert_eq!(d, Decision::only(Action::Hold));
     }
 
@@ -497,7 +494,7 @@ mod tests {
             let d = r.decide(state, Event::Lost);
             state = d.state_after(state);
         }
-        assert_eq!(state, LoopState::SafeStateLostFeedback);
+        assert_eq!(state, LOST);
         let d = r.decide(state, Event::Lost);
         assert_eq!(
             d.action,
@@ -529,18 +526,17 @@ mod tests {
         for _ in 0..5 {
             r.decide(LoopState::Running, Event::Lost);
         }
-        let safe = LoopState::SafeStateLostFeedback;
         let coasted = (0..MAX_SAFE_COAST_PERIODS + 10)
             .filter(|_| {
                 matches!(
-                    r.decide(safe, Event::Lost).action,
+                    r.decide(LOST, Event::Lost).action,
                     Action::CoastUnpowered { .. }
                 )
             })
             .count();
         assert_eq!(coasted as u64, MAX_SAFE_COAST_PERIODS);
         assert!(matches!(
-            r.decide(safe, Event::Feedback(sample())).action,
+            r.decide(LOST, Event::Feedback(sample())).action,
             Action::Reenable {
                 restart: Restart::Resync,
                 ..
@@ -551,7 +547,7 @@ mod tests {
     #[test]
     fn a_safe_state_entered_after_a_resync_is_not_coasted() {
         // max_coast_periods 3 < max_consecutive_lost 5: the fourth loss
-        // resyncs, so nothing is worth coasting through the safe state.
+        // resyncs, so nothing is worth coasting through the fault.
         let limits = PolicyLimits {
             auto_reenable: true,
             ..LIMITS
@@ -560,7 +556,7 @@ mod tests {
         for _ in 0..5 {
             r.decide(LoopState::Running, Event::Lost);
         }
-        let safe = LoopState::SafeStateLostFeedback;
+        let safe = LOST;
         assert_eq!(r.decide(safe, Event::Lost).action, Action::Hold);
         assert!(matches!(
             r.decide(safe, Event::Feedback(sample())).action,
@@ -572,10 +568,8 @@ mod tests {
     }
 
     #[test]
-    fn enable_resets_a_controller_that_stepped_and_disable_stops() {
+    fn enable_resets_a_controller_that_stepped() {
         let mut r = primed(LIMITS);
-        let d = r.decide(LoopState::Running, Event::Disable);
-        assert_eq!(d.state_after(LoopState::Running), LoopState::Disabled);
         assert_eq!(
             r.decide(LoopState::Running, Event::Enable).action,
             Action::Hold,

@@ -1,17 +1,19 @@
-//! The loop: setup, the periodic body, shutdown.
+//! The loop: setup, the handle, shutdown.
 
-use crate::command::{RtCommand, RtCommander};
+use crate::command::{Ack, CommandLimits, Envelope, RtCommander};
 use crate::config::RtConfig;
-use crate::core::Core;
 use crate::error::RtError;
+use crate::loop_core::{Channels, Core};
 use crate::sched::RealtimeSetup;
+use crate::state::LoopState;
 use crate::stats::LoopStats;
-use crate::telemetry::{LoopState, Telemetry};
+use crate::status::{LoopStatus, StatusBoard, StatusReader};
+use crate::telemetry::Telemetry;
 use crossbeam_channel::{Receiver, Sender};
 use pmsm_bus::{CanBus, IdFilter};
 use pmsm_control::DriveController;
 use pmsm_protocol::{controller_rx_filters, BusBudget, BusKind, NodeId, TrafficPlan};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicU8, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Instant;
@@ -25,41 +27,27 @@ pub fn controller_filters(node: NodeId) -> [IdFilter; 4] {
     })
 }
 
-/// Shared with the handle: progress and state, written with relaxed
-/// stores by the loop (no lock).
-#[derive(Debug, Default)]
-pub(crate) struct Monitor {
-    periods: AtomicU64,
-    state: AtomicU8,
-}
-
-impl Monitor {
-    pub(crate) fn store_periods(&self, periods: u64) {
-        self.periods.store(periods, Ordering::Relaxed);
-    }
-
-    pub(crate) fn store_state(&self, s: LoopState) {
-        self.state.store(state_code(s), Ordering::Relaxed);
-    }
-}
-
 /// A loop, configured but not started: commands sent through its
 /// [`RtCommander`] now are taken at period 0.
 pub struct RtLoop<B: CanBus + 'static> {
     config: RtConfig,
     bus: B,
     controller: DriveController,
-    commands_tx: Sender<RtCommand>,
-    commands_rx: Receiver<RtCommand>,
+    commands_tx: Sender<Envelope>,
+    commands_rx: Receiver<Envelope>,
     telemetry_tx: Sender<Telemetry>,
     telemetry_rx: Receiver<Telemetry>,
+    acks_tx: Sender<Ack>,
+    acks_rx: Receiver<Ack>,
+    board: Arc<StatusBoard>,
 }
 
 /// A running loop.
 pub struct RtHandle {
     commander: RtCommander,
     telemetry: Receiver<Telemetry>,
-    monitor: Arc<Monitor>,
+    acks: Receiver<Ack>,
+    status: StatusReader,
     thread: JoinHandle<Result<LoopStats, RtError>>,
 }
 
@@ -74,6 +62,8 @@ impl<B: CanBus + 'static> RtLoop<B> {
         config.validate()?;
         let (commands_tx, commands_rx) = crossbeam_channel::bounded(config.command_capacity);
         let (telemetry_tx, telemetry_rx) = crossbeam_channel::bounded(config.telemetry_capacity);
+        let (acks_tx, acks_rx) = crossbeam_channel::bounded(config.ack_capacity);
+        let initial = LoopStatus::initial(controller.speed_controller().kind());
         Ok(RtLoop {
             config,
             bus,
@@ -82,19 +72,37 @@ impl<B: CanBus + 'static> RtLoop<B> {
             commands_rx,
             telemetry_tx,
             telemetry_rx,
+            acks_tx,
+            acks_rx,
+            board: Arc::new(StatusBoard::new(&initial)),
         })
     }
 
     /// A checked way to command the loop; commands sent before `start`
     /// are taken at period 0.
     pub fn commander(&self) -> RtCommander {
-        RtCommander::new(self.commands_tx.clone(), self.config.max_speed_rpm)
+        let limits = CommandLimits {
+            max_speed_rpm: self.config.max_speed_rpm,
+            max_acceleration_rpm_s: self.config.max_acceleration_rpm_s,
+        };
+        RtCommander::new(self.commands_tx.clone(), limits)
     }
 
     /// The loop's telemetry (bounded; a full channel drops samples,
     /// counted in `LoopStats::telemetry_dropped`).
     pub fn telemetry(&self) -> Receiver<Telemetry> {
         self.telemetry_rx.clone()
+    }
+
+    /// The outcome of every command sent with an id (bounded; a full
+    /// channel drops acks, counted in `LoopStats::acks_dropped`).
+    pub fn acks(&self) -> Receiver<Ack> {
+        self.acks_rx.clone()
+    }
+
+    /// The loop's live status and heartbeat, readable from any thread.
+    pub fn status_reader(&self) -> StatusReader {
+        StatusReader::new(Arc::clone(&self.board))
     }
 
     /// The bus budget of this loop's traffic at the configured bit rate.
@@ -110,21 +118,22 @@ impl<B: CanBus + 'static> RtLoop<B> {
         )
     }
 
-    /// Prints the bus budget, then runs the loop on its own thread.
+    /// Logs the bus budget, then runs the loop on its own thread.
     pub fn start(self) -> Result<RtHandle, RtError> {
         self.log_bus_budget();
         let commander = self.commander();
         let telemetry = self.telemetry();
-        let monitor = Arc::new(Monitor::default());
-        let m = Arc::clone(&monitor);
+        let acks = self.acks();
+        let status = self.status_reader();
         let thread = std::thread::Builder::new()
             .name("pmsm-rt".into())
-            .spawn(move || self.run(&m))
+            .spawn(move || self.run())
             .map_err(RtError::Spawn)?;
         Ok(RtHandle {
             commander,
             telemetry,
-            monitor,
+            acks,
+            status,
             thread,
         })
     }
@@ -133,7 +142,7 @@ impl<B: CanBus + 'static> RtLoop<B> {
     /// scheduling is changed as configured).
     pub fn run_here(self) -> Result<LoopStats, RtError> {
         self.log_bus_budget();
-        self.run(&Monitor::default())
+        self.run()
     }
 
     /// Once per process: a program that runs many loops says it once.
@@ -152,7 +161,7 @@ impl<B: CanBus + 'static> RtLoop<B> {
         }
     }
 
-    fn run(self, monitor: &Monitor) -> Result<LoopStats, RtError> {
+    fn run(self) -> Result<LoopStats, RtError> {
         let realtime = RealtimeSetup::apply(&self.config)?;
         pmsm_bus::prepare_thread_for_realtime();
         let RtLoop {
@@ -161,11 +170,19 @@ impl<B: CanBus + 'static> RtLoop<B> {
             controller,
             commands_rx,
             telemetry_tx,
+            acks_tx,
+            board,
             ..
         } = self;
         // Dropping our own sender lets the loop see when every commander is gone.
         drop(self.commands_tx);
-        let mut core = Core::new(config, bus, controller, commands_rx, telemetry_tx, monitor);
+        let channels = Channels {
+            commands: commands_rx,
+            telemetry: telemetry_tx,
+            acks: acks_tx,
+            board: &board,
+        };
+        let mut core = Core::new(config, bus, controller, channels);
         core.stats.realtime = realtime;
         core.startup()?;
         let started = Instant::now();
@@ -189,14 +206,29 @@ impl RtHandle {
         &self.telemetry
     }
 
-    /// Commands sent so far.
-    pub fn periods_done(&self) -> u64 {
-        self.monitor.periods.load(Ordering::Relaxed)
+    /// The outcome of every command sent with an id.
+    pub fn acks(&self) -> &Receiver<Ack> {
+        &self.acks
     }
 
-    /// The loop's state, as of its last period.
+    /// The loop's live status and heartbeat (clone it for other threads).
+    pub fn status_reader(&self) -> &StatusReader {
+        &self.status
+    }
+
+    /// The last status snapshot.
+    pub fn status(&self) -> LoopStatus {
+        self.status.status()
+    }
+
+    /// Commands sent so far: the loop's heartbeat.
+    pub fn periods_done(&self) -> u64 {
+        self.status.periods_done()
+    }
+
+    /// The drive state, as of its last change.
     pub fn state(&self) -> LoopState {
-        state_from_code(self.monitor.state.load(Ordering::Relaxed))
+        self.status.state()
     }
 
     /// The loop thread has ended.
@@ -207,21 +239,5 @@ impl RtHandle {
     /// Waits for the loop to end (send `stop` first, or set `max_periods`).
     pub fn join(self) -> Result<LoopStats, RtError> {
         self.thread.join().map_err(|_| RtError::Panicked)?
-    }
-}
-
-fn state_code(s: LoopState) -> u8 {
-    match s {
-        LoopState::Disabled => 0,
-        LoopState::Running => 1,
-        LoopState::SafeStateLostFeedback => 2,
-    }
-}
-
-fn state_from_code(c: u8) -> LoopState {
-    match c {
-        1 => LoopState::Running,
-        2 => LoopState::SafeStateLostFeedback,
-        _ => LoopState::Disabled,
     }
 }

@@ -310,15 +310,24 @@ mod tests {
         let s = on_trip(Running, FaultCode::DriveWatchdog);
         assert_eq!(s, Fault(FaultCode::DriveWatchdog));
         assert_eq!(on_trip(s, FaultCode::BusClosed), s);
-        assert_eq!(on_trip(Disabled, FaultCode::BusClosed).fault(), Some(FaultCode::BusClosed));
+        assert_eq!(
+            on_trip(Disabled, FaultCode::BusClosed).fault(),
+            Some(FaultCode::BusClosed)
+        );
     }
 
     #[test]
     fn statuswords_names_and_codes() {
-        let words: Vec<_> = [Disabled, Ready, Running, QuickStop, Fault(FaultCode::BusClosed)]
-            .iter()
-            .map(|s| (s.name(), s.statusword()))
-            .collect();
+        let words: Vec<_> = [
+            Disabled,
+            Ready,
+            Running,
+            QuickStop,
+            Fault(FaultCode::BusClosed),
+        ]
+        .iter()
+        .map(|s| (s.name(), s.statusword()))
+        .collect();
         assert_eq!(
             words,
             [
@@ -333,6 +342,9 @@ mod tests {
             assert_eq!(FaultCode::from_code(c.code()), Some(c));
         }
         assert_eq!(FaultCode::from_code(0), None);
-        assert_eq!(Fault(FaultCode::LostFeedback).to_string(), "fault (lost-feedback)");
+        assert_eq!(
+            Fault(FaultCode::LostFeedback).to_string(),
+            "fault (lost-feedback)"
+        );
     }
 }

@@ -46,22 +46,28 @@ pub struct LoopStats {
     pub no_feedback_due: u64,
     /// Longest run of consecutive lost feedbacks.
     pub max_consecutive_lost: u32,
-    /// Times the loop put the drive in the safe state itself.
-    pub safe_state_trips: u64,
+    /// Times the loop entered Fault (any code; docs/faults.md).
+    pub fault_trips: u64,
+    /// Watchdog trips the drive reported (new ones in its DriveStatus).
+    pub drive_watchdog_trips: u64,
     /// Lost samples bridged by a step on the model's prediction of them
     /// (`DriveController::step_on_model`), while running, at most
     /// `max_coast` in a row.
     pub steps_on_model: u64,
     /// Periods the controller was coasted unpowered (the drive's gates were
     /// off): missed periods of overruns up to `max_coast`, and lost
-    /// Feedbacks in the safe state with `auto_reenable`.
+    /// Feedbacks in a lost-feedback fault with `auto_reenable`.
     pub coasted_unpowered_periods: u64,
     /// Controller resyncs (`DriveController::resync`) after a gap longer
     /// than `max_coast`: an overrun, or a run of lost Feedbacks.
     pub controller_resyncs: u64,
-    /// Times the loop left the lost-feedback safe state by itself
+    /// Times the loop left a lost-feedback fault by itself
     /// (`auto_reenable`).
     pub auto_reenables: u64,
+    /// Acks dropped because the ack channel was full.
+    pub acks_dropped: u64,
+    /// Paced lockstep: the largest lag behind the paced grid, ns.
+    pub max_lag_ns: u64,
     /// Frames that failed to decode (counted, ignored).
     pub bad_frames: u64,
     /// Frames from other nodes or of functions the controller does not use.
@@ -112,10 +118,7 @@ impl LoopStats {
             Action::StepOnModel => self.steps_on_model += 1,
             Action::CoastUnpowered { periods, .. } => self.coasted_unpowered_periods += periods,
             Action::Resync => self.controller_resyncs += 1,
-            Action::Hold | Action::Enable { .. } | Action::Disable => {}
-        }
-        if decision.enter_safe_state {
-            self.safe_state_trips += 1;
+            Action::Hold | Action::Enable { .. } => {}
         }
     }
 

@@ -1,28 +1,18 @@
 //! What the loop publishes each (decimated) period.
 
+use crate::command::CommandId;
+use crate::state::LoopState;
 use pmsm_control::DriveOutput;
+use pmsm_core::units::rad_s_to_rpm;
 use pmsm_core::{SensorSample, VoltageVector};
-
-/// The loop's control state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum LoopState {
-    /// Commands carry enable = 0 (not yet enabled, or disabled): the
-    /// drive's gates are off.
-    #[default]
-    Disabled,
-    /// Following the controller.
-    Running,
-    /// Disabled by the loop itself after too many consecutive lost
-    /// feedbacks (gates off); an `Enable` command resumes from a fresh
-    /// start, or, with `auto_reenable`, the next Feedback does.
-    SafeStateLostFeedback,
-}
 
 /// One period as the loop saw it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Telemetry {
     /// Period index k on the absolute grid (skipped periods count).
     pub period: u64,
+    /// Time of t_k since the first period, s (`period * period_s`).
+    pub time_s: f64,
     /// Sequence of Command k.
     pub sequence: u8,
     /// The vector Command k carried (what the drive applies over
@@ -41,11 +31,51 @@ pub struct Telemetry {
     /// Its vector goes in the next Command.
     pub output: Option<DriveOutput>,
     /// The speed set-point, rpm.
+    pub speed_setpoint_rpm: f64,
+    /// The speed reference the controller got (ramped towards the
+    /// set-point), rpm.
     pub speed_ref_rpm: f64,
     /// Last LoadFeedback: measured load torque, N m.
     pub load_measured_nm: f64,
-    /// How late the loop woke for t_k, ns (0 in lockstep).
+    /// How late the loop woke for t_k, ns (0 in lockstep without a pace).
     pub wake_latency_ns: u64,
-    /// The loop's state after the period.
+    /// The drive state after the period (its fault code, if any).
     pub state: LoopState,
+    /// Id of the last command the loop applied (0: none yet).
+    pub last_applied_id: CommandId,
+}
+
+impl Telemetry {
+    /// The controller's speed estimate, rpm.
+    pub fn speed_rpm(&self) -> Option<f64> {
+        self.output.map(|o| rad_s_to_rpm(o.omega_est_rad_s))
+    }
+
+    /// The torque estimate Te, N m.
+    pub fn torque_nm(&self) -> Option<f64> {
+        self.output.map(|o| o.torque_est_nm)
+    }
+
+    /// The torque reference Te*, N m.
+    pub fn torque_ref_nm(&self) -> Option<f64> {
+        self.output.map(|o| o.torque_ref_nm)
+    }
+
+    /// The stator flux estimate |psi_s|, Wb.
+    pub fn flux_wb(&self) -> Option<f64> {
+        self.output.map(|o| o.flux_est_wb)
+    }
+
+    /// The speed controller's disturbance estimate (FTDO, ESO), rad/s^2;
+    /// `None` also for a controller without one (PI).
+    pub fn disturbance_rad_s2(&self) -> Option<f64> {
+        self.output
+            .map(|o| o.disturbance_est_rad_s2)
+            .filter(|d| !d.is_nan())
+    }
+
+    /// Phase currents of the sample, A.
+    pub fn currents_a(&self) -> Option<(f64, f64)> {
+        self.sample.map(|s| (s.i_a_a, s.i_b_a))
+    }
 }

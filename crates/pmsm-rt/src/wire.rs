@@ -2,11 +2,14 @@
 //! waiting for the due Feedback, and the start and end handshakes.
 
 use crate::config::RtMode;
-use crate::core::{Core, Due};
 use crate::error::RtError;
+use crate::loop_core::{Core, Due};
+use crate::state::FaultCode;
 use crate::stats::StopReason;
 use pmsm_bus::{BusError, CanBus};
-use pmsm_protocol::{Command, Feedback, Frame, Heartbeat, LoadCommand, NodeId, NodeState};
+use pmsm_protocol::{
+    Command, DriveStatus, FaultFlags, Feedback, Frame, Heartbeat, LoadCommand, NodeId, NodeState,
+};
 use std::time::{Duration, Instant};
 
 /// What waiting for the due Feedback gave.
@@ -21,7 +24,10 @@ impl<B: CanBus> Core<'_, B> {
         match self.bus.send(&frame.encode(node)) {
             Ok(()) => {}
             Err(BusError::Closed) => self.stop = Some(StopReason::BusClosed),
-            Err(_) => self.stats.send_failures += 1,
+            Err(_) => {
+                self.stats.send_failures += 1;
+                self.health.bus_error = true;
+            }
         }
     }
 
@@ -56,13 +62,11 @@ impl<B: CanBus> Core<'_, B> {
             return None;
         }
         match frame {
-            Frame::DriveStatus(s) => {
-                self.dc_bus_v = s.dc_bus_v();
-                self.stats.last_drive_status = Some(s);
-            }
+            Frame::DriveStatus(s) => self.on_drive_status(s),
             Frame::LoadFeedback(l) => self.load_measured_nm = l.torque_measured_nm(),
             Frame::Heartbeat(h) => {
                 self.stats.drive_heartbeats += 1;
+                self.health.last_heartbeat_period = self.period;
                 return Some(h.state);
             }
             Frame::Feedback(fb) => {
@@ -73,6 +77,29 @@ impl<B: CanBus> Core<'_, B> {
             Frame::Command(_) | Frame::LoadCommand(_) => self.stats.ignored_frames += 1,
         }
         None
+    }
+
+    /// The drive's status: its DC bus, and its faults. A new watchdog trip
+    /// (its count went up) is a fault, except with `auto_reenable`, where
+    /// the loop's own recovery answers the gap that caused it; a hardware
+    /// fault flag is one whenever it is set.
+    fn on_drive_status(&mut self, s: DriveStatus) {
+        self.dc_bus_v = s.dc_bus_v();
+        self.stats.last_drive_status = Some(s);
+        let trips = s.watchdog_trips;
+        if let Some(before) = self.health.drive_watchdog_trips {
+            let new = trips.wrapping_sub(before);
+            if new > 0 {
+                self.stats.drive_watchdog_trips += u64::from(new);
+                if !self.config.auto_reenable {
+                    self.health.pending_trip = Some(FaultCode::DriveWatchdog);
+                }
+            }
+        }
+        self.health.drive_watchdog_trips = Some(trips);
+        if s.faults.contains(FaultFlags::OVER_CURRENT) || s.faults.contains(FaultFlags::DC_BUS) {
+            self.health.pending_trip = Some(FaultCode::DriveHardware);
+        }
     }
 
     /// Waits for Feedback `sequence` until `deadline_ns`, handling every
@@ -94,6 +121,7 @@ impl<B: CanBus> Core<'_, B> {
                 Err(BusError::Closed) => return Wait::Closed,
                 Err(_) => {
                     self.stats.bus_errors += 1;
+                    self.health.bus_error = true;
                     return Wait::Lost;
                 }
             };

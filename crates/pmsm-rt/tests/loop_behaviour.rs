@@ -5,7 +5,10 @@ mod common;
 use pmsm_bus::{InProcessBus, InProcessConfig};
 use pmsm_control::ActuationDelay;
 use pmsm_emu::EmuLimits;
-use pmsm_rt::{controller_filters, LoopState, RtConfig, RtError, RtLoop, StopReason};
+use pmsm_rt::{controller_filters, FaultCode, LoopState, RtConfig, RtError, RtLoop, StopReason};
+
+/// The state after a run of lost Feedbacks.
+const LOST_FEEDBACK: LoopState = LoopState::Fault(FaultCode::LostFeedback);
 use std::time::Duration;
 
 #[test]
@@ -40,7 +43,7 @@ fn lost_feedback_is_counted_and_a_run_of_losses_disables_the_drive() {
     assert_eq!(stats.controller_steps, 100);
     assert_eq!(stats.lost_feedback, 10);
     assert_eq!(stats.max_consecutive_lost, 10);
-    assert_eq!(stats.safe_state_trips, 1);
+    assert_eq!(stats.fault_trips, 1);
     assert_eq!(stats.stop_reason, StopReason::PeriodLimit);
     assert!(!stats.drive_acknowledged_stop);
     let t: Vec<_> = telemetry.try_iter().collect();
@@ -56,8 +59,8 @@ fn lost_feedback_is_counted_and_a_run_of_losses_disables_the_drive() {
     assert_eq!(stats.coasted_unpowered_periods, 0);
     assert!(t[105].output.is_none());
     assert_eq!(t[103].state, LoopState::Running);
-    assert_eq!(t[104].state, LoopState::SafeStateLostFeedback);
-    assert_eq!(t[109].state, LoopState::SafeStateLostFeedback);
+    assert_eq!(t[104].state, LOST_FEEDBACK);
+    assert_eq!(t[109].state, LOST_FEEDBACK);
 }
 
 #[test]
@@ -133,10 +136,8 @@ fn disable_sends_safe_commands_and_enable_resumes_from_a_reset_controller() {
     let stats = handle.join().unwrap();
     let _ = rig.emu.finish();
     let t: Vec<_> = telemetry.try_iter().collect();
-    let disabled: Vec<_> = t
-        .iter()
-        .filter(|x| x.state == LoopState::Disabled)
-        .collect();
+    // Disabled from Running: ready to switch on, gates off.
+    let disabled: Vec<_> = t.iter().filter(|x| x.state == LoopState::Ready).collect();
     assert!(!disabled.is_empty());
     assert!(disabled
         .iter()
@@ -163,11 +164,11 @@ fn lost_feedbacks_are_coasted_and_auto_reenable_resumes_when_feedback_returns() 
     // a resync.
     assert_eq!(stats.steps_on_model, 5);
     assert_eq!(stats.coasted_unpowered_periods, 5);
-    assert_eq!(stats.safe_state_trips, 1);
+    assert_eq!(stats.fault_trips, 1);
     assert_eq!(stats.auto_reenables, 1);
     assert_eq!(stats.controller_resyncs, 0);
     assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
-    assert_eq!(t[104].state, LoopState::SafeStateLostFeedback);
+    assert_eq!(t[104].state, LOST_FEEDBACK);
     assert_eq!(t[109].vector_sent, pmsm_core::VoltageVector::V0);
     // Feedback 110 answers a disabled Command: the loop re-enables and
     // steps on it; Command 111 is enabled again.
@@ -192,6 +193,9 @@ fn free_running_against_a_busy_polling_drive() {
         // itself, so every period is stepped or lost.
         auto_reenable: true,
         lock_memory: false,
+        // The drive's "stopped" answer comes from a thread that competes
+        // for the cores with every spinning thread of the test run.
+        shutdown_timeout: Duration::from_secs(10),
         ..RtConfig::default()
     };
     let emu = pmsm_emu::EmuConfig {
@@ -250,7 +254,7 @@ fn two_sample_steps_on_the_previous_feedback_and_counts_losses_the_same() {
     assert_eq!(stats.controller_steps, 100);
     assert_eq!(stats.lost_feedback, 9);
     assert_eq!(stats.late_feedback, 0);
-    assert_eq!(stats.safe_state_trips, 1);
+    assert_eq!(stats.fault_trips, 1);
     assert_eq!(
         stats.periods,
         stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
@@ -279,7 +283,7 @@ fn two_sample_steps_on_the_previous_feedback_and_counts_losses_the_same() {
     assert_eq!(t[102].vector_sent, bridged.vector);
     assert_eq!(stats.steps_on_model, 5);
     assert_eq!(t[104].state, LoopState::Running);
-    assert_eq!(t[105].state, LoopState::SafeStateLostFeedback);
+    assert_eq!(t[105].state, LOST_FEEDBACK);
 }
 
 #[test]
@@ -302,7 +306,7 @@ fn two_sample_losses_are_coasted_and_an_early_feedback_is_kept() {
     // 5 bridged on the model, 5 coasted unpowered in the safe state.
     assert_eq!(stats.steps_on_model, 5);
     assert_eq!(stats.coasted_unpowered_periods, 5);
-    assert_eq!(stats.safe_state_trips, 1);
+    assert_eq!(stats.fault_trips, 1);
     assert_eq!(stats.auto_reenables, 1);
     assert_eq!(stats.controller_resyncs, 0);
     assert_eq!(
@@ -313,7 +317,7 @@ fn two_sample_losses_are_coasted_and_an_early_feedback_is_kept() {
     // Feedbacks 100..=109 were due in periods 101..=110.
     assert!(t[100].output.is_some());
     assert!((101..=110).all(|k| t[k].sample.is_none()));
-    assert_eq!(t[105].state, LoopState::SafeStateLostFeedback);
+    assert_eq!(t[105].state, LOST_FEEDBACK);
     assert_eq!(t[110].vector_sent, pmsm_core::VoltageVector::V0);
     // Feedback 110 (kept from period 110) answers a disabled Command: the
     // loop re-enables and steps on it in period 111.
@@ -334,6 +338,9 @@ fn two_sample_free_running_against_a_busy_polling_drive() {
         feedback_timeout: Duration::from_micros(49),
         auto_reenable: true,
         lock_memory: false,
+        // The drive's "stopped" answer comes from a thread that competes
+        // for the cores with every spinning thread of the test run.
+        shutdown_timeout: Duration::from_secs(10),
         ..RtConfig::default()
     };
     let emu = pmsm_emu::EmuConfig {
@@ -385,7 +392,7 @@ fn a_safe_state_longer_than_the_unpowered_coast_bound_is_not_coasted_through() {
         stats.steps_on_model + stats.coasted_unpowered_periods,
         stats.lost_feedback - beyond
     );
-    assert_eq!(stats.safe_state_trips, 1);
+    assert_eq!(stats.fault_trips, 1);
     assert_eq!(stats.auto_reenables, 1);
     assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
 }

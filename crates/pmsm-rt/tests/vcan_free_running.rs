@@ -17,9 +17,9 @@
 //! 90 % of the rows are within the +-5 % band. Both are about control, not
 //! timing: under qemu TCG the loop misses periods (overruns) and loses
 //! feedbacks; a lost sample is bridged by a step on the model, a missed
-//! period coasts, a gap longer than `max_coast` resyncs the controller,
-//! and a run of losses puts the drive in the safe state, left by itself
-//! here (`auto_reenable`). Rows outside the band, the longest excursion and
+//! period coasts unpowered, a gap longer than `max_coast` resyncs the
+//! controller, and a run of losses trips the loop into a lost-feedback
+//! fault (gates off), left by itself here (`auto_reenable`). Rows outside the band, the longest excursion and
 //! those counts are printed, with the latencies and what one period's
 //! arithmetic and socket calls cost on the machine. In the VM harness the
 //! drive's trace and the loop's telemetry are written to `PMSM_VM_OUT`
@@ -131,7 +131,8 @@ struct LoopRow {
     period: u64,
     feedback_period: i64,
     vector_sent: u8,
-    state: u8,
+    /// CiA 402 statusword of the drive state.
+    state: u16,
     wake_latency_us: f32,
     /// The Feedback due came in (false: lost, or none due).
     sampled: bool,
@@ -150,7 +151,7 @@ impl LoopRow {
             period: t.period,
             feedback_period: t.feedback_period.map_or(-1, |p| p as i64),
             vector_sent: t.vector_sent.index(),
-            state: t.state as u8,
+            state: t.state.statusword(),
             wake_latency_us: t.wake_latency_ns as f32 / 1e3,
             sampled: t.sample.is_some(),
             stepped: o.is_some(),
@@ -308,8 +309,8 @@ fn free_running_loop_keeps_control_over_vcan() {
     let rt = RtConfig {
         mode: RtMode::FreeRunning,
         max_periods: Some(periods),
-        // 1 ms of silence is the safe state; feedback coming back leaves it
-        // (counted, reported below).
+        // 1 ms of silence trips a lost-feedback fault; feedback coming back
+        // leaves it (counted, reported below).
         max_consecutive_lost: env_u64("PMSM_LOOP_MAX_LOST", 20) as u32,
         max_coast: Duration::from_micros(env_u64("PMSM_LOOP_MAX_COAST_US", 1000)),
         auto_reenable: true,
@@ -418,7 +419,7 @@ fn free_running_loop_keeps_control_over_vcan() {
     let jitter = stats.period_jitter_percentiles();
     println!(
         "vcan free-running {SECONDS} s: {} periods sent, {} missed in {} overruns, {} lost \
-         feedbacks (longest run {}), {} late, {} safe-state trips; drive: {} watchdog trips, \
+         feedbacks (longest run {}), {} late, {} fault trips; drive: {} watchdog trips, \
          {} sequence gaps, {} Commands answered, {} vector expiries, {} gates-off expiries, {} stale Commands skipped",
         stats.periods,
         stats.missed_periods,
@@ -426,7 +427,7 @@ fn free_running_loop_keeps_control_over_vcan() {
         stats.lost_feedback,
         stats.max_consecutive_lost,
         stats.late_feedback,
-        stats.safe_state_trips,
+        stats.fault_trips,
         report.stats.watchdog_trips,
         report.stats.sequence_gaps,
         report.stats.commands,

@@ -1,0 +1,297 @@
+//! What the loop thread owns, and the hand-over from commands, the
+//! recovery policy and the state machine to the controller, the counters
+//! and the state.
+
+use crate::clock::MonoClock;
+use crate::command::{Ack, CommandId, Envelope, Outcome, RtCommand, MAX_COMMANDS_PER_PERIOD};
+use crate::config::RtConfig;
+use crate::histogram::PercentileScan;
+use crate::policy::{Event, PolicyLimits, Recovery};
+use crate::state::{on_command, on_trip, DriveCommand, FaultCode, LoopState, Refusal};
+use crate::stats::{LoopStats, StopReason};
+use crate::status::StatusBoard;
+use crate::telemetry::Telemetry;
+use crossbeam_channel::{Receiver, Sender, TryRecvError};
+use pmsm_bus::CanBus;
+use pmsm_control::{DriveController, DriveOutput, SpeedReference};
+use pmsm_core::scaling::{dc_bus_from_raw, dc_bus_to_raw};
+use pmsm_core::units::rpm_to_rad_s;
+use pmsm_core::VoltageVector;
+use pmsm_protocol::{Feedback, NodeId};
+
+/// A load command waiting for its period.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PendingLoad {
+    pub(crate) torque_nm: f64,
+    pub(crate) rise_time_ms: u16,
+    pub(crate) at_period: Option<u64>,
+}
+
+/// The Command whose Feedback the loop steps on next (two-sample schedule).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Due {
+    pub(crate) period: u64,
+    pub(crate) sequence: u8,
+    pub(crate) sent_ns: u64,
+}
+
+/// The speed reference and where it is going.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Reference {
+    /// What was asked, rpm.
+    pub(crate) setpoint_rpm: f64,
+    /// Where the reference is, rpm.
+    pub(crate) now_rpm: f64,
+    /// How fast it moves there, rpm/s (`None`: a step).
+    pub(crate) rate_rpm_s: Option<f64>,
+    /// How fast it moved this period, rpm/s (fed forward).
+    pub(crate) slope_rpm_s: f64,
+}
+
+/// What the loop has seen of the drive's health between periods.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Health {
+    /// The period of the last drive heartbeat.
+    pub(crate) last_heartbeat_period: u64,
+    /// The drive's watchdog-trip count of its last DriveStatus.
+    pub(crate) drive_watchdog_trips: Option<u16>,
+    /// A fault the frames of this period showed.
+    pub(crate) pending_trip: Option<FaultCode>,
+    /// This period had a bus error (receive error, refused send).
+    pub(crate) bus_error: bool,
+    /// Periods in a row with a bus error.
+    pub(crate) bus_error_periods: u32,
+}
+
+/// Everything the periodic body touches, owned by the loop thread.
+pub(crate) struct Core<'m, B: CanBus> {
+    pub(crate) config: RtConfig,
+    pub(crate) bus: B,
+    pub(crate) controller: DriveController,
+    pub(crate) commands: Receiver<Envelope>,
+    pub(crate) telemetry: Sender<Telemetry>,
+    pub(crate) acks: Sender<Ack>,
+    pub(crate) board: &'m StatusBoard,
+    pub(crate) clock: MonoClock,
+    pub(crate) stats: LoopStats,
+    pub(crate) state: LoopState,
+    pub(crate) recovery: Recovery,
+    pub(crate) reference: Reference,
+    /// What the next Command carries while running.
+    pub(crate) next_vector: VoltageVector,
+    /// The period running.
+    pub(crate) period: u64,
+    pub(crate) health: Health,
+    pub(crate) last_applied_id: CommandId,
+    pub(crate) last_refused: Option<(CommandId, Refusal)>,
+    pub(crate) latency_scan: PercentileScan,
+    /// Paced lockstep: how far behind its grid this period started, ns.
+    pub(crate) lag_ns: u64,
+    pub(crate) dc_bus_v: f64,
+    pub(crate) load_measured_nm: f64,
+    pub(crate) pending_load: Option<PendingLoad>,
+    pub(crate) load_sequence: u8,
+    pub(crate) command_sequence: u8,
+    pub(crate) heartbeat_counter: u32,
+    pub(crate) stop: Option<StopReason>,
+    /// Two-sample schedule: a Feedback that answered the Command just sent
+    /// and arrived while the loop still waited for the previous one; it is
+    /// the one due next period.
+    pub(crate) early_feedback: Option<Feedback>,
+    /// Two-sample schedule, after the last period: the sequence of the
+    /// last Command, whose Feedback no period steps on (not late).
+    pub(crate) unanswered_last: Option<u8>,
+}
+
+/// The channels and the status board the loop talks through.
+pub(crate) struct Channels<'m> {
+    pub(crate) commands: Receiver<Envelope>,
+    pub(crate) telemetry: Sender<Telemetry>,
+    pub(crate) acks: Sender<Ack>,
+    pub(crate) board: &'m StatusBoard,
+}
+
+impl<'m, B: CanBus> Core<'m, B> {
+    pub(crate) fn new(
+        config: RtConfig,
+        bus: B,
+        controller: DriveController,
+        channels: Channels<'m>,
+    ) -> Self {
+        Core {
+            dc_bus_v: dc_bus_from_raw(dc_bus_to_raw(config.nominal_dc_bus_v)),
+            recovery: Recovery::new(PolicyLimits::of(&config)),
+            config,
+            bus,
+            controller,
+            commands: channels.commands,
+            telemetry: channels.telemetry,
+            acks: channels.acks,
+            board: channels.board,
+            clock: MonoClock::new(),
+            stats: LoopStats::default(),
+            state: LoopState::Disabled,
+            reference: Reference::default(),
+            next_vector: VoltageVector::V0,
+            period: 0,
+            health: Health::default(),
+            last_applied_id: 0,
+            last_refused: None,
+            latency_scan: PercentileScan::default(),
+            lag_ns: 0,
+            load_measured_nm: 0.0,
+            pending_load: None,
+            load_sequence: 0,
+            command_sequence: 0,
+            heartbeat_counter: 0,
+            stop: None,
+            early_feedback: None,
+            unanswered_last: None,
+        }
+    }
+
+    pub(crate) fn node(&self) -> NodeId {
+        self.config.node
+    }
+
+    pub(crate) fn set_state(&mut self, s: LoopState) {
+        if s == self.state {
+            return;
+        }
+        if s.fault().is_some() {
+            self.stats.fault_trips += 1;
+        }
+        self.state = s;
+        self.board.store_state(s);
+    }
+
+    /// Trips into Fault with `code` (the first fault is kept).
+    pub(crate) fn trip(&mut self, code: FaultCode) {
+        self.set_state(on_trip(self.state, code));
+    }
+
+    /// The reference as the controller takes it, with its slope fed
+    /// forward.
+    fn speed_reference(&self) -> SpeedReference {
+        SpeedReference {
+            omega_ref_rad_s: rpm_to_rad_s(self.reference.now_rpm),
+            omega_ref_dot_rad_s2: rpm_to_rad_s(self.reference.slope_rpm_s),
+        }
+    }
+
+    /// Asks the recovery policy about `event` and carries out its decision:
+    /// the controller's action (`sent`: what the Command carrying its last
+    /// decision really carried), the next Command's vector, the counters,
+    /// the state. Returns the controller's output if it decided a vector.
+    pub(crate) fn handle_event(
+        &mut self,
+        event: Event,
+        sent: VoltageVector,
+    ) -> Option<DriveOutput> {
+        let decision = self.recovery.decide(self.state, event);
+        let reference = self.speed_reference();
+        let output = decision
+            .action
+            .apply(&mut self.controller, sent, &reference);
+        self.next_vector = decision
+            .action
+            .next_vector(output.as_ref(), self.next_vector);
+        self.stats.count(&decision);
+        self.set_state(decision.state_after(self.state));
+        output
+    }
+
+    /// Takes at most MAX_COMMANDS_PER_PERIOD commands, without blocking,
+    /// and acknowledges each one that carries an id.
+    pub(crate) fn drain_commands(&mut self) {
+        for _ in 0..MAX_COMMANDS_PER_PERIOD {
+            let envelope = match self.commands.try_recv() {
+                Ok(e) => e,
+                Err(TryRecvError::Empty) => return,
+                Err(TryRecvError::Disconnected) => {
+                    self.stop.get_or_insert(StopReason::CommandChannelClosed);
+                    return;
+                }
+            };
+            self.stats.commands_received += 1;
+            let outcome = match self.apply(envelope.command) {
+                Ok(()) => {
+                    self.last_applied_id = envelope.id;
+                    Outcome::Applied
+                }
+                Err(refusal) => {
+                    self.last_refused = Some((envelope.id, refusal));
+                    Outcome::Refused(refusal)
+                }
+            };
+            self.acknowledge(envelope.id, outcome);
+        }
+    }
+
+    fn apply(&mut self, command: RtCommand) -> Result<(), Refusal> {
+        match command {
+            RtCommand::SetSpeed {
+                speed_rpm,
+                ramp_rpm_s,
+            } => {
+                if self.state == LoopState::QuickStop {
+                    return Err(Refusal::QuickStopActive);
+                }
+                self.reference.setpoint_rpm = speed_rpm;
+                self.reference.rate_rpm_s = ramp_rpm_s.or(self.config.max_acceleration_rpm_s);
+            }
+            RtCommand::LoadStep {
+                torque_nm,
+                rise_time_ms,
+                at_period,
+            } => {
+                self.pending_load = Some(PendingLoad {
+                    torque_nm,
+                    rise_time_ms,
+                    at_period,
+                })
+            }
+            RtCommand::Drive(c) => self.apply_drive_command(c)?,
+            RtCommand::SwitchController(next) => {
+                // The old controller holds no heap: dropping it frees nothing.
+                let _old = self.controller.switch_speed_controller(next);
+            }
+            RtCommand::Stop => {
+                self.stop.get_or_insert(StopReason::StopCommand);
+            }
+        }
+        Ok(())
+    }
+
+    /// The state machine's answer to `command`; enabling a stopped drive
+    /// goes through the recovery policy (a fresh start), a quick stop
+    /// sends the reference to zero at the quick-stop deceleration.
+    fn apply_drive_command(&mut self, command: DriveCommand) -> Result<(), Refusal> {
+        let next = on_command(self.state, command)?;
+        if next.gates_on() && !self.state.gates_on() {
+            self.handle_event(Event::Enable, VoltageVector::V0);
+        }
+        if next == LoopState::QuickStop && self.state != LoopState::QuickStop {
+            self.reference.setpoint_rpm = 0.0;
+            self.reference.rate_rpm_s = Some(self.config.quick_stop_decel_rpm_s);
+        }
+        self.set_state(next);
+        Ok(())
+    }
+
+    /// Reports a command's outcome (ids other than 0), without blocking:
+    /// a full ack channel drops the ack (counted).
+    fn acknowledge(&mut self, id: CommandId, outcome: Outcome) {
+        if id == 0 {
+            return;
+        }
+        let ack = Ack {
+            id,
+            period: self.period,
+            outcome,
+        };
+        if self.acks.try_send(ack).is_err() {
+            self.stats.acks_dropped += 1;
+        }
+    }
+}
