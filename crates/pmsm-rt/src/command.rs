@@ -19,8 +19,10 @@ const MAX_RISE_TIME_S: f64 = u16::MAX as f64 * 1e-3;
 /// ([`crate::Ack`]) and records the last one applied. 0 = none (no ack).
 pub type CommandId = u64;
 
-/// What a client asks of the loop; checked by [`RtCommander::send`].
+/// What a client asks of the loop; checked by [`RtCommander::send`]. A
+/// controller travels by value: the loop must not free a box.
 #[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)]
 pub enum Request {
     /// A new speed set-point, rpm. The reference moves to it at
     /// `ramp_rpm_s` (rpm/s), or at `RtConfig::max_acceleration_rpm_s` if

@@ -214,17 +214,19 @@ impl<'m, B: CanBus> Core<'m, B> {
                 }
             };
             self.stats.commands_received += 1;
+            let id = envelope.id;
             let outcome = match self.apply(envelope.command) {
-                Ok(()) => {
-                    self.last_applied_id = envelope.id;
-                    Outcome::Applied
-                }
-                Err(refusal) => {
-                    self.last_refused = Some((envelope.id, refusal));
-                    Outcome::Refused(refusal)
-                }
+                Ok(()) => Outcome::Applied,
+                Err(refusal) => Outcome::Refused(refusal),
             };
-            self.acknowledge(envelope.id, outcome);
+            // Commands without an id leave the record alone.
+            if id != 0 {
+                match outcome {
+                    Outcome::Applied => self.last_applied_id = id,
+                    Outcome::Refused(refusal) => self.last_refused = Some((id, refusal)),
+                }
+            }
+            self.acknowledge(id, outcome);
         }
     }
 

@@ -1,13 +1,16 @@
 //! The loop body allocates nothing: a counting global allocator watches the
-//! whole process (loop thread, emulator thread, bus) over thousands of
-//! periods after the warm-up, and sees no allocation at all, with one and
-//! with two samples of actuation delay.
+//! whole process (loop thread, emulator thread, bus, the test's own
+//! commands and status reads) over thousands of periods after the warm-up,
+//! and sees no allocation at all, with one and with two samples of
+//! actuation delay, free-running, in lockstep and in paced lockstep. In the
+//! window: a load step, a ramped set-point and a controller switch with
+//! ids (acks), status snapshots published and read.
 
 mod common;
 
-use pmsm_control::ActuationDelay;
+use pmsm_control::{ActuationDelay, ControllerKind, SpeedGains, TorqueLimit};
 use pmsm_emu::{EmuConfig, EmuLimits, EmuMode};
-use pmsm_rt::{RtConfig, RtMode};
+use pmsm_rt::{Request, RtConfig, RtMode};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -65,6 +68,9 @@ fn allocations_between(
             // Nobody reads the telemetry: the channel fills and the loop
             // drops (and counts) samples, which must not allocate either.
             telemetry_capacity: 16,
+            // Nor the acks: a full ack channel drops (and counts) them.
+            ack_capacity: 1,
+            max_acceleration_rpm_s: Some(50_000.0),
             ..rt
         },
         EmuConfig {
@@ -85,10 +91,46 @@ fn allocations_between(
         .load_step_at(2.0, 0.0, Some((from + to) / 2))
         .unwrap();
     let handle = rig.rt.start().unwrap();
+    // Built before the window (it holds no heap either).
+    let next = SpeedGains::default()
+        .build(
+            ControllerKind::FtcFtdoPlus,
+            &pmsm_core::MotorParams::PAPER_TABLE1,
+            pmsm_core::SAMPLE_PERIOD_S,
+            TorqueLimit::PROJECT,
+        )
+        .unwrap();
+    let reader = handle.status_reader().clone();
     wait_for_periods(&handle, from);
     let before = ALLOCATIONS.load(Ordering::Relaxed);
-    wait_for_periods(&handle, to);
+    let c = handle.commander();
+    c.send(
+        1,
+        Request::SetSpeed {
+            speed_rpm: 1200.0,
+            ramp_rpm_s: Some(20_000.0),
+        },
+    )
+    .unwrap();
+    c.send(
+        2,
+        Request::SetSpeed {
+            speed_rpm: 1000.0,
+            ramp_rpm_s: None,
+        },
+    )
+    .unwrap();
+    wait_for_periods(&handle, from + (to - from) / 2);
+    c.send(3, Request::SwitchController(next)).unwrap();
+    let mut seen = 0;
+    while handle.periods_done() < to {
+        seen = seen.max(reader.status().periods);
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
+    assert!(seen > from, "status snapshots were read in the window");
+    wait_for_periods(&handle, to + 400);
+    assert_eq!(reader.status().controller, ControllerKind::FtcFtdoPlus);
     let stats = handle.join().unwrap();
     rig.bus.close();
     let _ = rig.emu.finish();
@@ -103,6 +145,24 @@ fn loop_and_emulator_allocate_nothing_per_period() {
         lockstep(delay);
         free_running(delay);
     }
+    paced();
+}
+
+fn paced() {
+    let rt = RtConfig {
+        pace: Some(4.0),
+        ..RtConfig::lockstep()
+    };
+    let (allocations, stats) = allocations_between(
+        rt,
+        EmuMode::Lockstep,
+        ActuationDelay::TwoSample,
+        2_000,
+        8_000,
+    );
+    assert_eq!(allocations, 0, "allocations in 6 000 paced periods");
+    assert_eq!(stats.missed_periods, 0);
+    assert_eq!(stats.wake_latency.count(), stats.periods + 1);
 }
 
 fn lockstep(delay: ActuationDelay) {
@@ -114,6 +174,7 @@ fn lockstep(delay: ActuationDelay) {
         22_000,
     );
     assert_eq!(allocations, 0, "{delay:?}: allocations in 20 000 periods");
+    assert!(stats.acks_dropped > 0, "the full-ack-channel path ran");
     assert_eq!(stats.lost_feedback, 0);
     assert!(stats.telemetry_dropped > 0, "the full-channel path ran");
     assert!(stats.controller_steps >= 22_000);
