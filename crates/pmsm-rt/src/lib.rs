@@ -10,9 +10,27 @@
 //! pipeline for round trips that do not fit in a period). It talks to the
 //! rest of the process only through bounded crossbeam channels.
 //!
-//! What the controller does when a Feedback is lost, periods are missed or
-//! the loop enters its safe state is decided in one place, the pure
-//! [`policy`] module.
+//! What the controller does when a Feedback is lost or periods are missed
+//! is decided in one place, the pure [`policy`] module; the drive's states
+//! (the CiA 402 subset [`LoopState`]: Disabled, Ready, Running, QuickStop,
+//! Fault with a [`FaultCode`], docs/faults.md) are a pure state machine
+//! beside it.
+//!
+//! # The API a service uses
+//!
+//! A daemon runs the loop on its real-time thread and talks to it only
+//! through these, none of which blocks the loop:
+//! - [`RtCommander::send`] with a [`CommandId`] and a [`Request`] (set-point
+//!   with an optional ramp, load, enable, disable, quick stop, clear
+//!   faults, a bumpless controller switch, stop), checked at the boundary;
+//! - the [`Ack`] channel ([`RtLoop::acks`]): each command with an id is
+//!   reported applied or refused with a [`Refusal`] and its reason;
+//! - the [`Telemetry`] channel ([`RtLoop::telemetry`]);
+//! - the [`StatusReader`] ([`RtLoop::status_reader`]): a [`LoopStatus`]
+//!   snapshot (counters, state and fault, last applied id, latency
+//!   percentiles, lag, bus counters) published without a lock, and
+//!   [`StatusReader::periods_done`], the heartbeat a watchdog checks;
+//! - [`RtConfig::pace`] for a simulation paced at a multiple of real time.
 //!
 //! What the loop body may do (checked by `tests/no_alloc.rs`): CAN
 //! read/write and poll, the timer, `try_recv`/`try_send` on its channels,
@@ -28,7 +46,8 @@
 //! use pmsm_bus::{InProcessBus, InProcessConfig};
 //! use pmsm_control::{DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
 //! use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, Emulator};
-//! use pmsm_rt::{controller_filters, RtConfig, RtLoop};
+//! use pmsm_rt::{controller_filters, LoopState, Outcome, Request, RtConfig, RtLoop};
+//! use std::time::Duration;
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let rt = RtConfig {
@@ -52,9 +71,16 @@
 //! commander.set_speed(1000.0)?; // refused outside +-max_speed_rpm
 //! commander.enable()?;
 //! let handle = rt_loop.start()?; // logs the bus budget, spawns "pmsm-rt"
+//! // A command with an id is acknowledged in the period that takes it.
+//! handle.commander().send(7, Request::SetSpeed { speed_rpm: 500.0, ramp_rpm_s: Some(10_000.0) })?;
+//! let ack = handle.acks().recv_timeout(Duration::from_secs(10))?;
+//! assert_eq!((ack.id, ack.outcome), (7, Outcome::Applied));
+//! let status = handle.status_reader().clone(); // for any thread
 //! let stats = handle.join()?;
 //! assert_eq!(stats.periods, 2_000);
 //! assert_eq!(stats.lost_feedback, 0);
+//! assert_eq!(status.status().state, LoopState::Running);
+//! assert_eq!(status.status().last_applied_id, 7);
 //! drive.finish()?;
 //! # Ok(())
 //! # }
