@@ -125,7 +125,7 @@ impl Controller {
 
     /// What Command j carries to the inverter, and as a vector.
     fn command(&self) -> (InverterCommand, VoltageVector) {
-        if self.state == LoopState::Running {
+        if self.state.gates_on() {
             (InverterCommand::Vector(self.next), self.next)
         } else {
             (InverterCommand::GatesOff, VoltageVector::V0)

@@ -133,18 +133,31 @@ impl PercentileScan {
             }
         }
         let end = (self.next_bin + bins_per_call).min(h.bins.len());
-        for i in self.next_bin..end {
-            self.seen += u64::from(h.bins[i]);
-            for (found, &rank) in self.found.iter_mut().zip(&self.ranks) {
-                if found.is_none() && self.seen >= rank {
-                    *found = Some(((i as u64 + 1) * BIN_NS).min(self.max_ns));
-                }
+        // The ranks ascend: only the first one not yet reached can be next.
+        let mut next = self.found.iter().position(Option::is_none).unwrap_or(3);
+        for (offset, &n) in h.bins[self.next_bin..end].iter().enumerate() {
+            if n == 0 {
+                continue;
+            }
+            self.seen += u64::from(n);
+            while next < 3 && self.seen >= self.ranks[next] {
+                let edge_ns = (self.next_bin + offset) as u64 * BIN_NS + BIN_NS;
+                self.found[next] = Some(edge_ns.min(self.max_ns));
+                next += 1;
+            }
+            if next == 3 {
+                break;
             }
         }
         self.next_bin = end;
         if self.found[2].is_some() || end == h.bins.len() || self.count == 0 {
             self.finish();
         }
+        self.last
+    }
+
+    /// The percentiles of the last finished pass.
+    pub(crate) fn last(&self) -> Percentiles {
         self.last
     }
 
