@@ -45,15 +45,18 @@ pub struct RtConfig {
     pub mode: RtMode,
     /// Drive node on the bus (1..=15).
     pub node: NodeId,
-    /// Consecutive lost feedbacks after which the loop disables the drive
-    /// (enable = 0: the drive turns its gates off) until an `Enable`
-    /// command, or until feedback resumes if `auto_reenable` is on.
+    /// Consecutive lost feedbacks after which the loop trips into
+    /// `Fault(LostFeedback)` (enable = 0: the drive turns its gates off),
+    /// latched until `clear-faults`, or until feedback resumes if
+    /// `auto_reenable` is on.
     pub max_consecutive_lost: u32,
-    /// Leave the lost-feedback safe state by itself on the first Feedback
-    /// that arrives again (counted): the controller steps on it with its
-    /// observers restarted if the safe state was coasted through (at most
-    /// `MAX_SAFE_COAST_PERIODS`), else after a resync. Off by default: a
-    /// real drive that lost its controller should wait for an operator.
+    /// Leave a lost-feedback fault by itself on the first Feedback that
+    /// arrives again (counted): the controller steps on it with its
+    /// observers restarted if the fault was coasted through (at most
+    /// `MAX_SAFE_COAST_PERIODS`), else after a resync; the drive's watchdog
+    /// trips are counted, not faults. For tests and the VM test; off by
+    /// default: a real drive that lost its controller waits for an
+    /// operator.
     pub auto_reenable: bool,
     /// Longest gap the controller is bridged across: missed periods are
     /// coasted unpowered (the drive lets a vector expire, applies V0 for its
