@@ -1,0 +1,254 @@
+//! `cargo xtask vm`: every suite, or the one `PMSM_VM_SUITE` names, each in its own VM.
+//!
+//! One suite: parse it, fetch the kernel (cached), build the payload, pack the
+//! initramfs, boot, then judge what the console and ttyS1 brought back and run the host
+//! checks. Every run ends with the line `vm: N passed, M failed` and exits non-zero
+//! unless M is 0.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+use anyhow::{Context, Result};
+
+use crate::host;
+use crate::initramfs;
+use crate::kernel;
+use crate::payload::{Builder, HostCheck};
+use crate::qemu::{self, Machine};
+use crate::report::{self, Markers, Summary, Totals};
+use crate::settings::Settings;
+use crate::suite::Suite;
+
+/// Every suite, in the order they run without `PMSM_VM_SUITE`.
+const ALL_SUITES: [&str; 2] = ["hil/vm/suite.txt", "hil/vm/suite-icount.txt"];
+
+pub fn main(repo: &Path) -> ExitCode {
+    let home = std::env::var_os("HOME")
+        .map(PathBuf::from)
+        .unwrap_or_default();
+    let settings = match Settings::from_vars(repo, &home, |name| std::env::var(name).ok()) {
+        Ok(settings) => settings,
+        Err(error) => return failed_run(&error),
+    };
+    let failed = match &settings.suite {
+        Some(suite) => run_reported(repo, &settings, suite).1,
+        None => {
+            let mut totals = Totals::default();
+            for suite in ALL_SUITES {
+                let suite = repo.join(suite);
+                let name = suite_name(&suite);
+                println!("vcan-vm: === suite {name}");
+                let (passed, failed) = run_reported(repo, &settings, &suite);
+                totals.add(&name, passed, failed);
+            }
+            println!("{}", totals.render());
+            totals.failed()
+        }
+    };
+    if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+/// A run that could not start counts as one failure.
+fn failed_run(error: &anyhow::Error) -> ExitCode {
+    eprintln!("vcan-vm: error: {error:#}");
+    println!("{}", report::count_line(0, 1));
+    ExitCode::FAILURE
+}
+
+/// Runs one suite and prints its summary; returns (passed, failed).
+fn run_reported(repo: &Path, settings: &Settings, suite: &Path) -> (u32, u32) {
+    match run_suite(repo, settings, suite) {
+        Ok((summary, heading)) => {
+            println!("{}", summary.render(&heading));
+            (summary.passed(), summary.failed())
+        }
+        Err(error) => {
+            let _ = failed_run(&error);
+            (0, 1)
+        }
+    }
+}
+
+/// `suite-icount` for `hil/vm/suite-icount.txt`.
+fn suite_name(path: &Path) -> String {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    name.strip_suffix(".txt")
+        .map(str::to_string)
+        .unwrap_or(name)
+}
+
+fn run_suite(repo: &Path, settings: &Settings, suite_path: &Path) -> Result<(Summary, String)> {
+    let text = fs::read_to_string(suite_path)
+        .with_context(|| format!("no suite file {}", suite_path.display()))?;
+    let suite = Suite::parse(&text)
+        .and_then(|suite| suite.check_files(repo).map(|()| suite))
+        .with_context(|| format!("suite {}", suite_path.display()))?;
+    host::require_programs(&[
+        ("qemu-system-x86_64", "qemu-system-x86"),
+        ("dpkg-deb", "dpkg"),
+        ("gzip", "gzip"),
+        ("tar", "tar"),
+        ("timeout", "coreutils"),
+        ("md5sum", "coreutils"),
+        ("ldd", "libc-bin"),
+        ("bash", "bash"),
+    ])?;
+    initramfs::check_busybox()?;
+
+    let package = kernel::package_name(settings.kernel_package.as_deref());
+    let kernel = kernel::prepare(&settings.cache, package.as_deref())?;
+
+    let initramfs_dir = settings.target_dir.join("initramfs");
+    let root = initramfs_dir.join("root");
+    initramfs::skeleton(&root)?;
+    let builder = Builder {
+        repo,
+        root: &root,
+        target_dir: &settings.target_dir,
+    };
+    let payload = builder.build(&suite)?;
+    let host_vars: Vec<(String, String)> = std::env::vars().collect();
+    let env_file = initramfs::env_file(settings.test_timeout_s, &suite.env, &host_vars)?;
+    initramfs::fill(&builder, &kernel, &env_file)?;
+    let image = initramfs_dir.join("initramfs.cpio.gz");
+    let (packed_bytes, unpacked_bytes) = initramfs::pack(&root, &image)?;
+    println!(
+        "vcan-vm: initramfs {} ({} unpacked), kernel {}",
+        mib(packed_bytes),
+        mib(unpacked_bytes),
+        kernel.release()
+    );
+
+    let out = settings.out_dir(&suite_name(suite_path));
+    host::remove_dir(&out)?;
+    host::create_dir(&out)?;
+    let console_log = out.join("console.log");
+    let serial_file = out.join("ttyS1.bin");
+    let boot = settings.boot(&suite.vm);
+    let clock = match &boot.icount {
+        Some(icount) => format!("-icount {icount}"),
+        None => "the host clock".into(),
+    };
+    println!(
+        "vcan-vm: booting the VM: {} CPUs, {clock} (timeout {}s); guest output follows",
+        boot.cpus, settings.vm_timeout_s
+    );
+    let machine = Machine {
+        mem_mib: settings.mem_mib,
+        kernel: &kernel.vmlinuz(),
+        initrd: &image,
+        cmdline: &settings.cmdline,
+        serial_file: &serial_file,
+    };
+    let ended = qemu::run(&boot, &machine, settings.vm_timeout_s, &console_log)?;
+
+    let console_bytes =
+        fs::read(&console_log).with_context(|| format!("cannot read {}", console_log.display()))?;
+    let console = String::from_utf8_lossy(&console_bytes);
+    let markers = Markers::from_console(&console);
+    let mut summary = Summary::default();
+    if let Some(problem) = ended.problem(settings.vm_timeout_s) {
+        summary.problem(problem);
+    }
+    for problem in markers.guest_problems() {
+        summary.problem(problem);
+    }
+    for entry in &payload.entries {
+        summary.entry(
+            &entry.name,
+            markers.entry_end(&entry.name),
+            report::test_cases(&console, &entry.name),
+        );
+    }
+    let guest_dir = out.join("guest");
+    let have_output = match unpack_guest_files(&markers, &serial_file, &guest_dir) {
+        Ok(()) => true,
+        Err(problem) => {
+            summary.problem(problem);
+            false
+        }
+    };
+    for check in &payload.host_checks {
+        if have_output {
+            run_host_check(repo, check, &guest_dir, &mut summary);
+        } else {
+            summary.fail(format!("{} (no guest output)", check.name));
+        }
+    }
+    let heading = format!(
+        "=== vcan VM summary (qemu ran {:.1}s, guest up {}s at poweroff; console log and files in {})",
+        ended.secs,
+        markers.uptime().unwrap_or("?"),
+        out.display()
+    );
+    Ok((summary, heading))
+}
+
+/// The guest's files: a tar.gz of exactly the size and md5 its OUTPUT line gives,
+/// unpacked into `guest_dir`. The error is the problem to report.
+fn unpack_guest_files(
+    markers: &Markers,
+    serial_file: &Path,
+    guest_dir: &Path,
+) -> Result<(), String> {
+    let Some(output) = markers.output() else {
+        return Err("the guest's files never came back".into());
+    };
+    let data = fs::read(serial_file).unwrap_or_default();
+    let damaged = || {
+        format!(
+            "the guest's files came back damaged ({} bytes expected, {} received)",
+            output.bytes,
+            data.len()
+        )
+    };
+    let Some(archive) = data.get(..output.bytes) else {
+        return Err(damaged());
+    };
+    let md5 =
+        host::pipe_through(&mut Command::new("md5sum"), archive).map_err(|e| format!("{e:#}"))?;
+    let md5 = String::from_utf8_lossy(&md5);
+    if md5.split_whitespace().next() != Some(output.md5.as_str()) {
+        return Err(damaged());
+    }
+    host::create_dir(guest_dir).map_err(|e| format!("{e:#}"))?;
+    host::pipe_through(
+        Command::new("tar")
+            .arg("-xzf")
+            .arg("-")
+            .arg("-C")
+            .arg(guest_dir),
+        archive,
+    )
+    .map(|_| ())
+    .map_err(|e| format!("the guest's files do not unpack: {e:#}"))
+}
+
+/// Runs a host check from the repository root with the guest's files as `$1`.
+fn run_host_check(repo: &Path, check: &HostCheck, guest_dir: &Path, summary: &mut Summary) {
+    println!("--- {}", check.name);
+    let status = Command::new("bash")
+        .arg(&check.path)
+        .arg(guest_dir)
+        .args(&check.args)
+        .current_dir(repo)
+        .env("PMSM_VM_OUT", guest_dir)
+        .status();
+    match status {
+        Ok(status) if status.success() => summary.pass(check.name.clone()),
+        Ok(status) => summary.fail(format!("{} (exit {})", check.name, host::exit_code(status))),
+        Err(error) => summary.fail(format!("{} (cannot run bash: {error})", check.name)),
+    }
+}
+
+fn mib(bytes: u64) -> String {
+    format!("{:.1} MiB", bytes as f64 / (1024.0 * 1024.0))
+}
