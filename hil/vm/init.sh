@@ -1,5 +1,6 @@
 #!/bin/sh
-# Guest /init of the vcan VM (busybox sh, PID 1). Packed by scripts/vcan-vm.sh.
+# Guest /init of the vcan VM (busybox sh, PID 1). Packed by cargo xtask vm
+# (xtask/src/initramfs.rs), which also reads the protocol below (xtask/src/report.rs).
 #
 # Protocol with the host, one line each on the console (ttyS0):
 #   @@PMSM-VM BOOT ...                  the guest is up

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 
 use crate::suite::{positive, VmSettings};
 
@@ -82,6 +82,21 @@ impl Settings {
             icount: var("PMSM_VM_ICOUNT"),
             cmdline: var("PMSM_VM_CMDLINE").unwrap_or_default(),
             kernel_package: set("PMSM_VM_KERNEL_PKG"),
+        })
+    }
+
+    /// The same settings with every path made absolute against the working directory,
+    /// so that cargo (run from the repository) and the harness mean the same files.
+    pub fn absolute(self) -> Result<Settings> {
+        let absolute = |path: PathBuf| -> Result<PathBuf> {
+            std::path::absolute(&path).with_context(|| format!("cannot resolve {}", path.display()))
+        };
+        Ok(Settings {
+            suite: self.suite.map(absolute).transpose()?,
+            cache: absolute(self.cache)?,
+            target_dir: absolute(self.target_dir)?,
+            out: self.out.map(absolute).transpose()?,
+            ..self
         })
     }
 

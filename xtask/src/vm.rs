@@ -27,7 +27,9 @@ pub fn main(repo: &Path) -> ExitCode {
     let home = std::env::var_os("HOME")
         .map(PathBuf::from)
         .unwrap_or_default();
-    let settings = match Settings::from_vars(repo, &home, |name| std::env::var(name).ok()) {
+    let settings = Settings::from_vars(repo, &home, |name| std::env::var(name).ok())
+        .and_then(Settings::absolute);
+    let settings = match settings {
         Ok(settings) => settings,
         Err(error) => return failed_run(&error),
     };
