@@ -333,6 +333,81 @@ mod tests {
         assert_eq!(version_cmp("a", "a-1"), Ordering::Less);
     }
 
+    /// A package tree as dpkg-deb unpacks it, with fake modules carrying `.modinfo` strings.
+    fn package_tree(dir: &Path, modules: &[(&str, &str)]) {
+        let kernel = dir.join("lib/modules/6.1.0-58-amd64/kernel");
+        fs::create_dir_all(dir.join("boot")).expect("mkdir");
+        fs::write(dir.join("boot/vmlinuz-6.1.0-58-amd64"), "kernel image").expect("write");
+        for (path, depends) in modules {
+            let path = kernel.join(path);
+            fs::create_dir_all(path.parent().expect("parent")).expect("mkdir");
+            fs::write(
+                &path,
+                format!("\x7fELF\0license=GPL\0depends={depends}\0name=x\0"),
+            )
+            .expect("write");
+        }
+    }
+
+    #[test]
+    fn unpacking_resolves_the_guest_modules() {
+        let dir = std::env::temp_dir().join(format!("xtask-unpack-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let tree = dir.join("tree");
+        package_tree(
+            &tree,
+            &[
+                ("net/can/can.ko", ""),
+                ("net/can/can-raw.ko", "can"),
+                ("net/can/can-gw.ko", "can"),
+                ("drivers/net/can/dev/can-dev.ko", ""),
+                ("drivers/net/can/vcan.ko", "can-dev"),
+            ],
+        );
+        let dest = dir.join("dest");
+        unpack_from(&tree, Path::new("k.deb"), &dest).expect("unpacks");
+        let kernel = Kernel { dir: dest.clone() };
+        let names: Vec<String> = kernel
+            .modules()
+            .expect("order")
+            .into_iter()
+            .map(|(n, _)| n)
+            .collect();
+        assert_eq!(names, ["can", "can_raw", "can_dev", "vcan"]);
+        assert_eq!(kernel.release(), "6.1.0-58-amd64");
+        assert_eq!(
+            fs::read_to_string(kernel.vmlinuz()).expect("vmlinuz"),
+            "kernel image"
+        );
+        assert!(dest.join("modules/can_dev.ko").is_file());
+        assert!(
+            !dest.join("modules/can_gw.ko").exists(),
+            "only what the guest needs"
+        );
+        assert_eq!(
+            fs::read_to_string(dest.join("modules.wanted")).expect("wanted"),
+            "can can-raw can-dev vcan\n"
+        );
+
+        // vcan needs a module the package does not have.
+        let tree = dir.join("tree2");
+        package_tree(
+            &tree,
+            &[
+                ("net/can/can.ko", ""),
+                ("net/can/can-raw.ko", "can"),
+                ("drivers/net/can/vcan.ko", "can-dev"),
+            ],
+        );
+        let error = unpack_from(&tree, Path::new("k.deb"), &dir.join("dest2"))
+            .expect_err("can_dev missing");
+        assert_eq!(
+            error.to_string(),
+            "module can_dev is not in the kernel package"
+        );
+        fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
     #[test]
     fn a_cached_kernel_is_used_as_it_is() {
         let cache = std::env::temp_dir().join(format!("xtask-kernel-{}", std::process::id()));

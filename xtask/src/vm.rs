@@ -254,3 +254,81 @@ fn run_host_check(repo: &Path, check: &HostCheck, guest_dir: &Path, summary: &mu
 fn mib(bytes: u64) -> String {
     format!("{:.1} MiB", bytes as f64 / (1024.0 * 1024.0))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_guest_files_unpack_only_when_intact() {
+        let dir = std::env::temp_dir().join(format!("xtask-vm-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(dir.join("out/hil-vcan")).expect("mkdir");
+        fs::write(dir.join("out/hil-vcan/emu.txt"), "lockstep\n").expect("write");
+        let archive = host::output(
+            Command::new("tar")
+                .arg("-czf")
+                .arg("-")
+                .arg("-C")
+                .arg(dir.join("out"))
+                .arg("."),
+        )
+        .expect("tar");
+        let md5 = host::pipe_through(&mut Command::new("md5sum"), &archive).expect("md5sum");
+        let md5 = String::from_utf8_lossy(&md5)
+            .split_whitespace()
+            .next()
+            .expect("sum")
+            .to_string();
+        let markers = Markers::from_console(&format!(
+            "@@PMSM-VM OUTPUT bytes={} md5={md5}\r\n",
+            archive.len()
+        ));
+
+        // The serial file may hold more than the archive (the UART's tail): only `bytes` count.
+        let serial = dir.join("ttyS1.bin");
+        fs::write(&serial, [archive.as_slice(), b"\0\0"].concat()).expect("write");
+        unpack_guest_files(&markers, &serial, &dir.join("guest")).expect("intact");
+        assert_eq!(
+            fs::read_to_string(dir.join("guest/hil-vcan/emu.txt")).expect("unpacked"),
+            "lockstep\n"
+        );
+
+        fs::write(&serial, &archive[..archive.len() - 1]).expect("write");
+        let problem =
+            unpack_guest_files(&markers, &serial, &dir.join("guest2")).expect_err("short");
+        assert_eq!(
+            problem,
+            format!(
+                "the guest's files came back damaged ({} bytes expected, {} received)",
+                archive.len(),
+                archive.len() - 1
+            )
+        );
+        let mut flipped = archive.clone();
+        flipped[20] ^= 1;
+        fs::write(&serial, &flipped).expect("write");
+        assert!(unpack_guest_files(&markers, &serial, &dir.join("guest3")).is_err());
+        assert!(
+            !dir.join("guest3").exists(),
+            "nothing unpacked from a damaged archive"
+        );
+
+        let none = Markers::from_console("@@PMSM-VM SUITE-DONE passed=1 failed=0\n");
+        assert_eq!(
+            unpack_guest_files(&none, &serial, &dir.join("guest4")).expect_err("no OUTPUT"),
+            "the guest's files never came back"
+        );
+        fs::remove_dir_all(&dir).expect("cleanup");
+    }
+
+    #[test]
+    fn suite_names() {
+        assert_eq!(suite_name(Path::new("hil/vm/suite.txt")), "suite");
+        assert_eq!(
+            suite_name(Path::new("/r/hil/vm/suite-icount.txt")),
+            "suite-icount"
+        );
+        assert_eq!(suite_name(Path::new("smoke")), "smoke");
+    }
+}
