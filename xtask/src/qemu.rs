@@ -105,30 +105,39 @@ pub fn run(boot: &Boot, machine: &Machine, timeout_s: u32, console_log: &Path) -
                 .context("cannot share the pipe")?,
         )
         .stderr(console_writer);
+    let mut log = File::create(console_log)
+        .with_context(|| format!("cannot create {}", console_log.display()))?;
     let start = Instant::now();
     let mut child = command
         .spawn()
         .context("cannot run timeout qemu-system-x86_64")?;
     drop(command); // its copies of the pipe's write end: EOF comes when qemu exits
-    let mut log = File::create(console_log)
-        .with_context(|| format!("cannot create {}", console_log.display()))?;
+    let copied = copy_console(&mut console, &mut log);
+    if copied.is_err() {
+        let _ = child.kill();
+    }
+    let status = child.wait().context("waiting for qemu");
+    copied?;
+    Ok(Ended {
+        exit_code: host::exit_code(status?),
+        secs: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Copies the console to the log and to stdout until qemu closes it.
+fn copy_console(console: &mut impl Read, log: &mut File) -> Result<()> {
     let mut stdout = std::io::stdout();
     let mut buffer = [0_u8; 8192];
     loop {
         let n = console.read(&mut buffer).context("reading the console")?;
         if n == 0 {
-            break;
+            return Ok(());
         }
         log.write_all(&buffer[..n])
             .context("writing the console log")?;
         // A closed stdout (a pager quit) must not stop the VM run or its report.
         let _ = stdout.write_all(&buffer[..n]).and_then(|()| stdout.flush());
     }
-    let status = child.wait().context("waiting for qemu")?;
-    Ok(Ended {
-        exit_code: host::exit_code(status),
-        secs: start.elapsed().as_secs_f64(),
-    })
 }
 
 #[cfg(test)]

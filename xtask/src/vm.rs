@@ -27,8 +27,10 @@ pub fn main(repo: &Path) -> ExitCode {
     let home = std::env::var_os("HOME")
         .map(PathBuf::from)
         .unwrap_or_default();
-    let settings = Settings::from_vars(repo, &home, |name| std::env::var(name).ok())
-        .and_then(Settings::absolute);
+    let settings = Settings::from_vars(repo, &home, |name| {
+        std::env::var_os(name).map(|value| value.to_string_lossy().into_owned())
+    })
+    .and_then(Settings::absolute);
     let settings = match settings {
         Ok(settings) => settings,
         Err(error) => return failed_run(&error),
@@ -117,7 +119,7 @@ fn run_suite(repo: &Path, settings: &Settings, suite_path: &Path) -> Result<(Sum
         target_dir: &settings.target_dir,
     };
     let payload = builder.build(&suite)?;
-    let host_vars: Vec<(String, String)> = std::env::vars().collect();
+    let host_vars = guest_vars_of_host()?;
     let env_file = initramfs::env_file(settings.test_timeout_s, &suite.env, &host_vars)?;
     initramfs::fill(&builder, &kernel, &env_file)?;
     let image = initramfs_dir.join("initramfs.cpio.gz");
@@ -192,6 +194,21 @@ fn run_suite(repo: &Path, settings: &Settings, suite_path: &Path) -> Result<(Sum
         out.display()
     );
     Ok((summary, heading))
+}
+
+/// The host's `PMSM_GUEST_*` variables (for `initramfs::env_file`).
+fn guest_vars_of_host() -> Result<Vec<(String, String)>> {
+    let mut vars = Vec::new();
+    for (name, value) in std::env::vars_os() {
+        let Some(name) = name.to_str().filter(|n| n.starts_with("PMSM_GUEST_")) else {
+            continue;
+        };
+        let Ok(value) = value.into_string() else {
+            anyhow::bail!("{name} is not valid UTF-8");
+        };
+        vars.push((name.to_string(), value));
+    }
+    Ok(vars)
 }
 
 /// The guest's files: a tar.gz of exactly the size and md5 its OUTPUT line gives,
