@@ -14,7 +14,7 @@ use anyhow::{Context, Result};
 use crate::host;
 use crate::initramfs;
 use crate::kernel;
-use crate::payload::{Builder, HostCheck};
+use crate::payload::{Builder, HostCheck, Payload};
 use crate::qemu::{self, Machine};
 use crate::report::{self, Markers, Summary, Totals};
 use crate::settings::Settings;
@@ -90,52 +90,20 @@ fn suite_name(path: &Path) -> String {
 }
 
 fn run_suite(repo: &Path, settings: &Settings, suite_path: &Path) -> Result<(Summary, String)> {
-    let text = fs::read_to_string(suite_path)
-        .with_context(|| format!("no suite file {}", suite_path.display()))?;
-    let suite = Suite::parse(&text)
-        .and_then(|suite| suite.check_files(repo).map(|()| suite))
-        .with_context(|| format!("suite {}", suite_path.display()))?;
-    host::require_programs(&[
-        ("qemu-system-x86_64", "qemu-system-x86"),
-        ("dpkg-deb", "dpkg"),
-        ("gzip", "gzip"),
-        ("tar", "tar"),
-        ("timeout", "coreutils"),
-        ("md5sum", "coreutils"),
-        ("ldd", "libc-bin"),
-        ("bash", "bash"),
-    ])?;
-    initramfs::check_busybox()?;
-
+    let suite = read_suite(repo, suite_path)?;
+    check_host_tools()?;
     let package = kernel::package_name(settings.kernel_package.as_deref());
     let kernel = kernel::prepare(&settings.cache, package.as_deref())?;
-
-    let initramfs_dir = settings.target_dir.join("initramfs");
-    let root = initramfs_dir.join("root");
-    initramfs::skeleton(&root)?;
-    let builder = Builder {
-        repo,
-        root: &root,
-        target_dir: &settings.target_dir,
-    };
-    let payload = builder.build(&suite)?;
-    let host_vars = guest_vars_of_host()?;
-    let env_file = initramfs::env_file(settings.test_timeout_s, &suite.env, &host_vars)?;
-    initramfs::fill(&builder, &kernel, &env_file)?;
-    let image = initramfs_dir.join("initramfs.cpio.gz");
-    let (packed_bytes, unpacked_bytes) = initramfs::pack(&root, &image)?;
-    println!(
-        "vcan-vm: initramfs {} ({} unpacked), kernel {}",
-        mib(packed_bytes),
-        mib(unpacked_bytes),
-        kernel.release()
-    );
+    let (payload, image) = build_image(repo, settings, &suite, &kernel)?;
 
     let out = settings.out_dir(&suite_name(suite_path));
     host::remove_dir(&out)?;
     host::create_dir(&out)?;
-    let console_log = out.join("console.log");
-    let serial_file = out.join("ttyS1.bin");
+    let run = Run {
+        console_log: out.join("console.log"),
+        serial_file: out.join("ttyS1.bin"),
+        out,
+    };
     let boot = settings.boot(&suite.vm);
     let clock = match &boot.icount {
         Some(icount) => format!("-icount {icount}"),
@@ -150,12 +118,84 @@ fn run_suite(repo: &Path, settings: &Settings, suite_path: &Path) -> Result<(Sum
         kernel: &kernel.vmlinuz(),
         initrd: &image,
         cmdline: &settings.cmdline,
-        serial_file: &serial_file,
+        serial_file: &run.serial_file,
     };
-    let ended = qemu::run(&boot, &machine, settings.vm_timeout_s, &console_log)?;
+    let ended = qemu::run(&boot, &machine, settings.vm_timeout_s, &run.console_log)?;
+    judge(repo, settings, &payload, &ended, &run)
+}
 
-    let console_bytes =
-        fs::read(&console_log).with_context(|| format!("cannot read {}", console_log.display()))?;
+/// Where one boot's results go.
+struct Run {
+    out: PathBuf,
+    /// The guest's console (ttyS0) as qemu printed it.
+    console_log: PathBuf,
+    /// ttyS1: the tar.gz of the guest's files.
+    serial_file: PathBuf,
+}
+
+fn read_suite(repo: &Path, suite_path: &Path) -> Result<Suite> {
+    let text = fs::read_to_string(suite_path)
+        .with_context(|| format!("no suite file {}", suite_path.display()))?;
+    Suite::parse(&text)
+        .and_then(|suite| suite.check_files(repo).map(|()| suite))
+        .with_context(|| format!("suite {}", suite_path.display()))
+}
+
+fn check_host_tools() -> Result<()> {
+    host::require_programs(&[
+        ("qemu-system-x86_64", "qemu-system-x86"),
+        ("dpkg-deb", "dpkg"),
+        ("gzip", "gzip"),
+        ("tar", "tar"),
+        ("timeout", "coreutils"),
+        ("md5sum", "coreutils"),
+        ("ldd", "libc-bin"),
+        ("bash", "bash"),
+    ])?;
+    initramfs::check_busybox()
+}
+
+/// Builds the payload and packs the initramfs; returns the payload and the image's path.
+fn build_image(
+    repo: &Path,
+    settings: &Settings,
+    suite: &Suite,
+    kernel: &kernel::Kernel,
+) -> Result<(Payload, PathBuf)> {
+    let initramfs_dir = settings.target_dir.join("initramfs");
+    let root = initramfs_dir.join("root");
+    initramfs::skeleton(&root)?;
+    let builder = Builder {
+        repo,
+        root: &root,
+        target_dir: &settings.target_dir,
+    };
+    let payload = builder.build(suite)?;
+    let host_vars = guest_vars_of_host()?;
+    let env_file = initramfs::env_file(settings.test_timeout_s, &suite.env, &host_vars)?;
+    initramfs::fill(&builder, kernel, &env_file)?;
+    let image = initramfs_dir.join("initramfs.cpio.gz");
+    let (packed_bytes, unpacked_bytes) = initramfs::pack(&root, &image)?;
+    println!(
+        "vcan-vm: initramfs {} ({} unpacked), kernel {}",
+        mib(packed_bytes),
+        mib(unpacked_bytes),
+        kernel.release()
+    );
+    Ok((payload, image))
+}
+
+/// Judges the boot from what came back, runs the host checks; returns the summary and
+/// its heading.
+fn judge(
+    repo: &Path,
+    settings: &Settings,
+    payload: &Payload,
+    ended: &qemu::Ended,
+    run: &Run,
+) -> Result<(Summary, String)> {
+    let console_bytes = fs::read(&run.console_log)
+        .with_context(|| format!("cannot read {}", run.console_log.display()))?;
     let console = String::from_utf8_lossy(&console_bytes);
     let markers = Markers::from_console(&console);
     let mut summary = Summary::default();
@@ -172,8 +212,8 @@ fn run_suite(repo: &Path, settings: &Settings, suite_path: &Path) -> Result<(Sum
             report::test_cases(&console, &entry.name),
         );
     }
-    let guest_dir = out.join("guest");
-    let have_output = match unpack_guest_files(&markers, &serial_file, &guest_dir) {
+    let guest_dir = run.out.join("guest");
+    let have_output = match unpack_guest_files(&markers, &run.serial_file, &guest_dir) {
         Ok(()) => true,
         Err(problem) => {
             summary.problem(problem);
@@ -191,7 +231,7 @@ fn run_suite(repo: &Path, settings: &Settings, suite_path: &Path) -> Result<(Sum
         "=== vcan VM summary (qemu ran {:.1}s, guest up {}s at poweroff; console log and files in {})",
         ended.secs,
         markers.uptime().unwrap_or("?"),
-        out.display()
+        run.out.display()
     );
     Ok((summary, heading))
 }
