@@ -72,6 +72,11 @@ impl HilConfig {
             rt: RtConfig {
                 // A separate emulator process may still be starting (qemu TCG).
                 startup_timeout: Duration::from_secs(10),
+                // A separate emulator acknowledges the end of a run only
+                // after it has written its trace file, which grows with
+                // each run (seconds under qemu TCG); the wait ends as soon
+                // as the acknowledgement comes.
+                shutdown_timeout: Duration::from_secs(30),
                 ..RtConfig::lockstep()
             },
             bus,
