@@ -133,7 +133,16 @@ fn allocations_between(
     assert_eq!(reader.status().controller, ControllerKind::FtcFtdoPlus);
     let stats = handle.join().unwrap();
     rig.bus.close();
-    let _ = rig.emu.finish();
+    let emu = match rig.emu.finish() {
+        Ok(report) => format!("{:?}", report.stats),
+        Err(e) => format!("failed: {e}"),
+    };
+    // Say why a run ended early (a failed emulator closes its endpoint).
+    assert_eq!(
+        stats.stop_reason,
+        pmsm_rt::StopReason::PeriodLimit,
+        "{mode:?} {delay:?}: the loop ended early; emulator: {emu}"
+    );
     (after - before, stats)
 }
 
