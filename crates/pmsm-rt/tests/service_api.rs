@@ -194,7 +194,11 @@ fn a_lost_feedback_fault_latches_until_cleared_and_enable_is_refused_with_its_re
         "refused: a fault is latched: clear faults first (lost-feedback)"
     );
     handle.commander().send(21, Request::ClearFaults).unwrap();
-    assert_eq!(ack_of(&handle, 21).outcome, Outcome::Applied);
+    let cleared_ack = ack_of(&handle, 21);
+    assert_eq!(cleared_ack.outcome, Outcome::Applied);
+    // Let periods pass in Disabled: an Enable sent at once could be taken
+    // in the same period as the clear (the loop drains several commands).
+    wait_for_period(&handle, cleared_ack.period + 10);
     handle.commander().send(22, Request::Enable).unwrap();
     let enabled = ack_of(&handle, 22);
     assert_eq!(enabled.outcome, Outcome::Applied);
