@@ -1,0 +1,77 @@
+//! `subscribe` / `unsubscribe`: this connection's telemetry stream,
+//! decimated to its rate. Windows that do not fit the connection's queue
+//! are dropped and counted in the next window's `lost`.
+
+use super::CmdResult;
+use crate::connection::ConnectionState;
+use crate::shared::Shared;
+use crate::window::Decimator;
+use pmsm_api::{ErrorCode, Field, RequestError, ServerMessage, ALL_FIELDS};
+use std::sync::Arc;
+use tokio::sync::broadcast::error::RecvError;
+use tokio::sync::mpsc::error::TrySendError;
+
+pub fn subscribe(
+    shared: &Arc<Shared>,
+    conn: &mut ConnectionState,
+    rate_hz: f64,
+    fields: Option<Vec<Field>>,
+) -> CmdResult {
+    let max = shared.config.telemetry.max_rate_hz;
+    if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= max) {
+        return Err(RequestError::new(
+            ErrorCode::OutOfRange,
+            format!("rate_hz {rate_hz} is outside 0 < rate <= {max} Hz (telemetry.max_rate_hz)"),
+        ));
+    }
+    let fields = fields.unwrap_or_else(|| ALL_FIELDS.to_vec());
+    if fields.is_empty() {
+        return Err(RequestError::new(
+            ErrorCode::InvalidRequest,
+            "fields is empty (leave it out for all fields)",
+        ));
+    }
+    conn.stop_subscription();
+    let mut decimator = Decimator::new(rate_hz, &fields, pmsm_core::SAMPLE_PERIOD_S);
+    let mut rx = shared.fanout.subscribe();
+    let out = conn.out.clone();
+    // The reply is queued before the first window: this task only starts
+    // sending after the dispatcher has queued it.
+    let gate = conn.reply_gate();
+    conn.subscription = Some(tokio::spawn(async move {
+        if gate.await.is_err() {
+            return;
+        }
+        let mut windows = Vec::new();
+        loop {
+            match rx.recv().await {
+                Ok(batch) => decimator.push_batch(&batch, &mut windows),
+                // Whole batches overwritten: the next batch's sequence
+                // number says how many samples.
+                Err(RecvError::Lagged(_)) => continue,
+                Err(RecvError::Closed) => return,
+            }
+            for w in windows.drain(..) {
+                let samples = w.samples;
+                let line = match serde_json::to_string(&ServerMessage::Telemetry(w)) {
+                    Ok(mut l) => {
+                        l.push('\n');
+                        l
+                    }
+                    Err(_) => continue,
+                };
+                match out.try_send(line) {
+                    Ok(()) => {}
+                    Err(TrySendError::Full(_)) => decimator.note_lost(samples),
+                    Err(TrySendError::Closed(_)) => return,
+                }
+            }
+        }
+    }));
+    Ok(Default::default())
+}
+
+pub fn unsubscribe(conn: &mut ConnectionState) -> CmdResult {
+    conn.stop_subscription();
+    Ok(Default::default())
+}

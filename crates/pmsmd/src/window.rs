@@ -1,0 +1,201 @@
+//! Decimation of the loop's samples to one subscriber's rate: windows of
+//! whole periods on the loop's grid, each field's last, min and max over
+//! the window (so a short dip survives), and the count of samples the
+//! subscriber lost since its previous window.
+
+use crate::sample::{field_index, Sample};
+use crate::telemetry::Batch;
+use pmsm_api::{Field, FieldStat, TelemetryWindow};
+use std::collections::BTreeMap;
+
+/// One subscriber's decimation state.
+#[derive(Debug)]
+pub struct Decimator {
+    fields: Vec<(Field, usize)>,
+    periods_per_window: u64,
+    period_s: f64,
+    window: Option<u64>,
+    stats: Vec<FieldStat>,
+    samples: u64,
+    last: Option<Sample>,
+    seq: u64,
+    lost: u64,
+    loop_dropped: u64,
+    expected_seq: Option<u64>,
+    gaps_seen: Option<u64>,
+}
+
+impl Decimator {
+    /// `rate_hz` windows per second of loop time, over `fields`.
+    pub fn new(rate_hz: f64, fields: &[Field], period_s: f64) -> Decimator {
+        let per = (1.0 / (rate_hz * period_s)).round().max(1.0) as u64;
+        let mut fields: Vec<(Field, usize)> =
+            fields.iter().map(|f| (*f, field_index(*f))).collect();
+        fields.sort();
+        fields.dedup();
+        Decimator {
+            fields,
+            periods_per_window: per,
+            period_s,
+            window: None,
+            stats: Vec::new(),
+            samples: 0,
+            last: None,
+            seq: 0,
+            lost: 0,
+            loop_dropped: 0,
+            expected_seq: None,
+            gaps_seen: None,
+        }
+    }
+
+    /// Periods per window.
+    #[cfg(test)]
+    pub fn periods_per_window(&self) -> u64 {
+        self.periods_per_window
+    }
+
+    /// Samples this subscriber did not get (its queue was full, or it fell
+    /// behind the broadcast): reported in the next window.
+    pub fn note_lost(&mut self, samples: u64) {
+        self.lost += samples;
+    }
+
+    /// Takes a batch; completed windows are appended to `out`.
+    pub fn push_batch(&mut self, batch: &Batch, out: &mut Vec<TelemetryWindow>) {
+        if let Some(e) = self.expected_seq {
+            self.lost += batch.first_seq.saturating_sub(e);
+        }
+        self.expected_seq = Some(batch.end_seq());
+        if let Some(g) = self.gaps_seen {
+            self.loop_dropped += batch.gaps_total.saturating_sub(g);
+        }
+        self.gaps_seen = Some(batch.gaps_total);
+        for s in &batch.samples {
+            self.push(s, out);
+        }
+    }
+
+    fn push(&mut self, s: &Sample, out: &mut Vec<TelemetryWindow>) {
+        let w = s.period / self.periods_per_window;
+        if self.window.is_some_and(|cur| cur != w) {
+            self.emit(out);
+        }
+        if self.samples == 0 {
+            self.window = Some(w);
+            self.stats.clear();
+            self.stats.extend(
+                self.fields
+                    .iter()
+                    .map(|(_, i)| FieldStat::new(s.values[*i])),
+            );
+        } else {
+            for (stat, (_, i)) in self.stats.iter_mut().zip(&self.fields) {
+                stat.push(s.values[*i]);
+            }
+        }
+        self.samples += 1;
+        self.last = Some(*s);
+        // The window's last period is in: no need to wait for the next one.
+        if (s.period + 1) % self.periods_per_window == 0 {
+            self.emit(out);
+        }
+    }
+
+    fn emit(&mut self, out: &mut Vec<TelemetryWindow>) {
+        let Some(last) = self.last.take() else {
+            return;
+        };
+        if self.samples == 0 {
+            return;
+        }
+        let values: BTreeMap<Field, FieldStat> = self
+            .fields
+            .iter()
+            .map(|(f, _)| *f)
+            .zip(self.stats.iter().copied())
+            .collect();
+        out.push(TelemetryWindow {
+            seq: self.seq,
+            period: last.period,
+            t_s: last.period as f64 * self.period_s,
+            samples: self.samples,
+            lost: std::mem::take(&mut self.lost),
+            loop_dropped: std::mem::take(&mut self.loop_dropped),
+            state: last.state.name().to_string(),
+            fault_code: last.state.fault_code(),
+            last_command_id: last.last_command_id,
+            values,
+        });
+        self.seq += 1;
+        self.samples = 0;
+        self.window = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sample::FIELD_COUNT;
+    use crate::state::DriveState;
+
+    fn sample(period: u64, speed: f64) -> Sample {
+        let mut values = [0.0; FIELD_COUNT];
+        values[field_index(Field::SpeedRpm)] = speed;
+        Sample {
+            period,
+            values,
+            state: DriveState::Running,
+            feedback_lost: false,
+            wake_latency_ns: 0,
+            last_command_id: None,
+        }
+    }
+
+    fn batch(first_seq: u64, periods: std::ops::Range<u64>, speed: impl Fn(u64) -> f64) -> Batch {
+        Batch {
+            first_seq,
+            samples: periods.map(|p| sample(p, speed(p))).collect(),
+            gaps_total: 0,
+        }
+    }
+
+    #[test]
+    fn windows_keep_a_short_dip_and_count_lost_samples() {
+        // 2 kHz from a 20 kHz loop: 10 periods a window.
+        let mut d = Decimator::new(2000.0, &[Field::SpeedRpm], 50e-6);
+        assert_eq!(d.periods_per_window(), 10);
+        let mut out = Vec::new();
+        d.push_batch(
+            &batch(0, 0..25, |p| if p == 13 { 900.0 } else { 1000.0 }),
+            &mut out,
+        );
+        assert_eq!(out.len(), 2);
+        let w = &out[1];
+        assert_eq!((w.seq, w.period, w.samples, w.lost), (1, 19, 10, 0));
+        assert_eq!(
+            w.values[&Field::SpeedRpm],
+            FieldStat {
+                last: 1000.0,
+                min: 900.0,
+                max: 1000.0
+            }
+        );
+        // Samples 25..40 never reached this subscriber.
+        out.clear();
+        d.push_batch(&batch(40, 40..50, |_| 1000.0), &mut out);
+        assert_eq!(out.len(), 2, "{out:?}");
+        assert_eq!(out[0].samples, 5);
+        assert_eq!(out[0].lost, 15);
+        assert_eq!(out[1].lost, 0);
+    }
+
+    #[test]
+    fn full_rate_is_one_sample_per_window() {
+        let mut d = Decimator::new(20_000.0, &[Field::SpeedRpm, Field::SpeedRpm], 50e-6);
+        let mut out = Vec::new();
+        d.push_batch(&batch(0, 0..5, |p| p as f64), &mut out);
+        assert_eq!(out.len(), 5);
+        assert!(out.iter().all(|w| w.samples == 1 && w.values.len() == 1));
+    }
+}
