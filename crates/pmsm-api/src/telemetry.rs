@@ -69,15 +69,25 @@ impl Field {
     }
 }
 
-/// One field over one window.
+/// One field over one window. A value the window has none of (NaN: the
+/// currents of a lost Feedback, PI's disturbance estimate) is JSON `null`,
+/// read back as NaN.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FieldStat {
     /// The window's last value.
+    #[serde(deserialize_with = "nan_if_null")]
     pub last: f64,
     /// Its smallest value.
+    #[serde(deserialize_with = "nan_if_null")]
     pub min: f64,
     /// Its largest value.
+    #[serde(deserialize_with = "nan_if_null")]
     pub max: f64,
+}
+
+/// serde_json writes NaN as `null`; this reads it back.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 impl FieldStat {
@@ -150,6 +160,15 @@ mod tests {
                 max: 1000.0
             }
         );
+    }
+
+    #[test]
+    fn a_missing_value_travels_as_null_and_reads_back_as_nan() {
+        let s = FieldStat::new(f64::NAN);
+        let json = serde_json::to_string(&s).unwrap();
+        assert_eq!(json, r#"{"last":null,"min":null,"max":null}"#);
+        let back: FieldStat = serde_json::from_str(&json).unwrap();
+        assert!(back.last.is_nan() && back.min.is_nan() && back.max.is_nan());
     }
 
     #[test]

@@ -56,7 +56,7 @@ impl DriveState {
     /// The state of today's loop record.
     pub fn from_loop(s: LoopState) -> DriveState {
         match s {
-            LoopState::Disabled => DriveState::Ready,
+            LoopState::Disabled => DriveState::Disabled,
             LoopState::Running => DriveState::Running,
             LoopState::SafeStateLostFeedback => DriveState::Fault(FaultCode::LostFeedback),
         }

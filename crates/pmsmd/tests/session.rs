@@ -1,0 +1,99 @@
+//! A whole session against a daemon in this process, driven with
+//! `pmsm_api::Client`: the motor does what was asked, checked from
+//! telemetry.
+
+mod common;
+
+use common::*;
+use pmsm_api::{Action, Field};
+use pmsmd::Pace;
+use std::time::Instant;
+
+/// Band around the set-point the speed must stay in, rpm.
+const BAND_RPM: f64 = 20.0;
+
+#[test]
+fn enable_speed_load_status_subscribe_quick_stop_disable() {
+    let dir = tempfile::tempdir().unwrap();
+    let daemon = start(dir.path(), Pace::Max);
+    let path = daemon.socket_path().to_path_buf();
+    let mut c = client(&path);
+
+    let st = c.status().unwrap();
+    assert_eq!(st.state, "disabled");
+    assert_eq!(st.mode, "sim");
+    assert!(st.loop_status.periods > 0);
+
+    c.request(Action::Enable).unwrap();
+    let reply = c
+        .request_with_id(pmsm_api::Request {
+            id: Some(42),
+            action: Action::Speed {
+                rpm: 1000.0,
+                ramp_rpm_s: None,
+            },
+        })
+        .unwrap();
+    assert!(reply.ok, "{reply:?}");
+    assert_eq!(reply.id, Some(42));
+    assert!(reply.body.applied_period.is_some());
+    let st = c.status().unwrap();
+    assert_eq!(st.state, "running");
+    assert_eq!(st.statusword, 0x0027);
+    assert_eq!(st.last_command_id, Some(42));
+    assert_eq!(st.speed_setpoint_rpm, 1000.0);
+
+    // Watch it reach its band and stay there 50 ms (loop time).
+    let wall = Instant::now();
+    let mut sub = client(&path).subscribe(1000.0, None).unwrap();
+    let (_, seen) = wait_until(&mut sub, 5000, 50, |w| in_band(w, 1000.0, BAND_RPM))
+        .expect("the speed reaches 1000 rpm +- 20");
+    let last = seen.last().unwrap();
+    assert_eq!(last.state, "running");
+    assert_eq!(last.values.len(), pmsm_api::ALL_FIELDS.len());
+    assert!(last.values[&Field::PsiWb].last > 0.0);
+    let loop_s = last.t_s - seen[0].t_s;
+    println!(
+        "in band after {:.3} s of loop time, {:.3} s wall",
+        loop_s,
+        wall.elapsed().as_secs_f64()
+    );
+
+    // A 2 N m load step: the speed dips, then recovers into its band.
+    c.request(Action::Load {
+        nm: 2.0,
+        rise_s: None,
+    })
+    .unwrap();
+    let (_, seen) = wait_until(&mut sub, 5000, 100, |w| {
+        in_band(w, 1000.0, BAND_RPM) && w.values[&Field::LoadNm].last > 1.9
+    })
+    .expect("the speed recovers from the load step");
+    let dip = seen
+        .iter()
+        .map(|w| w.values[&Field::SpeedRpm].min)
+        .fold(f64::INFINITY, f64::min);
+    println!("load step: lowest speed {dip:.1} rpm");
+    assert!(dip < 1000.0, "a load step slows the motor at first");
+    let st = c.status().unwrap();
+    assert!((st.load_nm - 2.0).abs() < 0.1, "{st:?}");
+    assert!((st.speed_rpm - 1000.0).abs() < BAND_RPM, "{st:?}");
+
+    // No window lost anything on a subscriber that reads.
+    assert!(
+        seen.iter().all(|w| w.lost == 0),
+        "{:?}",
+        seen.iter().map(|w| w.lost).sum::<u64>()
+    );
+
+    // Quick stop: ramps down, then disabled.
+    c.request(Action::QuickStop).unwrap();
+    let st = c.status().unwrap();
+    assert_eq!(st.state, "disabled");
+    assert!(st.speed_rpm.abs() < 50.0, "{st:?}");
+    c.request(Action::Disable).unwrap();
+    assert_eq!(c.status().unwrap().state, "disabled");
+    drop(sub);
+    daemon.shutdown().unwrap();
+    assert!(!path.exists(), "the socket is removed");
+}
