@@ -11,6 +11,27 @@ use tokio::task::JoinHandle;
 /// How long recordings get to flush.
 const RECORDING_FLUSH_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// Periods of telemetry after the drive was disabled that subscribers
+/// get before their connections close (10 ms): they see it disabled.
+const TELEMETRY_TAIL_PERIODS: u64 = 200;
+
+/// Waits (at most a second) until the fan-out has published `period`,
+/// then a moment for subscriber tasks to send what they hold.
+async fn telemetry_caught_up(shared: &Arc<Shared>, period: u64) {
+    let _ = tokio::time::timeout(Duration::from_secs(1), async {
+        while shared
+            .fanout
+            .view()
+            .latest
+            .is_none_or(|s| s.period < period)
+        {
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+    })
+    .await;
+    tokio::time::sleep(Duration::from_millis(20)).await;
+}
+
 /// Waits for SIGINT or SIGTERM.
 pub async fn signal() -> std::io::Result<()> {
     use tokio::signal::unix::{signal, SignalKind};
@@ -31,8 +52,12 @@ pub async fn graceful(
     {
         // Holding the command lock: no client command slips in between.
         let _one = shared.command_lock.lock().await;
-        if let Err(e) = crate::cmd::stop_motor(shared, None).await {
-            tracing::error!("shutdown: stopping the motor failed: {}", e.reason);
+        match crate::cmd::stop_motor(shared, None).await {
+            Ok(body) => {
+                let disabled_at = body.applied_period.unwrap_or(0);
+                telemetry_caught_up(shared, disabled_at + TELEMETRY_TAIL_PERIODS).await;
+            }
+            Err(e) => tracing::error!("shutdown: stopping the motor failed: {}", e.reason),
         }
         let _ = shared.shutdown.send(true);
     }

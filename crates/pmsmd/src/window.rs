@@ -61,6 +61,24 @@ impl Decimator {
         self.lost += samples;
     }
 
+    /// A batch this subscriber has no room for: its samples are lost (and
+    /// the window under way is dropped with them), at no cost per sample.
+    pub fn skip_batch(&mut self, batch: &Batch) {
+        self.lost += self.samples;
+        self.samples = 0;
+        self.window = None;
+        self.last = None;
+        if let Some(e) = self.expected_seq {
+            self.lost += batch.first_seq.saturating_sub(e);
+        }
+        self.expected_seq = Some(batch.end_seq());
+        self.lost += batch.samples.len() as u64;
+        if let Some(g) = self.gaps_seen {
+            self.loop_dropped += batch.gaps_total.saturating_sub(g);
+        }
+        self.gaps_seen = Some(batch.gaps_total);
+    }
+
     /// Takes a batch; completed windows are appended to `out`.
     pub fn push_batch(&mut self, batch: &Batch, out: &mut Vec<TelemetryWindow>) {
         if let Some(e) = self.expected_seq {
@@ -188,6 +206,12 @@ mod tests {
         assert_eq!(out[0].samples, 5);
         assert_eq!(out[0].lost, 15);
         assert_eq!(out[1].lost, 0);
+        // A batch skipped for want of room counts whole.
+        out.clear();
+        d.skip_batch(&batch(50, 50..60, |_| 1000.0));
+        d.push_batch(&batch(60, 60..70, |_| 1000.0), &mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].lost, 10);
     }
 
     #[test]

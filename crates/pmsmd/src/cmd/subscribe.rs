@@ -45,6 +45,8 @@ pub fn subscribe(
         let mut windows = Vec::new();
         loop {
             match rx.recv().await {
+                // A client that does not read costs no decimation.
+                Ok(batch) if out.capacity() == 0 => decimator.skip_batch(&batch),
                 Ok(batch) => decimator.push_batch(&batch, &mut windows),
                 // Whole batches overwritten: the next batch's sequence
                 // number says how many samples.
