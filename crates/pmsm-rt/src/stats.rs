@@ -1,6 +1,7 @@
 //! What the loop counted; returned by `RtHandle::join`.
 
 use crate::histogram::{LatencyHistogram, Percentiles};
+use crate::policy::{Action, Decision};
 use crate::sched::RealtimeSetup;
 use pmsm_bus::BusStats;
 use pmsm_protocol::DriveStatus;
@@ -8,6 +9,7 @@ use pmsm_protocol::DriveStatus;
 /// Why the loop ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum StopReason {
+    /// A `Stop` command.
     #[default]
     StopCommand,
     /// `max_periods` Commands were sent.
@@ -44,16 +46,28 @@ pub struct LoopStats {
     pub no_feedback_due: u64,
     /// Longest run of consecutive lost feedbacks.
     pub max_consecutive_lost: u32,
-    /// Times the loop put the drive in the safe state itself.
-    pub safe_state_trips: u64,
-    /// Periods the controller was advanced without a sample (lost
-    /// feedbacks, and missed periods of overruns up to `max_coast`).
-    pub coasted_periods: u64,
-    /// Controller resets after an overrun longer than `max_coast`.
-    pub controller_resets: u64,
-    /// Times the loop left the lost-feedback safe state by itself
+    /// Times the loop entered Fault (any code; docs/faults.md).
+    pub fault_trips: u64,
+    /// Watchdog trips the drive reported (new ones in its DriveStatus).
+    pub drive_watchdog_trips: u64,
+    /// Lost samples bridged by a step on the model's prediction of them
+    /// (`DriveController::step_on_model`), while running, at most
+    /// `max_coast` in a row.
+    pub steps_on_model: u64,
+    /// Periods the controller was coasted unpowered (the drive's gates were
+    /// off): missed periods of overruns up to `max_coast`, and lost
+    /// Feedbacks in a lost-feedback fault with `auto_reenable`.
+    pub coasted_unpowered_periods: u64,
+    /// Controller resyncs (`DriveController::resync`) after a gap longer
+    /// than `max_coast`: an overrun, or a run of lost Feedbacks.
+    pub controller_resyncs: u64,
+    /// Times the loop left a lost-feedback fault by itself
     /// (`auto_reenable`).
     pub auto_reenables: u64,
+    /// Acks dropped because the ack channel was full.
+    pub acks_dropped: u64,
+    /// Paced lockstep: the largest lag behind the paced grid, ns.
+    pub max_lag_ns: u64,
     /// Frames that failed to decode (counted, ignored).
     pub bad_frames: u64,
     /// Frames from other nodes or of functions the controller does not use.
@@ -64,6 +78,7 @@ pub struct LoopStats {
     pub send_failures: u64,
     /// Telemetry samples dropped because the channel was full.
     pub telemetry_dropped: u64,
+    /// Telemetry samples sent.
     pub telemetry_sent: u64,
     /// Commands taken off the command channel.
     pub commands_received: u64,
@@ -73,7 +88,9 @@ pub struct LoopStats {
     pub drive_heartbeats: u64,
     /// Whether the drive acknowledged the end of the run.
     pub drive_acknowledged_stop: bool,
+    /// Why the loop ended.
     pub stop_reason: StopReason,
+    /// What the real-time set-up was granted.
     pub realtime: RealtimeSetup,
     /// Lateness of each wake-up against its deadline (free-running).
     pub wake_latency: LatencyHistogram,
@@ -90,10 +107,27 @@ pub struct LoopStats {
 }
 
 impl LoopStats {
+    /// Counts what the recovery policy decided.
+    pub(crate) fn count(&mut self, decision: &Decision) {
+        match decision.action {
+            Action::Step(_) => self.controller_steps += 1,
+            Action::Reenable { .. } => {
+                self.controller_steps += 1;
+                self.auto_reenables += 1;
+            }
+            Action::StepOnModel => self.steps_on_model += 1,
+            Action::CoastUnpowered { periods, .. } => self.coasted_unpowered_periods += periods,
+            Action::Resync => self.controller_resyncs += 1,
+            Action::Hold | Action::Enable { .. } => {}
+        }
+    }
+
+    /// Percentiles of [`LoopStats::wake_latency`].
     pub fn wake_latency_percentiles(&self) -> Percentiles {
         self.wake_latency.percentiles()
     }
 
+    /// Percentiles of [`LoopStats::period_jitter`].
     pub fn period_jitter_percentiles(&self) -> Percentiles {
         self.period_jitter.percentiles()
     }

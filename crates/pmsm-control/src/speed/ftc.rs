@@ -1,6 +1,6 @@
 //! The paper's composite law: finite-time controller + FTDO (eq. 12).
 
-use super::{SpeedController, SpeedLoopInput, TorqueLimit};
+use super::{Handover, SpeedController, SpeedLoopInput, TorqueLimit};
 use crate::delay::ActuationDelay;
 use crate::error::{in_range, positive, ConfigError};
 use crate::ftdo::{Ftdo, FtdoConfig};
@@ -139,17 +139,22 @@ impl SpeedController for FtcFtdo {
         self.law(input, -1.0)
     }
 
-    fn coast(&mut self) -> f64 {
-        self.ftdo.predict(self.u_history_rad_s2[self.applied]);
-        let held = self.last_torque_nm / self.j_kg_m2;
-        push(&mut self.u_history_rad_s2, held);
-        self.last_torque_nm
-    }
-
     fn coast_unpowered(&mut self) -> f64 {
         self.ftdo.predict(0.0);
         push(&mut self.u_history_rad_s2, 0.0);
         self.last_torque_nm
+    }
+
+    fn preset(&mut self, h: &Handover) {
+        self.reset();
+        let te = h.torque_ref_nm;
+        if !(te.is_finite() && self.ftdo.preset(h.omega_meas_rad_s, h.disturbance_rad_s2)) {
+            self.ftdo.reset();
+            return;
+        }
+        let te = self.config.limit.clamp(te);
+        self.u_history_rad_s2 = [te / self.j_kg_m2; 3];
+        self.last_torque_nm = te;
     }
 
     fn reset(&mut self) {
@@ -184,8 +189,11 @@ mod tests {
         fn step(&mut self, input: &SpeedLoopInput) -> f64 {
             self.0.law(input, self.1)
         }
-        fn coast(&mut self) -> f64 {
-            self.0.coast()
+        fn coast_unpowered(&mut self) -> f64 {
+            self.0.coast_unpowered()
+        }
+        fn preset(&mut self, h: &super::super::Handover) {
+            self.0.preset(h)
         }
         fn reset(&mut self) {
             self.0.reset()
