@@ -57,8 +57,7 @@ impl Daemon {
                 source,
             })
             .inspect_err(|_| remove_socket())?;
-        let sim_lag = sim.as_ref().map(|s| Arc::clone(&s.lag));
-        let shared = Arc::new(Shared::new(config, link, fanout, bus, sim_lag));
+        let shared = Arc::new(Shared::new(config, link, fanout, bus));
         let server = {
             let _guard = runtime.enter();
             runtime.spawn(crate::server::run(listener, Arc::clone(&shared)))

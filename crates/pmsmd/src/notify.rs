@@ -37,8 +37,12 @@ impl Notifier {
         } else {
             SocketAddr::from_pathname(path)?
         };
+        let socket = UnixDatagram::unbound()?;
+        // Never block on a receiver that does not read: a full queue
+        // drops the notification (said in the log).
+        socket.set_nonblocking(true)?;
         Ok(Notifier {
-            target: Some((UnixDatagram::unbound()?, addr)),
+            target: Some((socket, addr)),
         })
     }
 
@@ -85,6 +89,8 @@ pub async fn watchdog(
     let mut last = heartbeat();
     let mut stalled_said = false;
     let mut tick = tokio::time::interval(interval / 2);
+    // After a stall, one look at the heartbeat, not a burst of them.
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tokio::select! {
             _ = tick.tick() => {}
@@ -128,6 +134,12 @@ mod tests {
         let len = rx.recv(&mut buf).unwrap();
         assert_eq!(&buf[..len], b"STOPPING=1");
         assert!(Notifier::none().send("READY=1").is_ok());
+        // A receiver that never reads does not block the sender.
+        let sent = (0..10_000).filter(|_| n.send("WATCHDOG=1").is_ok()).count();
+        assert!(
+            sent < 10_000,
+            "the queue is bounded, and a full one refuses"
+        );
     }
 
     #[tokio::test]

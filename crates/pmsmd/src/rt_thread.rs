@@ -1,35 +1,57 @@
 //! The real-time loop (`pmsm-rt`) on its own thread: built from the
-//! configuration, started, and ended. The daemon talks to it only through
-//! its bounded channels (`RtCommander`, the telemetry receiver) and its
-//! atomics (the period counter); nothing here runs on the loop's thread.
+//! configuration, started, commanded, and ended. The daemon talks to it
+//! only through its bounded channels (commands in; telemetry and acks out)
+//! and its lock-free status snapshot; nothing here runs on the loop's
+//! thread. A plain thread hands each ack to the request waiting for it.
 
-use crate::config::{Config, DriveMode};
+use crate::config::{Config, DriveMode, Pace};
 use crate::drive::counting::CountingBus;
 use crate::error::DaemonError;
+use pmsm_api::{ErrorCode, RequestError};
 use pmsm_bus::CanBus;
-use pmsm_control::{ControllerKind, DriveConfig, DriveController, TorqueLimit};
-use pmsm_rt::{LoopState, LoopStats, RtCommander, RtConfig, RtHandle, RtLoop, Telemetry};
-use std::sync::Mutex;
+use pmsm_control::{AnySpeedController, ControllerKind, DriveConfig, DriveController, TorqueLimit};
+use pmsm_rt::{
+    Ack, CommandError, CommandId, LoopStats, Outcome, Request, RtCommander, RtConfig, RtHandle,
+    RtLoop, StatusReader, Telemetry,
+};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+use tokio::sync::oneshot;
 
 /// Samples the loop may queue for the telemetry thread (0.4 s at 20 kHz).
 const TELEMETRY_CAPACITY: usize = 8192;
+/// How long a command may take to reach the loop before it is reported
+/// unavailable (wall clock: the loop takes commands every period).
+const APPLY_TIMEOUT: Duration = Duration::from_secs(2);
+/// Ids the daemon gives commands that came without one: the top bit set,
+/// so they never collide with a client's (which are below 2^63).
+const INTERNAL_ID: u64 = 1 << 63;
+
+/// Ids waiting for their ack.
+type Pending = Arc<Mutex<HashMap<CommandId, oneshot::Sender<Ack>>>>;
 
 /// The running loop, as the daemon sees it.
 pub struct LoopLink {
     handle: Mutex<Option<RtHandle>>,
     commander: RtCommander,
+    status: StatusReader,
     telemetry: crossbeam_channel::Receiver<Telemetry>,
+    pending: Pending,
+    next_internal: AtomicU64,
+    acks_stop: Arc<AtomicBool>,
+    acks_thread: Mutex<Option<JoinHandle<()>>>,
 }
 
-/// The drive controller the configuration asks for, with `kind` as its
-/// speed controller.
-pub fn drive_controller(
+/// The speed controller `kind` with the configured gains and torque limit.
+pub fn speed_controller(
     config: &Config,
     kind: ControllerKind,
-) -> Result<DriveController, DaemonError> {
+) -> Result<AnySpeedController, DaemonError> {
     let drive = DriveConfig::default();
-    let speed = config
+    config
         .gains
         .speed_gains()
         .build(
@@ -45,8 +67,13 @@ pub fn drive_controller(
                 "config key gains.{}: {e}",
                 crate::config::gains_key(kind)
             ))
-        })?;
-    DriveController::new(drive, speed)
+        })
+}
+
+/// The drive controller the configuration asks for.
+pub fn drive_controller(config: &Config) -> Result<DriveController, DaemonError> {
+    let speed = speed_controller(config, config.controller.name)?;
+    DriveController::new(DriveConfig::default(), speed)
         .map_err(|e| DaemonError::Config(format!("drive controller: {e}")))
 }
 
@@ -59,22 +86,34 @@ pub fn rt_config(config: &Config) -> Result<RtConfig, DaemonError> {
         ))
     })?;
     let base = match config.drive.mode {
-        DriveMode::Sim => RtConfig::lockstep(),
+        DriveMode::Sim => RtConfig {
+            pace: match config.drive.pace {
+                Pace::Factor(x) => Some(x),
+                Pace::Max => None,
+            },
+            ..RtConfig::lockstep()
+        },
         DriveMode::Can => RtConfig::default(),
     };
     let r = &config.realtime;
-    Ok(RtConfig {
+    let l = &config.limits;
+    let rt = RtConfig {
         priority: r.priority,
         cpu: r.cpu,
         lock_memory: r.lock_memory,
         require_realtime: r.require,
         node,
-        max_speed_rpm: config.limits.max_speed_rpm,
+        max_speed_rpm: l.max_speed_rpm,
+        max_acceleration_rpm_s: Some(l.accel_rpm_s),
+        quick_stop_decel_rpm_s: l.quick_stop_decel_rpm_s,
         nominal_dc_bus_v: crate::drive::sim::plant().dc_bus_v,
         telemetry_capacity: TELEMETRY_CAPACITY,
         telemetry_decimation: 1,
         ..base
-    })
+    };
+    rt.validate()
+        .map_err(|e| DaemonError::Config(format!("real-time loop: {e}")))?;
+    Ok(rt)
 }
 
 impl LoopLink {
@@ -85,10 +124,10 @@ impl LoopLink {
         bus: CountingBus<B>,
     ) -> Result<LoopLink, DaemonError> {
         let rt = rt_config(config)?;
-        let controller = drive_controller(config, config.controller.name)?;
-        let lp = RtLoop::new(rt, bus, controller)?;
+        let lp = RtLoop::new(rt, bus, drive_controller(config)?)?;
         let handle = lp.start()?;
-        let deadline = Instant::now() + rt.startup_timeout + Duration::from_secs(1);
+        let limit = rt.startup_timeout + Duration::from_secs(1);
+        let deadline = Instant::now() + limit;
         while handle.periods_done() == 0 {
             if handle.is_finished() {
                 return Err(match handle.join() {
@@ -103,26 +142,46 @@ impl LoopLink {
                 let _ = handle.commander().stop();
                 return Err(DaemonError::Drive(format!(
                     "the loop did not start within {} ms",
-                    (rt.startup_timeout + Duration::from_secs(1)).as_millis()
+                    limit.as_millis()
                 )));
             }
             std::thread::sleep(Duration::from_millis(1));
         }
+        let pending: Pending = Arc::default();
+        let acks_stop = Arc::new(AtomicBool::new(false));
+        let acks_thread = {
+            let (acks, pending, stop) = (
+                handle.acks().clone(),
+                Arc::clone(&pending),
+                Arc::clone(&acks_stop),
+            );
+            let cpu = config.realtime.cpu;
+            std::thread::Builder::new()
+                .name("pmsmd-acks".into())
+                .spawn(move || {
+                    crate::affinity::exclude_cpu(cpu);
+                    deliver_acks(&acks, &pending, &stop);
+                })
+                .map_err(|source| DaemonError::Runtime {
+                    what: "ack thread",
+                    source,
+                })?
+        };
         Ok(LoopLink {
             commander: handle.commander().clone(),
+            status: handle.status_reader().clone(),
             telemetry: handle.telemetry().clone(),
             handle: Mutex::new(Some(handle)),
+            pending,
+            next_internal: AtomicU64::new(1),
+            acks_stop,
+            acks_thread: Mutex::new(Some(acks_thread)),
         })
     }
 
-    fn with_handle<T>(&self, f: impl FnOnce(&RtHandle) -> T) -> Option<T> {
-        let h = self.handle.lock().unwrap_or_else(|p| p.into_inner());
-        h.as_ref().map(f)
-    }
-
-    /// The checked way into the loop.
-    pub fn commander(&self) -> &RtCommander {
-        &self.commander
+    /// The loop's status snapshot (lock-free).
+    pub fn status(&self) -> &StatusReader {
+        &self.status
     }
 
     /// The loop's telemetry channel (every period).
@@ -132,17 +191,56 @@ impl LoopLink {
 
     /// Periods run: the loop's heartbeat.
     pub fn periods(&self) -> u64 {
-        self.with_handle(|h| h.periods_done()).unwrap_or(0)
-    }
-
-    /// The loop's state now.
-    pub fn state(&self) -> Option<LoopState> {
-        self.with_handle(|h| h.state())
+        self.status.periods_done()
     }
 
     /// Whether the loop thread still runs.
     pub fn is_running(&self) -> bool {
-        self.with_handle(|h| !h.is_finished()).unwrap_or(false)
+        let h = self.handle.lock().unwrap_or_else(|p| p.into_inner());
+        h.as_ref().is_some_and(|h| !h.is_finished())
+    }
+
+    /// Sends `request` and waits for the loop's ack: `Ok(period)` when it
+    /// applied it, a refusal with the loop's reason otherwise.
+    pub async fn send(
+        &self,
+        client_id: Option<u64>,
+        request: Request,
+    ) -> Result<u64, RequestError> {
+        let id = match client_id {
+            Some(id) if id != 0 && id < INTERNAL_ID => id,
+            _ => INTERNAL_ID | self.next_internal.fetch_add(1, Ordering::Relaxed),
+        };
+        let (tx, rx) = oneshot::channel();
+        lock(&self.pending).insert(id, tx);
+        if let Err(e) = self.commander.send(id, request) {
+            lock(&self.pending).remove(&id);
+            return Err(command_error(e));
+        }
+        let ack = tokio::time::timeout(APPLY_TIMEOUT, rx).await;
+        lock(&self.pending).remove(&id);
+        match ack {
+            Ok(Ok(Ack {
+                outcome: Outcome::Applied,
+                period,
+                ..
+            })) => Ok(period),
+            Ok(Ok(Ack {
+                outcome: Outcome::Refused(r),
+                ..
+            })) => Err(RequestError::new(ErrorCode::Refused, r.to_string())),
+            Ok(Err(_)) => Err(RequestError::new(
+                ErrorCode::LoopUnavailable,
+                "the real-time loop has ended",
+            )),
+            Err(_) => Err(RequestError::new(
+                ErrorCode::LoopUnavailable,
+                format!(
+                    "the real-time loop did not take the command within {} ms",
+                    APPLY_TIMEOUT.as_millis()
+                ),
+            )),
+        }
     }
 
     /// Tells the loop to stop and waits for it (once; later calls: None).
@@ -153,6 +251,43 @@ impl LoopLink {
             .unwrap_or_else(|p| p.into_inner())
             .take()?;
         let _ = handle.commander().stop();
-        Some(handle.join().map_err(DaemonError::Loop))
+        let stats = handle.join().map_err(DaemonError::Loop);
+        self.acks_stop.store(true, Ordering::Relaxed);
+        if let Some(t) = lock(&self.acks_thread).take() {
+            let _ = t.join();
+        }
+        Some(stats)
     }
+}
+
+/// The client's view of a command id: ids the daemon made up are none.
+pub fn client_id(id: CommandId) -> Option<u64> {
+    (id != 0 && id < INTERNAL_ID).then_some(id)
+}
+
+fn deliver_acks(acks: &crossbeam_channel::Receiver<Ack>, pending: &Pending, stop: &AtomicBool) {
+    while !stop.load(Ordering::Relaxed) {
+        match acks.recv_timeout(Duration::from_millis(50)) {
+            Ok(ack) => {
+                if let Some(tx) = lock(pending).remove(&ack.id) {
+                    let _ = tx.send(ack);
+                }
+            }
+            Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
+            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return,
+        }
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The reply's view of a command the loop's API refused.
+pub fn command_error(e: CommandError) -> RequestError {
+    let code = match e {
+        CommandError::QueueFull | CommandError::LoopEnded => ErrorCode::LoopUnavailable,
+        _ => ErrorCode::OutOfRange,
+    };
+    RequestError::new(code, e.to_string())
 }

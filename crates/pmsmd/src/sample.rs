@@ -4,7 +4,6 @@
 
 use crate::state::DriveState;
 use pmsm_api::{Field, ALL_FIELDS};
-use pmsm_core::units::rad_s_to_rpm;
 use pmsm_rt::Telemetry;
 
 /// Number of telemetry fields.
@@ -16,15 +15,11 @@ pub struct Sample {
     /// Loop period index.
     pub period: u64,
     /// Values in `ALL_FIELDS` order (NaN: none this period, e.g. a lost
-    /// Feedback's currents).
+    /// Feedback's currents, PI's disturbance estimate).
     pub values: [f64; FIELD_COUNT],
     /// Drive state at this period.
     pub state: DriveState,
-    /// Whether the Feedback due this period was lost.
-    pub feedback_lost: bool,
-    /// Wake-up latency, ns.
-    pub wake_latency_ns: u64,
-    /// The id of the last command the loop applied, if known.
+    /// The id of the last command the loop applied, if it had one.
     pub last_command_id: Option<u64>,
 }
 
@@ -32,19 +27,18 @@ impl Sample {
     /// The daemon's sample of one loop telemetry record.
     pub fn from_loop(t: &Telemetry) -> Sample {
         let nan = f64::NAN;
-        let out = t.output.as_ref();
-        let s = t.sample.as_ref();
+        let currents = t.currents_a();
         let mut values = [nan; FIELD_COUNT];
-        for (i, f) in ALL_FIELDS.iter().enumerate() {
-            values[i] = match f {
-                Field::SpeedRpm => out.map_or(nan, |o| rad_s_to_rpm(o.omega_est_rad_s)),
+        for (v, f) in values.iter_mut().zip(ALL_FIELDS.iter()) {
+            *v = match f {
+                Field::SpeedRpm => t.speed_rpm().unwrap_or(nan),
                 Field::SpeedRefRpm => t.speed_ref_rpm,
-                Field::TeNm => out.map_or(nan, |o| o.torque_est_nm),
-                Field::TeRefNm => out.map_or(nan, |o| o.torque_ref_nm),
-                Field::PsiWb => out.map_or(nan, |o| o.flux_est_wb),
-                Field::DisturbanceRadS2 => out.map_or(nan, |o| o.disturbance_est_rad_s2),
-                Field::IAA => s.map_or(nan, |s| s.i_a_a),
-                Field::IBA => s.map_or(nan, |s| s.i_b_a),
+                Field::TeNm => t.torque_nm().unwrap_or(nan),
+                Field::TeRefNm => t.torque_ref_nm().unwrap_or(nan),
+                Field::PsiWb => t.flux_wb().unwrap_or(nan),
+                Field::DisturbanceRadS2 => t.disturbance_rad_s2().unwrap_or(nan),
+                Field::IAA => currents.map_or(nan, |c| c.0),
+                Field::IBA => currents.map_or(nan, |c| c.1),
                 Field::Vector => f64::from(t.vector_sent.index()),
                 Field::LoadNm => t.load_measured_nm,
                 Field::WakeLatencyUs => t.wake_latency_ns as f64 * 1e-3,
@@ -53,10 +47,8 @@ impl Sample {
         Sample {
             period: t.period,
             values,
-            state: DriveState::from_loop(t.state),
-            feedback_lost: t.feedback_period.is_some() && t.sample.is_none(),
-            wake_latency_ns: t.wake_latency_ns,
-            last_command_id: None,
+            state: t.state,
+            last_command_id: crate::rt_thread::client_id(t.last_applied_id),
         }
     }
 

@@ -1,24 +1,20 @@
 //! What every connection shares: the configuration, the loop, the
-//! telemetry fan-out, the drive's description, and the daemon-side state
-//! the status reports.
+//! telemetry fan-out, the drive's description, and what the daemon
+//! tracks itself (the set-points and command id last applied, known at
+//! once from the loop's acks).
 
 use crate::config::Config;
 use crate::drive::counting::BusCounters;
-use crate::drive::sim::PaceLag;
 use crate::rt_thread::LoopLink;
 use crate::state::DriveState;
 use crate::telemetry::Fanout;
 use pmsm_api::{ErrorCode, RequestError};
 use pmsm_control::ControllerKind;
-use pmsm_rt::{CommandError, RtCommander};
+use pmsm_rt::Request;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tokio::sync::{watch, Notify};
-
-/// How long a command may take to reach the loop before it is reported
-/// unavailable.
-const APPLY_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// The drive as status describes it.
 pub struct BusInfo {
@@ -30,7 +26,7 @@ pub struct BusInfo {
     pub counters: Arc<BusCounters>,
 }
 
-/// Set-points as last commanded.
+/// Set-points as last applied.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Setpoints {
     /// Speed set-point, rpm.
@@ -49,25 +45,18 @@ pub struct Shared {
     pub fanout: Fanout,
     /// The bus.
     pub bus: BusInfo,
-    /// The paced simulation's lag (`--sim`).
-    pub sim_lag: Option<Arc<PaceLag>>,
     /// The speed controller running.
     pub controller: Mutex<ControllerKind>,
-    /// Set-points as last commanded.
+    /// Set-points as last applied.
     pub setpoints: Mutex<Setpoints>,
-    /// A daemon-side state shown instead of the loop's (a quick stop in
-    /// progress).
-    pub state_override: Mutex<Option<DriveState>>,
-    /// Id of the last command applied, and whether there was one.
+    /// Id of the last command applied, and whether it had one.
     last_command_id: AtomicU64,
     has_command_id: AtomicBool,
-    /// Faults seen latched since start.
-    pub fault_count: AtomicU64,
     /// When the daemon started.
     pub started: Instant,
     /// Set to true when the daemon shuts down.
     pub shutdown: watch::Sender<bool>,
-    /// Recordings in progress, and a wake-up when one ends.
+    /// Recordings in progress.
     pub recordings: AtomicUsize,
     /// Woken when a recording ends.
     pub recording_done: Notify,
@@ -77,26 +66,17 @@ pub struct Shared {
 
 impl Shared {
     /// Assembles the shared state.
-    pub fn new(
-        config: Config,
-        link: LoopLink,
-        fanout: Fanout,
-        bus: BusInfo,
-        sim_lag: Option<Arc<PaceLag>>,
-    ) -> Shared {
+    pub fn new(config: Config, link: LoopLink, fanout: Fanout, bus: BusInfo) -> Shared {
         let controller = config.controller.name;
         Shared {
             config,
             link,
             fanout,
             bus,
-            sim_lag,
             controller: Mutex::new(controller),
             setpoints: Mutex::new(Setpoints::default()),
-            state_override: Mutex::new(None),
             last_command_id: AtomicU64::new(0),
             has_command_id: AtomicBool::new(false),
-            fault_count: AtomicU64::new(0),
             started: Instant::now(),
             shutdown: watch::channel(false).0,
             recordings: AtomicUsize::new(0),
@@ -110,31 +90,30 @@ impl Shared {
         *self.shutdown.borrow()
     }
 
-    /// The id of the last command the loop applied.
+    /// The id of the last command the loop applied, if it had one.
     pub fn last_command_id(&self) -> Option<u64> {
         self.has_command_id
             .load(Ordering::Acquire)
             .then(|| self.last_command_id.load(Ordering::Relaxed))
     }
 
-    /// The drive state now.
-    pub fn drive_state(&self) -> DriveState {
-        if let Some(s) = *lock(&self.state_override) {
-            return s;
-        }
-        match self.link.state() {
-            Some(s) => DriveState::from_loop(s),
-            None => DriveState::Disabled,
+    /// The drive state and the period it is of: from the newer of the
+    /// loop's status snapshot (published every 10 ms of loop time) and the
+    /// latest telemetry sample.
+    pub fn drive_state_at(&self) -> (DriveState, u64) {
+        let snapshot = self.link.status().status();
+        match self.fanout.view().latest {
+            Some(s) if s.period > snapshot.period => (s.state, s.period),
+            _ => (snapshot.state, snapshot.period),
         }
     }
 
-    /// Sends a command to the loop and waits until the loop has taken it
-    /// (it drains its queue at the start of each period, so two more
-    /// periods guarantee it). Returns the period by which it was applied.
+    /// Sends a request to the loop and waits until it applied it (its
+    /// ack); returns the period it took it in.
     pub async fn loop_command(
-        self: &Arc<Self>,
+        &self,
         id: Option<u64>,
-        send: impl FnOnce(&RtCommander) -> Result<(), CommandError>,
+        request: Request,
     ) -> Result<u64, RequestError> {
         if self.is_shutting_down() {
             return Err(RequestError::new(
@@ -142,14 +121,21 @@ impl Shared {
                 "the daemon is shutting down",
             ));
         }
-        let p0 = self.link.periods();
-        send(self.link.commander()).map_err(command_error)?;
-        let applied = self.wait_for_period(p0 + 2, APPLY_TIMEOUT).await?;
-        if let Some(id) = id {
-            self.last_command_id.store(id, Ordering::Relaxed);
-            self.has_command_id.store(true, Ordering::Release);
-        }
-        Ok(applied)
+        self.loop_command_unchecked(id, request).await
+    }
+
+    /// [`Shared::loop_command`], also while shutting down (the shutdown's
+    /// own quick stop).
+    pub async fn loop_command_unchecked(
+        &self,
+        id: Option<u64>,
+        request: Request,
+    ) -> Result<u64, RequestError> {
+        let period = self.link.send(id, request).await?;
+        self.last_command_id
+            .store(id.unwrap_or(0), Ordering::Relaxed);
+        self.has_command_id.store(id.is_some(), Ordering::Release);
+        Ok(period)
     }
 
     /// Waits until the loop has run `target` periods; fails after
@@ -195,15 +181,6 @@ impl Shared {
             ))
         })
     }
-}
-
-/// The reply's view of a refused loop command.
-pub fn command_error(e: CommandError) -> RequestError {
-    let code = match e {
-        CommandError::QueueFull | CommandError::LoopEnded => ErrorCode::LoopUnavailable,
-        _ => ErrorCode::OutOfRange,
-    };
-    RequestError::new(code, e.to_string())
 }
 
 /// Locks a std mutex, poisoned or not (the data are plain values).

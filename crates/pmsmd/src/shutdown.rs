@@ -52,13 +52,15 @@ pub async fn graceful(
     {
         // Holding the command lock: no client command slips in between.
         let _one = shared.command_lock.lock().await;
-        match crate::cmd::stop_motor(shared, None).await {
+        tracing::debug!("shutdown: quick stop");
+        match crate::cmd::stop_motor(shared, None, true).await {
             Ok(body) => {
                 let disabled_at = body.applied_period.unwrap_or(0);
                 telemetry_caught_up(shared, disabled_at + TELEMETRY_TAIL_PERIODS).await;
             }
             Err(e) => tracing::error!("shutdown: stopping the motor failed: {}", e.reason),
         }
+        tracing::debug!("shutdown: closing connections and recordings");
         let _ = shared.shutdown.send(true);
     }
     let _ = tokio::time::timeout(RECORDING_FLUSH_TIMEOUT, async {
@@ -71,6 +73,7 @@ pub async fn graceful(
         }
     })
     .await;
+    tracing::debug!("shutdown: recordings flushed");
     if let Some(server) = server {
         let _ = tokio::time::timeout(Duration::from_secs(3), server).await;
     }

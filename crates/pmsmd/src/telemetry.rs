@@ -2,12 +2,12 @@
 //! sample the loop publishes, in batches of at most a millisecond, and
 //! broadcasts them (`tokio::sync::broadcast`). A slow receiver loses whole
 //! batches (the broadcast overwrites them) and is told how many samples;
-//! the loop never waits for anyone. The thread also keeps the view the
-//! status reads: the latest sample and counters derived from every sample.
+//! the loop never waits for anyone. The thread also keeps the newest
+//! sample, which is fresher than the loop's status snapshot.
 
 use crate::sample::Sample;
 use crossbeam_channel::{Receiver, RecvTimeoutError};
-use pmsm_rt::{LatencyHistogram, Telemetry};
+use pmsm_rt::Telemetry;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -40,7 +40,7 @@ impl Batch {
     }
 }
 
-/// What the status reads about the loop, from its samples.
+/// The newest of the loop's samples.
 #[derive(Debug, Clone, Default)]
 pub struct LoopView {
     /// The newest sample.
@@ -51,10 +51,6 @@ pub struct LoopView {
     pub samples: u64,
     /// Periods without a sample (see [`Batch::gaps_total`]).
     pub gaps: u64,
-    /// Samples whose Feedback was lost.
-    pub lost_feedback: u64,
-    /// Wake-up latency of every sample.
-    pub wake_latency: LatencyHistogram,
 }
 
 /// The fan-out thread and what it feeds.
@@ -146,13 +142,12 @@ fn run(
                 Err(_) => break,
             }
         }
-        let (mut lost_feedback, mut speed) = (0u64, None);
+        let mut speed = None;
         for s in &samples {
             if let Some(p) = next_period {
                 gaps += s.period.saturating_sub(p);
             }
             next_period = Some(s.period + 1);
-            lost_feedback += u64::from(s.feedback_lost);
             let v = s.get(pmsm_api::Field::SpeedRpm);
             if v.is_finite() {
                 speed = Some(v);
@@ -172,10 +167,6 @@ fn run(
             }
             v.samples = seq;
             v.gaps = gaps;
-            v.lost_feedback += lost_feedback;
-            for s in &batch.samples {
-                v.wake_latency.record(s.wake_latency_ns);
-            }
         }
         // No receiver is fine: nobody subscribed.
         let _ = tx.send(batch);

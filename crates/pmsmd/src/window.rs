@@ -141,7 +141,7 @@ impl Decimator {
             lost: std::mem::take(&mut self.lost),
             loop_dropped: std::mem::take(&mut self.loop_dropped),
             state: last.state.name().to_string(),
-            fault_code: last.state.fault_code(),
+            fault_code: crate::state::fault_code(last.state),
             last_command_id: last.last_command_id,
             values,
         });
@@ -164,8 +164,6 @@ mod tests {
             period,
             values,
             state: DriveState::Running,
-            feedback_lost: false,
-            wake_latency_ns: 0,
             last_command_id: None,
         }
     }

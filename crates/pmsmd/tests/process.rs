@@ -79,21 +79,36 @@ impl Drop for Daemon {
     }
 }
 
-fn recv_until(notify: &UnixDatagram, want: &str, timeout: Duration) -> Vec<String> {
-    let until = Instant::now() + timeout;
-    let mut got = Vec::new();
-    let mut buf = [0u8; 256];
-    while Instant::now() < until {
-        if let Ok(n) = notify.recv(&mut buf) {
-            let s = String::from_utf8_lossy(&buf[..n]).to_string();
-            let done = s == want;
-            got.push(s);
-            if done {
-                return got;
+/// Reads the notify socket on a thread of its own, as systemd does.
+fn listen(notify: UnixDatagram) -> std::sync::mpsc::Receiver<String> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 256];
+        while let Ok(n) = notify.recv(&mut buf) {
+            if tx
+                .send(String::from_utf8_lossy(&buf[..n]).to_string())
+                .is_err()
+            {
+                return;
             }
         }
+    });
+    rx
+}
+
+fn recv_until(notify: &std::sync::mpsc::Receiver<String>, want: &str, timeout: Duration) {
+    let until = Instant::now() + timeout;
+    let mut got = Vec::new();
+    while let Ok(s) = notify.recv_timeout(until.saturating_duration_since(Instant::now())) {
+        if s == want {
+            return;
+        }
+        got.push(s);
     }
-    panic!("no {want} within {timeout:?} (got {got:?})");
+    panic!(
+        "no {want} within {timeout:?} (got {:?})",
+        &got[got.len().saturating_sub(5)..]
+    );
 }
 
 fn spawn(dir: &Path, notify_path: &Path) -> Daemon {
@@ -102,7 +117,7 @@ fn spawn(dir: &Path, notify_path: &Path) -> Daemon {
         .arg(socket(dir))
         .env("NOTIFY_SOCKET", notify_path)
         .env("WATCHDOG_USEC", "100000")
-        .env("RUST_LOG", "info")
+        .env("RUST_LOG", "debug,pmsm_rt=info")
         .stderr(Stdio::from(
             std::fs::File::create(dir.join("pmsmd.log")).unwrap(),
         ))
@@ -115,10 +130,7 @@ fn spawn(dir: &Path, notify_path: &Path) -> Daemon {
 fn notify_second_daemon_and_sigterm_mid_recording() {
     let dir = tempfile::tempdir().unwrap();
     let notify_path = dir.path().join("notify");
-    let notify = UnixDatagram::bind(&notify_path).unwrap();
-    notify
-        .set_read_timeout(Some(Duration::from_millis(100)))
-        .unwrap();
+    let notify = listen(UnixDatagram::bind(&notify_path).unwrap());
     let mut daemon = spawn(dir.path(), &notify_path);
     println!("daemon log: {}", dir.path().join("pmsmd.log").display());
     recv_until(&notify, "READY=1", Duration::from_secs(60));

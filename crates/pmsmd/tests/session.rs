@@ -5,7 +5,7 @@
 mod common;
 
 use common::*;
-use pmsm_api::{Action, Field};
+use pmsm_api::{Action, ControllerKind, Field};
 use pmsmd::Pace;
 use std::time::Instant;
 
@@ -79,6 +79,39 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
     assert!((st.load_nm - 2.0).abs() < 0.1, "{st:?}");
     assert!((st.speed_rpm - 1000.0).abs() < BAND_RPM, "{st:?}");
 
+    // A controller switch at steady state: the speed stays in its band.
+    for name in [
+        ControllerKind::Pi,
+        ControllerKind::FtcFtdoPlus,
+        ControllerKind::FtcFtdo,
+    ] {
+        c.request(Action::Controller { name }).unwrap();
+        assert_eq!(c.status().unwrap().controller, name.to_string());
+        let (_, after) = wait_until(&mut sub, 200, 100, |w| in_band(w, 1000.0, BAND_RPM))
+            .expect("the speed stays in its band through the switch");
+        assert_eq!(
+            after.len(),
+            100,
+            "{name}: every window after the switch is in band"
+        );
+    }
+
+    // A ramp: the reference moves at the asked rate.
+    c.request(Action::Speed {
+        rpm: 1500.0,
+        ramp_rpm_s: Some(5000.0),
+    })
+    .unwrap();
+    let st = c.status().unwrap();
+    assert_eq!(st.speed_setpoint_rpm, 1500.0);
+    let (t_s, _) = wait_until(&mut sub, 5000, 50, |w| in_band(w, 1500.0, BAND_RPM))
+        .expect("the speed reaches 1500 rpm");
+    println!("ramp 1000 -> 1500 rpm at 5000 rpm/s: in band after {t_s:.3} s");
+    assert!(
+        t_s >= 0.09,
+        "a 500 rpm ramp at 5000 rpm/s takes 0.1 s, took {t_s}"
+    );
+
     // No window lost anything on a subscriber that reads.
     assert!(
         seen.iter().all(|w| w.lost == 0),
@@ -93,6 +126,13 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
     assert!(st.speed_rpm.abs() < 50.0, "{st:?}");
     c.request(Action::Disable).unwrap();
     assert_eq!(c.status().unwrap().state, "disabled");
+    // The loop's counters: nothing missed, nothing lost.
+    let l = c.status().unwrap().loop_status;
+    assert_eq!(
+        (l.overruns, l.missed_periods, l.lost_feedback),
+        (0, 0, 0),
+        "{l:?}"
+    );
     drop(sub);
     daemon.shutdown().unwrap();
     assert!(!path.exists(), "the socket is removed");

@@ -4,6 +4,7 @@
 use super::{applied, CmdResult};
 use crate::shared::{lock, Shared};
 use pmsm_api::{ErrorCode, RequestError};
+use pmsm_rt::Request;
 use std::sync::Arc;
 
 /// Longest rise time a LoadCommand frame carries, s (u16 ms).
@@ -25,7 +26,16 @@ pub async fn run(shared: &Arc<Shared>, id: Option<u64>, nm: f64, rise_s: Option<
         ));
     }
     let _one = shared.command_lock.lock().await;
-    let period = shared.loop_command(id, |c| c.load_step(nm, rise)).await?;
+    let period = shared
+        .loop_command(
+            id,
+            Request::Load {
+                torque_nm: nm,
+                rise_time_s: rise,
+                at_period: None,
+            },
+        )
+        .await?;
     lock(&shared.setpoints).load_nm = nm;
     Ok(applied(period))
 }

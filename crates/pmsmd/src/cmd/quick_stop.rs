@@ -1,58 +1,56 @@
-//! `quick-stop`: ramp the speed to zero at the quick-stop deceleration,
-//! then disable. The reply comes once the drive is disabled.
+//! `quick-stop`: the loop ramps the speed to zero at the quick-stop
+//! deceleration, then disables. The reply comes once it is no longer in
+//! QuickStop (disabled, or faulted on the way).
 
 use super::{applied, CmdResult};
 use crate::shared::{lock, Shared};
 use crate::state::DriveState;
+use pmsm_api::{ErrorCode, RequestError};
+use pmsm_rt::Request;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Below this |speed| the motor counts as stopped, rpm.
-pub const STOPPED_RPM: f64 = 20.0;
+/// Periods between two looks at the state (1 ms of loop time).
+const POLL_PERIODS: u64 = 20;
 
-/// Runs the quick stop; also the first half of the daemon's shutdown.
-pub async fn stop_motor(shared: &Arc<Shared>, id: Option<u64>) -> CmdResult {
-    if !matches!(shared.drive_state(), DriveState::Running) {
-        return Ok(applied(shared.loop_command(id, |c| c.disable()).await?));
-    }
-    *lock(&shared.state_override) = Some(DriveState::QuickStop);
-    let result = ramp_down_then_disable(shared, id).await;
-    *lock(&shared.state_override) = None;
-    result
-}
-
-/// Periods between two steps of the daemon-side ramp (1 ms).
-const RAMP_STEP_PERIODS: u64 = 20;
-
-/// Steps the set-point towards zero every millisecond of loop time at the
-/// quick-stop deceleration (in loop periods, so at any pace), waits for
-/// the speed to settle, then disables.
-async fn ramp_down_then_disable(shared: &Arc<Shared>, id: Option<u64>) -> CmdResult {
-    let decel = shared.config.limits.quick_stop_decel_rpm_s;
-    let step_rpm = decel * RAMP_STEP_PERIODS as f64 * pmsm_core::SAMPLE_PERIOD_S;
-    let mut setpoint = lock(&shared.setpoints).speed_rpm;
-    while setpoint != 0.0 {
-        setpoint = if setpoint.abs() <= step_rpm {
-            0.0
-        } else {
-            setpoint - step_rpm.copysign(setpoint)
-        };
-        let p = shared.loop_command(None, |c| c.set_speed(setpoint)).await?;
-        lock(&shared.setpoints).speed_rpm = setpoint;
+/// Quick stop, then wait for its end; also the first half of the daemon's
+/// shutdown (`while_shutting_down`).
+pub async fn stop_motor(
+    shared: &Arc<Shared>,
+    id: Option<u64>,
+    while_shutting_down: bool,
+) -> CmdResult {
+    let taken = if while_shutting_down {
         shared
-            .wait_for_period(p + RAMP_STEP_PERIODS, Duration::from_secs(2))
+            .loop_command_unchecked(id, Request::QuickStop)
+            .await?
+    } else {
+        shared.loop_command(id, Request::QuickStop).await?
+    };
+    lock(&shared.setpoints).speed_rpm = 0.0;
+    // The ramp's length in loop time, and as long again to settle.
+    let speed = shared.link.status().status().speed_ref_rpm.abs();
+    let budget_s = 2.0 * speed / shared.config.limits.quick_stop_decel_rpm_s + 0.1;
+    let end = taken + (budget_s / pmsm_core::SAMPLE_PERIOD_S) as u64;
+    loop {
+        let (state, at) = shared.drive_state_at();
+        if state != DriveState::QuickStop && at > taken {
+            return Ok(applied(at));
+        }
+        let p = shared.link.periods();
+        if p >= end {
+            return Err(RequestError::new(
+                ErrorCode::LoopUnavailable,
+                format!("the quick stop did not end within {budget_s:.2} s of loop time (state {state})"),
+            ));
+        }
+        shared
+            .wait_for_period(p + POLL_PERIODS, Duration::from_secs(2))
             .await?;
     }
-    // Settle: at most 0.1 s of loop time.
-    let until = shared.link.periods() + 2000;
-    while shared.link.periods() < until && shared.fanout.view().speed_rpm.abs() >= STOPPED_RPM {
-        let next = shared.link.periods() + RAMP_STEP_PERIODS;
-        shared.wait_for_period(next, Duration::from_secs(2)).await?;
-    }
-    Ok(applied(shared.loop_command(id, |c| c.disable()).await?))
 }
 
 pub async fn run(shared: &Arc<Shared>, id: Option<u64>) -> CmdResult {
     let _one = shared.command_lock.lock().await;
-    stop_motor(shared, id).await
+    stop_motor(shared, id, false).await
 }

@@ -1,9 +1,10 @@
-//! `speed`: a new set-point, refused (never clamped) outside the
-//! configured limit.
+//! `speed`: a new set-point, reached along a ramp (the request's, or the
+//! configured acceleration). Refused, never clamped, outside the limits.
 
 use super::{applied, CmdResult};
 use crate::shared::{lock, Shared};
 use pmsm_api::{ErrorCode, RequestError};
+use pmsm_rt::Request;
 use std::sync::Arc;
 
 pub async fn run(
@@ -32,13 +33,17 @@ pub async fn run(
                 ),
             ));
         }
-        return Err(RequestError::new(
-            ErrorCode::Refused,
-            "this loop takes speed steps only: send the set-point without ramp_rpm_s",
-        ));
     }
     let _one = shared.command_lock.lock().await;
-    let period = shared.loop_command(id, |c| c.set_speed(rpm)).await?;
+    let period = shared
+        .loop_command(
+            id,
+            Request::SetSpeed {
+                speed_rpm: rpm,
+                ramp_rpm_s,
+            },
+        )
+        .await?;
     lock(&shared.setpoints).speed_rpm = rpm;
     Ok(applied(period))
 }
