@@ -1,106 +1,86 @@
-//! The command line, as clap types.
+//! The command line, as clap types. Each verb's options live beside its
+//! code in `cmd/`; this file only lists the verbs.
 
-use clap::{Args, Parser, Subcommand};
+use crate::cmd;
+use clap::{Parser, Subcommand};
 use std::path::PathBuf;
-use std::str::FromStr;
 
-/// Control and experiment tool of pmsm-hil.
+/// Client of the pmsmd daemon, and the paper's experiment.
+///
+/// Exit codes: 0 ok; 1 refused by the daemon or failed; 2 bad command
+/// line; 3 cannot reach the daemon; 4 timed out (no answer, or --wait ran
+/// out).
 #[derive(Debug, Parser)]
-#[command(name = "pmsmctl", version, about)]
+#[command(name = "pmsmctl", version, about, long_about = None, after_help = EXIT_CODES)]
 pub struct Cli {
+    /// The daemon's control socket [default: $PMSMD_SOCKET, else
+    /// /run/pmsmd/pmsmd.sock if /run/pmsmd exists, else
+    /// $XDG_RUNTIME_DIR/pmsmd.sock, else /tmp/pmsmd-UID.sock].
+    #[arg(long, global = true, value_name = "PATH")]
+    pub socket: Option<PathBuf>,
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
 }
 
-/// Top-level commands.
+/// Shown under every `--help`.
+pub const EXIT_CODES: &str = "Exit codes: 0 ok, 1 refused or failed, 2 bad command line, \
+3 cannot reach the daemon, 4 timed out.";
+
+impl Cli {
+    /// The control socket to use.
+    pub fn socket_path(&self) -> PathBuf {
+        self.socket
+            .clone()
+            .unwrap_or_else(pmsm_api::default_socket_path)
+    }
+}
+
+/// The verbs.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Set the speed; with --wait, return once it is reached.
+    #[command(after_help = EXIT_CODES)]
+    Speed(cmd::speed::Args),
+    /// Command the load stand's torque.
+    #[command(after_help = EXIT_CODES)]
+    Load(cmd::load::Args),
+    /// Enable the drive (refused while a fault is latched).
+    #[command(after_help = EXIT_CODES)]
+    Enable,
+    /// Disable the drive: gates off.
+    #[command(after_help = EXIT_CODES)]
+    Disable,
+    /// Quick stop: ramp to zero at the configured deceleration, then
+    /// disable.
+    #[command(after_help = EXIT_CODES)]
+    Stop,
+    /// Clear a latched fault (the drive goes to Disabled, never straight
+    /// back to Running).
+    #[command(after_help = EXIT_CODES)]
+    Clear,
+    /// Switch the speed controller at run time (bumpless).
+    #[command(after_help = EXIT_CODES)]
+    Controller(cmd::controller::Args),
+    /// The daemon's status.
+    #[command(after_help = EXIT_CODES)]
+    Status(cmd::status::Args),
+    /// A live view: speed and reference over the last seconds, state,
+    /// torque, load, faults. Lines instead of a chart when stdout is not a
+    /// terminal. Ctrl-C ends it.
+    #[command(after_help = EXIT_CODES)]
+    Monitor(cmd::monitor::Args),
+    /// Ask the daemon to record every sample to a file.
+    #[command(after_help = EXIT_CODES)]
+    Record(cmd::record::Args),
+    /// Draw a recording (CSV or JSON lines) as a PNG figure.
+    #[command(after_help = EXIT_CODES)]
+    Plot(cmd::plot::Args),
+    /// A speed or load step against the running daemon, measured from
+    /// telemetry with the experiment's metrics.
+    #[command(subcommand, after_help = EXIT_CODES)]
+    Step(cmd::step::Step),
     /// Run an experiment and compare it with the paper.
     #[command(subcommand)]
-    Experiment(Experiment),
-}
-
-/// The experiments.
-#[derive(Debug, Subcommand)]
-pub enum Experiment {
-    /// The paper's scenario (0 -> 1000 rpm, 2 N m load step at 0.3 s, 0.6 s)
-    /// for PI, P+ESO and FTC+FTDO; prints the metrics beside the paper's
-    /// Table 4 and the physical limits.
-    Paper(PaperArgs),
-}
-
-/// Options of `experiment paper`.
-#[derive(Debug, Args)]
-pub struct PaperArgs {
-    /// Write the report as JSON to this file.
-    #[arg(long, value_name = "PATH")]
-    pub json: Option<PathBuf>,
-    /// Write speed.png and torque.png into this directory (created if
-    /// missing).
-    #[arg(long, value_name = "DIR")]
-    pub plots: Option<PathBuf>,
-    /// Where the closed loop runs: `sim` = the real-time loop against the
-    /// emulated drive over an in-process bus, lockstep (the whole HIL path);
-    /// `none` = plant and controller in this process (offline); a SocketCAN
-    /// interface such as `vcan0` = the loop against a separate
-    /// `pmsm-emu --mode lockstep --bus vcan0 --trace PATH` (pass the same
-    /// PATH as --emu-trace). HIL runs the nominal load instant only.
-    #[arg(long, value_name = "BUS", default_value = "sim", value_parser = BusSpec::from_str)]
-    pub bus: BusSpec,
-    /// The emulator's true-state trace: with a SocketCAN bus, the file
-    /// `pmsm-emu --trace` writes (read back after each run); with `sim`,
-    /// written here in the same format.
-    #[arg(long, value_name = "PATH")]
-    pub emu_trace: Option<PathBuf>,
-    /// Bit rate of the real CAN bus the loop's bus load is printed for.
-    #[arg(long, value_name = "BIT/S", default_value_t = 1_000_000.0)]
-    pub bitrate: f64,
-    /// Periods from a sample to the start of the vector decided on it: 1
-    /// (the paper's timing) or 2 (the real-time loop's two-sample
-    /// pipeline, with the DTC's delay compensation on; docs/control.md).
-    #[arg(long, value_name = "1|2", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
-    pub actuation_delay: u8,
-    /// Worker threads for the runs (default: the machine's cores).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=256))]
-    pub jobs: Option<u16>,
-}
-
-/// Where the closed loop runs. A string rather than a fixed list: CAN
-/// interface names are open-ended.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum BusSpec {
-    /// No bus: the plant and the controllers run in this process.
-    None,
-    /// The HIL path on an in-process bus.
-    Sim,
-    /// The HIL path on a SocketCAN interface.
-    Interface(String),
-}
-
-impl BusSpec {
-    /// The name the report records for the runner.
-    pub fn runner_name(&self) -> &'static str {
-        match self {
-            BusSpec::None => "offline",
-            BusSpec::Sim => "hil-sim",
-            BusSpec::Interface(_) => "hil-socketcan",
-        }
-    }
-}
-
-impl FromStr for BusSpec {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "none" => Ok(BusSpec::None),
-            "sim" => Ok(BusSpec::Sim),
-            name if crate::hil::is_interface_name(name) => Ok(BusSpec::Interface(name.to_string())),
-            other => Err(format!(
-                "unsupported bus '{other}': use none, sim or a CAN interface name (1 to 15 \
-                 characters, no '/', ':' or spaces), e.g. vcan0"
-            )),
-        }
-    }
+    Experiment(cmd::experiment::Experiment),
 }

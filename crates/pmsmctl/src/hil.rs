@@ -1,7 +1,7 @@
 //! `--bus sim|IFACE`: the paper's scenario through the real-time loop and
 //! the emulated drive (pmsm_experiment::hil).
 
-use crate::cli::{BusSpec, PaperArgs};
+use crate::cmd::experiment::{BusSpec, PaperArgs};
 use anyhow::{bail, Result};
 use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
 use pmsm_experiment::offline::ClosedLoopConfig;

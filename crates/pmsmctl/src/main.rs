@@ -1,24 +1,30 @@
-//! `pmsmctl`: runs the paper's experiment on the model and prints it beside
-//! the paper's numbers and the physical limits.
+//! `pmsmctl`: the client of the pmsmd daemon (one verb per file in `cmd/`),
+//! its demo, and the paper's experiment.
 
+mod band;
+mod chart;
 mod cli;
+mod cmd;
+mod daemon;
+mod exit;
+mod figure;
 mod hil;
-mod paper;
+mod interrupt;
 mod progress;
+mod recording;
+mod step_metrics;
 
 use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
     let cli = cli::Cli::parse();
-    let result = match cli.command {
-        cli::Command::Experiment(cli::Experiment::Paper(args)) => paper::run(&args),
-    };
-    match result {
+    match cmd::run(&cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            let (code, message) = exit::classify(&e);
+            eprintln!("error: {message}");
+            ExitCode::from(code)
         }
     }
 }

@@ -1,0 +1,199 @@
+//! `pmsmctl experiment paper`: the paper's experiment in this process
+//! (offline or through the real-time loop on a bus), no daemon involved.
+
+use crate::hil::SharedHil;
+use crate::progress::Progress;
+use anyhow::{bail, Context, Result};
+use pmsm_control::ActuationDelay;
+use pmsm_experiment::offline::{physical_limits, ClosedLoopConfig, OfflineRunner};
+use pmsm_experiment::{
+    run_experiment, write_plots, ClosedLoopRunner, ExperimentPlan, ExperimentReport, LoadSweep,
+    RunError,
+};
+use clap::{Args, Subcommand};
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+/// The experiments.
+#[derive(Debug, Subcommand)]
+pub enum Experiment {
+    /// The paper's scenario (0 -> 1000 rpm, 2 N m load step at 0.3 s, 0.6 s)
+    /// for PI, P+ESO and FTC+FTDO; prints the metrics beside the paper's
+    /// Table 4 and the physical limits.
+    Paper(PaperArgs),
+}
+
+/// Runs the experiment asked for.
+pub fn run(experiment: &Experiment) -> Result<()> {
+    match experiment {
+        Experiment::Paper(args) => run_paper(args),
+    }
+}
+
+/// Options of `experiment paper`.
+#[derive(Debug, Args)]
+pub struct PaperArgs {
+    /// Write the report as JSON to this file.
+    #[arg(long, value_name = "PATH")]
+    pub json: Option<PathBuf>,
+    /// Write speed.png and torque.png into this directory (created if
+    /// missing).
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+    /// Where the closed loop runs: `sim` = the real-time loop against the
+    /// emulated drive over an in-process bus, lockstep (the whole HIL path);
+    /// `none` = plant and controller in this process (offline); a SocketCAN
+    /// interface such as `vcan0` = the loop against a separate
+    /// `pmsm-emu --mode lockstep --bus vcan0 --trace PATH` (pass the same
+    /// PATH as --emu-trace). HIL runs the nominal load instant only.
+    #[arg(long, value_name = "BUS", default_value = "sim", value_parser = BusSpec::from_str)]
+    pub bus: BusSpec,
+    /// The emulator's true-state trace: with a SocketCAN bus, the file
+    /// `pmsm-emu --trace` writes (read back after each run); with `sim`,
+    /// written here in the same format.
+    #[arg(long, value_name = "PATH")]
+    pub emu_trace: Option<PathBuf>,
+    /// Bit rate of the real CAN bus the loop's bus load is printed for.
+    #[arg(long, value_name = "BIT/S", default_value_t = 1_000_000.0)]
+    pub bitrate: f64,
+    /// Periods from a sample to the start of the vector decided on it: 1
+    /// (the paper's timing) or 2 (the real-time loop's two-sample
+    /// pipeline, with the DTC's delay compensation on; docs/control.md).
+    #[arg(long, value_name = "1|2", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub actuation_delay: u8,
+    /// Worker threads for the runs (default: the machine's cores).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=256))]
+    pub jobs: Option<u16>,
+}
+
+/// Where the closed loop runs. A string rather than a fixed list: CAN
+/// interface names are open-ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BusSpec {
+    /// No bus: the plant and the controllers run in this process.
+    None,
+    /// The HIL path on an in-process bus.
+    Sim,
+    /// The HIL path on a SocketCAN interface.
+    Interface(String),
+}
+
+impl BusSpec {
+    /// The name the report records for the runner.
+    pub fn runner_name(&self) -> &'static str {
+        match self {
+            BusSpec::None => "offline",
+            BusSpec::Sim => "hil-sim",
+            BusSpec::Interface(_) => "hil-socketcan",
+        }
+    }
+}
+
+impl FromStr for BusSpec {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "none" => Ok(BusSpec::None),
+            "sim" => Ok(BusSpec::Sim),
+            name if crate::hil::is_interface_name(name) => Ok(BusSpec::Interface(name.to_string())),
+            other => Err(format!(
+                "unsupported bus '{other}': use none, sim or a CAN interface name (1 to 15 \
+                 characters, no '/', ':' or spaces), e.g. vcan0"
+            )),
+        }
+    }
+}
+
+
+/// Run the experiment, print the table, write what was asked for.
+fn run_paper(args: &PaperArgs) -> Result<()> {
+    // Fail on bad output paths before minutes of simulation, not after.
+    if let Some(path) = &args.json {
+        check_output_file(path)?;
+    }
+    if let Some(dir) = &args.plots {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create plot directory {}", dir.display()))?;
+    }
+
+    let delay = ActuationDelay::from_periods(usize::from(args.actuation_delay))
+        .context("--actuation-delay must be 1 or 2")?;
+    let config = ClosedLoopConfig::paper_with_delay(delay);
+    let hil = crate::hil::hil_bus(args)?.map(|bus| SharedHil::new(bus, config));
+    let plan = if hil.is_some() {
+        ExperimentPlan {
+            sweep: LoadSweep::nominal_only(),
+            ..ExperimentPlan::paper()
+        }
+    } else {
+        ExperimentPlan::paper()
+    };
+    let limits =
+        physical_limits(&plan.scenario, &config).context("cannot compute the physical limits")?;
+    let workers = match &hil {
+        // One drive on the bus: its runs go one after another.
+        Some(_) => {
+            crate::hil::init_logging();
+            crate::hil::print_bus_budget(args.bitrate)?;
+            1
+        }
+        None => args
+            .jobs
+            .map(usize::from)
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+    };
+    let hil_for_runs = hil.clone();
+    let make_runner = move || -> Result<Box<dyn ClosedLoopRunner + Send>, RunError> {
+        Ok(match &hil_for_runs {
+            Some(shared) => Box::new(shared.clone()),
+            None => Box::new(OfflineRunner::new(config)),
+        })
+    };
+    let progress = Progress::new(&format!("{} runs", plan.run_count()));
+    let outcomes = run_experiment(&plan, &make_runner, workers, &|f| progress.set_fraction(f));
+    progress.finish();
+    let outcomes = outcomes.context("the experiment failed")?;
+
+    let report = ExperimentReport::new(&plan, &outcomes, limits, args.bus.runner_name());
+    print!("{}", report.render_table());
+    if let Some(shared) = &hil {
+        shared.print_summary();
+    }
+    if let Some(path) = &args.json {
+        let json = report.to_json().context("cannot serialise the report")?;
+        std::fs::write(path, json + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        eprintln!("wrote {}", path.display());
+    }
+    if let Some(dir) = &args.plots {
+        let files =
+            write_plots(dir, &plan.scenario, &outcomes).context("cannot write the plots")?;
+        eprintln!(
+            "wrote {} and {}",
+            files.speed.display(),
+            files.torque.display()
+        );
+    }
+    Ok(())
+}
+
+/// A file we can write later: its directory exists and it is not a
+/// directory itself.
+fn check_output_file(path: &Path) -> Result<()> {
+    if path.is_dir() {
+        bail!("--json {} is a directory, not a file", path.display());
+    }
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    if !parent.is_dir() {
+        bail!(
+            "--json {}: directory {} does not exist",
+            path.display(),
+            parent.display()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,89 @@
+//! `pmsmctl status [--json]`: the daemon's status.
+
+use anyhow::{Context, Result};
+use pmsm_api::Status;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Options of `status`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Print the status as one JSON object (the daemon's `Status`).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Asks for the status and prints it.
+pub fn run(socket: &Path, args: &Args) -> Result<()> {
+    let status = crate::daemon::connect(socket)?
+        .status()
+        .context("status")?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&status).context("cannot serialise the status")?
+        );
+    } else {
+        print!("{}", summary(&status));
+    }
+    Ok(())
+}
+
+/// A readable summary, a few lines.
+pub fn summary(s: &Status) -> String {
+    let mut out = String::new();
+    let l = &s.loop_status;
+    let b = &s.bus;
+    let _ = writeln!(
+        out,
+        "state       {} (statusword 0x{:04x}), controller {}, mode {}, up {:.1} s",
+        s.state, s.statusword, s.controller, s.mode, s.uptime_s
+    );
+    let _ = writeln!(
+        out,
+        "speed       {:.1} rpm (reference {:.1} rpm, set-point {:.1} rpm)",
+        s.speed_rpm, s.speed_ref_rpm, s.speed_setpoint_rpm
+    );
+    let _ = writeln!(out, "load        {:.3} N m", s.load_nm);
+    let latched = match &s.faults.latched {
+        Some(f) => format!(
+            "LATCHED {} {} at period {}{}",
+            f.code,
+            f.name,
+            f.period,
+            f.cia402_error_code
+                .map(|c| format!(" (CiA 402 error 0x{c:04x})"))
+                .unwrap_or_default()
+        ),
+        None => "none latched".to_string(),
+    };
+    let _ = writeln!(
+        out,
+        "faults      {latched}; {} since start",
+        s.faults.count
+    );
+    let _ = writeln!(
+        out,
+        "loop        {} periods, {} overruns ({} periods missed), feedback {} lost / {} late, {} bad frames, {} telemetry samples dropped",
+        l.periods, l.overruns, l.missed_periods, l.lost_feedback, l.late_feedback, l.bad_frames, l.telemetry_dropped
+    );
+    let w = &l.wake_latency_us;
+    let _ = writeln!(
+        out,
+        "            wake-up latency p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us; behind schedule {:.2} ms (at most {:.2} ms)",
+        w.p50, w.p99, w.p999, w.max, l.lag_ms, l.max_lag_ms
+    );
+    let load = b
+        .load_percent
+        .map(|p| format!(", worst-case load {p:.0} %"))
+        .unwrap_or_default();
+    let _ = writeln!(
+        out,
+        "bus         {}: {} frames sent, {} received, {} errors{load}",
+        b.interface, b.frames_sent, b.frames_received, b.errors
+    );
+    if let Some(id) = s.last_command_id {
+        let _ = writeln!(out, "last command id {id}");
+    }
+    out
+}

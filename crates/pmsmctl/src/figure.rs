@@ -1,0 +1,239 @@
+//! A recording as a PNG figure: speed and reference on top, torques and
+//! load below. The style is the experiment's (`pmsm_experiment::plots`):
+//! the same size, the same embedded DejaVu Sans, the same light mesh and
+//! dashed grey reference.
+
+use crate::recording::Table;
+use anyhow::{anyhow, bail, Context, Result};
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::OnceLock;
+
+const FONT_FAMILY: &str = "sans-serif";
+
+fn register_font() -> Result<()> {
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = *REGISTERED.get_or_init(|| {
+        plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, dejavu::sans::regular())
+            .is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        bail!("the embedded font is unusable")
+    }
+}
+
+/// One curve of a panel.
+struct Curve {
+    label: &'static str,
+    colour: RGBColor,
+    dashed: bool,
+    points: Vec<(f64, f64)>,
+}
+
+/// A panel: curves and an optional min..max band.
+struct Panel {
+    caption: &'static str,
+    y_label: &'static str,
+    curves: Vec<Curve>,
+    band: Option<(RGBColor, Vec<(f64, f64, f64)>)>,
+}
+
+fn points(t: &[f64], v: Option<Vec<f64>>, scale: f64) -> Vec<(f64, f64)> {
+    let Some(v) = v else { return Vec::new() };
+    t.iter()
+        .zip(v)
+        .filter(|(t, v)| t.is_finite() && v.is_finite())
+        .map(|(&t, v)| (t * scale, v))
+        .collect()
+}
+
+/// Draws `table` into `png`; `title` heads the figure.
+pub fn draw(table: &Table, png: &Path, title: &str) -> Result<()> {
+    let t = table
+        .column("t_s")
+        .or_else(|| table.column("time_s"))
+        .ok_or_else(|| anyhow!("the recording has no t_s column"))?;
+    let (t0, t1) = t
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    if !(t0.is_finite() && t1.is_finite()) {
+        bail!("the recording has no finite times");
+    }
+    // Milliseconds for short recordings, like the experiment's figures.
+    let (scale, x_label) = if t1 - t0 < 2.0 {
+        (1e3, "time [ms]")
+    } else {
+        (1.0, "time [s]")
+    };
+    let speed = points(&t, table.column("speed_rpm"), scale);
+    if speed.is_empty() {
+        bail!("the recording has no speed_rpm values");
+    }
+    let band = match (table.column("speed_rpm_min"), table.column("speed_rpm_max")) {
+        (Some(lo), Some(hi)) => Some((
+            RGBColor(160, 200, 160),
+            t.iter()
+                .zip(lo.iter().zip(&hi))
+                .filter(|(t, (a, b))| t.is_finite() && a.is_finite() && b.is_finite())
+                .map(|(&t, (&a, &b))| (t * scale, a, b))
+                .collect(),
+        )),
+        _ => None,
+    };
+    let grey = RGBColor(60, 60, 60);
+    let panels = [
+        Panel {
+            caption: "speed",
+            y_label: "speed [rpm]",
+            curves: vec![
+                Curve {
+                    label: "speed",
+                    colour: RGBColor(44, 160, 44),
+                    dashed: false,
+                    points: speed,
+                },
+                Curve {
+                    label: "reference",
+                    colour: grey,
+                    dashed: true,
+                    points: points(&t, table.column("speed_ref_rpm"), scale),
+                },
+            ],
+            band,
+        },
+        Panel {
+            caption: "torque",
+            y_label: "torque [N m]",
+            curves: vec![
+                Curve {
+                    label: "Te (estimated)",
+                    colour: RGBColor(31, 119, 180),
+                    dashed: false,
+                    points: points(&t, table.column("te_nm"), scale),
+                },
+                Curve {
+                    label: "Te*",
+                    colour: RGBColor(214, 39, 40),
+                    dashed: false,
+                    points: points(&t, table.column("te_ref_nm"), scale),
+                },
+                Curve {
+                    label: "load",
+                    colour: grey,
+                    dashed: true,
+                    points: points(&t, table.column("load_nm"), scale),
+                },
+            ],
+            band: None,
+        },
+    ];
+    register_font()?;
+    let size = pmsm_experiment::plots::FIGURE_SIZE_PX;
+    let root = BitMapBackend::new(png, size).into_drawing_area();
+    let fail = |e: &dyn std::fmt::Display| anyhow!("cannot draw {}: {e}", png.display());
+    root.fill(&WHITE).map_err(|e| fail(&e))?;
+    let root = root.titled(title, (FONT_FAMILY, 26)).map_err(|e| fail(&e))?;
+    let (top, bottom) = root.split_vertically(size.1 / 2 - 20);
+    for (area, panel) in [(&top, &panels[0]), (&bottom, &panels[1])] {
+        draw_panel(area, panel, (t0 * scale, t1 * scale), x_label).map_err(|e| fail(&e))?;
+    }
+    root.present().map_err(|e| fail(&e))?;
+    Ok(())
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    panel: &Panel,
+    (x0, x1): (f64, f64),
+    x_label: &str,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let values = panel
+        .curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.1))
+        .chain(
+            panel
+                .band
+                .iter()
+                .flat_map(|(_, b)| b.iter().flat_map(|p| [p.1, p.2])),
+        );
+    let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+        (a.min(v), b.max(v))
+    });
+    if !(lo.is_finite() && hi.is_finite()) {
+        (lo, hi) = (0.0, 1.0);
+    }
+    let margin = ((hi - lo) * 0.06).max(1e-3);
+    let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
+    let mut chart = ChartBuilder::on(area)
+        .caption(panel.caption, (FONT_FAMILY, 22))
+        .margin(12)
+        .margin_right(30)
+        .x_label_area_size(45)
+        .y_label_area_size(75)
+        .build_cartesian_2d(x0..x1, (lo - margin)..(hi + margin))?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc(panel.y_label)
+        .label_style((FONT_FAMILY, 16))
+        .axis_desc_style((FONT_FAMILY, 18))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    if let Some((colour, band)) = &panel.band {
+        let colour = *colour;
+        chart
+            .draw_series(
+                band.iter()
+                    .map(|&(t, a, b)| PathElement::new(vec![(t, a), (t, b)], colour)),
+            )?
+            .label("min .. max per window")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(6))
+            });
+    }
+    for c in &panel.curves {
+        if c.points.is_empty() {
+            continue;
+        }
+        let colour = c.colour;
+        let style = colour.stroke_width(2);
+        let series = if c.dashed {
+            chart.draw_series(DashedLineSeries::new(c.points.iter().copied(), 8, 5, style))?
+        } else {
+            chart.draw_series(LineSeries::new(c.points.iter().copied(), style))?
+        };
+        series
+            .label(c.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font((FONT_FAMILY, 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    Ok(())
+}
+
+/// The PNG beside `recording`: the same name with `.png`.
+pub fn png_beside(recording: &Path) -> std::path::PathBuf {
+    recording.with_extension("png")
+}
+
+/// Reads `recording` and draws it into `png`.
+pub fn plot_file(recording: &Path, png: &Path) -> Result<()> {
+    let table = Table::read(recording)?;
+    let title = format!(
+        "{}: {} rows",
+        recording
+            .file_name()
+            .map_or_else(|| recording.display().to_string(), |n| n.to_string_lossy().into_owned()),
+        table.rows.len()
+    );
+    draw(&table, png, &title).with_context(|| format!("cannot plot {}", recording.display()))
+}
