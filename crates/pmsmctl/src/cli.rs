@@ -80,6 +80,11 @@ pub enum Command {
     /// telemetry with the experiment's metrics.
     #[command(subcommand, after_help = EXIT_CODES)]
     Step(cmd::step::Step),
+    /// The main job on a fresh machine: starts the daemon on the embedded
+    /// drive, runs the paper's scenario through the control socket, shows
+    /// it live, prints the metrics, writes the plots, stops the daemon.
+    #[command(after_help = EXIT_CODES)]
+    Demo(cmd::demo::Args),
     /// Run an experiment and compare it with the paper.
     #[command(subcommand)]
     Experiment(cmd::experiment::Experiment),

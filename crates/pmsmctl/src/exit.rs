@@ -17,10 +17,6 @@ pub const TIMEOUT: u8 = 4;
 /// A failure that is not the daemon's refusal or a broken connection.
 #[derive(Debug, thiserror::Error)]
 pub enum Failure {
-    /// The command line asks for something impossible (found after
-    /// parsing, e.g. a relation between two options).
-    #[error("{0}")]
-    Usage(String),
     /// Waited long enough.
     #[error("{0}")]
     Timeout(String),
@@ -31,7 +27,6 @@ pub fn classify(error: &anyhow::Error) -> (u8, String) {
     for cause in error.chain() {
         if let Some(f) = cause.downcast_ref::<Failure>() {
             let code = match f {
-                Failure::Usage(_) => USAGE,
                 Failure::Timeout(_) => TIMEOUT,
             };
             return (code, render(error));
@@ -126,8 +121,8 @@ mod tests {
         )));
         assert_eq!(classify(&timed_out).0, TIMEOUT);
         assert_eq!(
-            classify(&anyhow::Error::new(Failure::Usage("no".into()))).0,
-            USAGE
+            classify(&anyhow::Error::new(Failure::Timeout("waited".into()))).0,
+            TIMEOUT
         );
         assert_eq!(classify(&anyhow::anyhow!("other")), (FAILED, "other".into()));
     }

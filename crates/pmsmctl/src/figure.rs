@@ -49,12 +49,38 @@ fn points(t: &[f64], v: Option<Vec<f64>>, scale: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
+/// Which part of a recording a figure shows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Span {
+    /// The recording's time shown as 0, s (e.g. the instant of a step).
+    pub zero_s: f64,
+    /// The part shown, s after `zero_s`; None: all of it.
+    pub window_s: Option<(f64, f64)>,
+}
+
+impl Span {
+    /// The whole recording on its own time axis.
+    pub const ALL: Span = Span {
+        zero_s: 0.0,
+        window_s: None,
+    };
+}
+
 /// Draws `table` into `png`; `title` heads the figure.
-pub fn draw(table: &Table, png: &Path, title: &str) -> Result<()> {
-    let t = table
+pub fn draw(table: &Table, png: &Path, title: &str, span: Span) -> Result<()> {
+    let t: Vec<f64> = table
         .column("t_s")
         .or_else(|| table.column("time_s"))
-        .ok_or_else(|| anyhow!("the recording has no t_s column"))?;
+        .ok_or_else(|| anyhow!("the recording has no t_s column"))?
+        .into_iter()
+        .map(|t| {
+            let t = t - span.zero_s;
+            match span.window_s {
+                Some((from, until)) if t < from || t > until => f64::NAN,
+                _ => t,
+            }
+        })
+        .collect();
     let (t0, t1) = t
         .iter()
         .filter(|v| v.is_finite())
@@ -168,6 +194,7 @@ fn draw_panel<DB: DrawingBackend>(
     }
     let margin = ((hi - lo) * 0.06).max(1e-3);
     let x1 = if x1 > x0 { x1 } else { x0 + 1.0 };
+    let ms = x_label.contains("[ms]");
     let mut chart = ChartBuilder::on(area)
         .caption(panel.caption, (FONT_FAMILY, 22))
         .margin(12)
@@ -179,6 +206,20 @@ fn draw_panel<DB: DrawingBackend>(
         .configure_mesh()
         .x_desc(x_label)
         .y_desc(panel.y_label)
+        .x_label_formatter(&|v| {
+            if ms {
+                format!("{v:.0}")
+            } else {
+                format!("{v:.2}")
+            }
+        })
+        .y_label_formatter(&|v| {
+            if hi - lo > 20.0 {
+                format!("{v:.0}")
+            } else {
+                format!("{v:.1}")
+            }
+        })
         .label_style((FONT_FAMILY, 16))
         .axis_desc_style((FONT_FAMILY, 18))
         .light_line_style(RGBColor(235, 235, 235))
@@ -225,7 +266,7 @@ pub fn png_beside(recording: &Path) -> std::path::PathBuf {
     recording.with_extension("png")
 }
 
-/// Reads `recording` and draws it into `png`.
+/// Reads `recording` and draws it whole into `png`.
 pub fn plot_file(recording: &Path, png: &Path) -> Result<()> {
     let table = Table::read(recording)?;
     let title = format!(
@@ -235,5 +276,5 @@ pub fn plot_file(recording: &Path, png: &Path) -> Result<()> {
             .map_or_else(|| recording.display().to_string(), |n| n.to_string_lossy().into_owned()),
         table.rows.len()
     );
-    draw(&table, png, &title).with_context(|| format!("cannot plot {}", recording.display()))
+    draw(&table, png, &title, Span::ALL).with_context(|| format!("cannot plot {}", recording.display()))
 }

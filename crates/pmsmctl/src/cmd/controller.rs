@@ -12,7 +12,8 @@ pub struct Args {
     pub name: ControllerKind,
 }
 
-fn parse_controller(s: &str) -> Result<ControllerKind, String> {
+/// A controller by name, for clap.
+pub fn parse_controller(s: &str) -> Result<ControllerKind, String> {
     s.parse::<ControllerKind>().map_err(|_| {
         let names: Vec<&str> = ControllerKind::ALL.iter().map(|k| k.key()).collect();
         format!("unknown controller '{s}': use one of {}", names.join(", "))

@@ -2,6 +2,7 @@
 
 pub mod clear;
 pub mod controller;
+pub mod demo;
 pub mod disable;
 pub mod enable;
 pub mod experiment;
@@ -34,6 +35,7 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Record(args) => record::run(&socket, args),
         Command::Plot(args) => plot::run(args),
         Command::Step(step) => step::run(&socket, step),
+        Command::Demo(args) => demo::run(args),
         Command::Experiment(e) => experiment::run(e),
     }
 }

@@ -56,7 +56,10 @@ pub fn run(socket: &Path, args: &Args) -> Result<()> {
     let mut last_window = Instant::now();
     let mut last_status = Instant::now();
     let outcome = loop {
-        if crate::interrupt::interrupted() || until.is_some_and(|u| started.elapsed() >= u) {
+        if crate::interrupt::interrupted()
+            || view.stdout_closed()
+            || until.is_some_and(|u| started.elapsed() >= u)
+        {
             break Ok(());
         }
         match sub.next_window() {
@@ -117,6 +120,7 @@ pub struct View {
     windows: u64,
     lost: u64,
     loop_dropped: u64,
+    stdout_closed: bool,
 }
 
 impl View {
@@ -152,7 +156,13 @@ impl View {
             windows: 0,
             lost: 0,
             loop_dropped: 0,
+            stdout_closed: false,
         })
+    }
+
+    /// True once stdout is closed (e.g. `monitor | head`): time to stop.
+    pub fn stdout_closed(&self) -> bool {
+        self.stdout_closed
     }
 
     /// The latest status (controller, counters) for the header.
@@ -196,7 +206,10 @@ impl View {
             }
         } else if w.t_s >= self.last_line_t_s + self.line_every_s * 0.999 {
             self.last_line_t_s = w.t_s;
-            println!("{}", line(w));
+            let mut out = std::io::stdout().lock();
+            if writeln!(out, "{}", line(w)).and_then(|()| out.flush()).is_err() {
+                self.stdout_closed = true;
+            }
         }
         Ok(())
     }
