@@ -83,10 +83,10 @@ pub fn run(args: &Args) -> Result<()> {
     let run = scenario(daemon.socket_path(), args);
     let shutdown = daemon.shutdown();
     let socket_gone = !scratch.0.join("pmsmd.sock").exists();
-    let outcome = run?;
+    let mut outcome = run?;
     let wall_s = wall.elapsed().as_secs_f64();
 
-    let mut checks = outcome.checks;
+    let mut checks = std::mem::take(&mut outcome.checks);
     checks.push(Check::new(
         "the daemon shut down cleanly and removed its socket",
         shutdown.is_ok() && socket_gone,
