@@ -11,7 +11,7 @@ pub struct Args {
     #[arg(value_name = "NM", allow_negative_numbers = true, value_parser = crate::band::finite)]
     pub nm: f64,
     /// Rise time of the ramp to it, s [default: a step].
-    #[arg(long, value_name = "S", value_parser = crate::band::non_negative)]
+    #[arg(long, value_name = "S", allow_negative_numbers = true, value_parser = crate::band::non_negative)]
     pub rise: Option<f64>,
 }
 

@@ -19,7 +19,7 @@ pub struct Args {
     pub rpm: f64,
     /// Ramp towards it at this rate, rpm/s [default: the daemon's
     /// acceleration limit].
-    #[arg(long, value_name = "RPM_S", value_parser = crate::band::positive)]
+    #[arg(long, value_name = "RPM_S", allow_negative_numbers = true, value_parser = crate::band::positive)]
     pub ramp: Option<f64>,
     /// Return only when the speed is within the band (every sample of a
     /// telemetry window, and the reference); print how long it took.

@@ -48,7 +48,7 @@ pub struct SpeedArgs {
     pub rpm: f64,
     /// Ramp rate of the step, rpm/s [default: the daemon's acceleration
     /// limit].
-    #[arg(long, value_name = "RPM_S", value_parser = crate::band::positive)]
+    #[arg(long, value_name = "RPM_S", allow_negative_numbers = true, value_parser = crate::band::positive)]
     pub ramp: Option<f64>,
     #[command(flatten)]
     pub common: Common,
