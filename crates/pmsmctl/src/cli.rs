@@ -83,6 +83,7 @@ pub enum Command {
     /// The main job on a fresh machine: starts the daemon on the embedded
     /// drive, runs the paper's scenario through the control socket, shows
     /// it live, prints the metrics, writes the plots, stops the daemon.
+    /// (Its daemon listens in a temporary directory: --socket is not used.)
     #[command(after_help = EXIT_CODES)]
     Demo(cmd::demo::Args),
     /// Run an experiment and compare it with the paper.

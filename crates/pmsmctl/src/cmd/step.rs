@@ -14,8 +14,10 @@ use std::time::{Duration, Instant};
 #[derive(Debug, clap::Subcommand)]
 pub enum Step {
     /// A speed step from the present set-point: settling time, overshoot.
+    #[command(after_help = crate::cli::EXIT_CODES)]
     Speed(SpeedArgs),
     /// A load step at the present speed: speed drop, recovery time.
+    #[command(after_help = crate::cli::EXIT_CODES)]
     Load(LoadArgs),
 }
 
