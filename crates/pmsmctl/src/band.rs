@@ -74,10 +74,7 @@ impl SpeedBand {
             } else {
                 String::new()
             };
-            return Verdict::NotRunning(format!(
-                "the drive is {}{fault}, not running",
-                w.state
-            ));
+            return Verdict::NotRunning(format!("the drive is {}{fault}, not running", w.state));
         }
         let (Some(speed), Some(reference)) = (
             w.values.get(&Field::SpeedRpm),
@@ -130,10 +127,19 @@ mod tests {
             setpoint_rpm: 1000.0,
             band_rpm: 20.0,
         };
-        assert_eq!(band.judge(&window("running", 985.0, 1010.0, 1000.0)), Verdict::Inside);
-        assert_eq!(band.judge(&window("running", 975.0, 1010.0, 1000.0)), Verdict::Outside);
+        assert_eq!(
+            band.judge(&window("running", 985.0, 1010.0, 1000.0)),
+            Verdict::Inside
+        );
+        assert_eq!(
+            band.judge(&window("running", 975.0, 1010.0, 1000.0)),
+            Verdict::Outside
+        );
         // Still ramping: the reference is not there yet.
-        assert_eq!(band.judge(&window("running", 985.0, 990.0, 950.0)), Verdict::Outside);
+        assert_eq!(
+            band.judge(&window("running", 985.0, 990.0, 950.0)),
+            Verdict::Outside
+        );
         assert!(matches!(
             band.judge(&window("fault", 1000.0, 1000.0, 1000.0)),
             Verdict::NotRunning(m) if m.contains("fault")

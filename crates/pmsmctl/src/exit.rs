@@ -60,7 +60,10 @@ pub fn classify(error: &anyhow::Error) -> (u8, String) {
                     } else {
                         format!("{}: ", context.join(": "))
                     };
-                    (FAILED, format!("{prefix}pmsmd refused: {} [{code}]", r.reason))
+                    (
+                        FAILED,
+                        format!("{prefix}pmsmd refused: {} [{code}]", r.reason),
+                    )
                 }
                 _ => (FAILED, render(error)),
             };
@@ -100,7 +103,10 @@ mod tests {
         });
         let (code, message) = classify(&unreachable);
         assert_eq!(code, UNREACHABLE);
-        assert!(message.contains("/x.sock") && message.contains("pmsmd"), "{message}");
+        assert!(
+            message.contains("/x.sock") && message.contains("pmsmd"),
+            "{message}"
+        );
 
         let refused = Err::<(), _>(ClientError::Refused(RequestError::new(
             ErrorCode::OutOfRange,
@@ -124,6 +130,9 @@ mod tests {
             classify(&anyhow::Error::new(Failure::Timeout("waited".into()))).0,
             TIMEOUT
         );
-        assert_eq!(classify(&anyhow::anyhow!("other")), (FAILED, "other".into()));
+        assert_eq!(
+            classify(&anyhow::anyhow!("other")),
+            (FAILED, "other".into())
+        );
     }
 }

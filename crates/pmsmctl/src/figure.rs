@@ -84,7 +84,9 @@ pub fn draw(table: &Table, png: &Path, title: &str, span: Span) -> Result<()> {
     let (t0, t1) = t
         .iter()
         .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     if !(t0.is_finite() && t1.is_finite()) {
         bail!("the recording has no finite times");
     }
@@ -161,7 +163,9 @@ pub fn draw(table: &Table, png: &Path, title: &str, span: Span) -> Result<()> {
     let root = BitMapBackend::new(png, size).into_drawing_area();
     let fail = |e: &dyn std::fmt::Display| anyhow!("cannot draw {}: {e}", png.display());
     root.fill(&WHITE).map_err(|e| fail(&e))?;
-    let root = root.titled(title, (FONT_FAMILY, 26)).map_err(|e| fail(&e))?;
+    let root = root
+        .titled(title, (FONT_FAMILY, 26))
+        .map_err(|e| fail(&e))?;
     let (top, bottom) = root.split_vertically(size.1 / 2 - 20);
     for (area, panel) in [(&top, &panels[0]), (&bottom, &panels[1])] {
         draw_panel(area, panel, (t0 * scale, t1 * scale), x_label).map_err(|e| fail(&e))?;
@@ -247,9 +251,9 @@ fn draw_panel<DB: DrawingBackend>(
         } else {
             chart.draw_series(LineSeries::new(c.points.iter().copied(), style))?
         };
-        series
-            .label(c.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3)));
+        series.label(c.label).legend(move |(x, y)| {
+            PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+        });
     }
     chart
         .configure_series_labels()
@@ -271,10 +275,12 @@ pub fn plot_file(recording: &Path, png: &Path) -> Result<()> {
     let table = Table::read(recording)?;
     let title = format!(
         "{}: {} rows",
-        recording
-            .file_name()
-            .map_or_else(|| recording.display().to_string(), |n| n.to_string_lossy().into_owned()),
+        recording.file_name().map_or_else(
+            || recording.display().to_string(),
+            |n| n.to_string_lossy().into_owned()
+        ),
         table.rows.len()
     );
-    draw(&table, png, &title, Span::ALL).with_context(|| format!("cannot plot {}", recording.display()))
+    draw(&table, png, &title, Span::ALL)
+        .with_context(|| format!("cannot plot {}", recording.display()))
 }

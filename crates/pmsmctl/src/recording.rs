@@ -137,7 +137,9 @@ mod tests {
 
     #[test]
     fn csv_and_json_lines_read_to_the_same_columns() {
-        let csv = Table::from_csv("# a note\nt_s,state,speed_rpm\n0.0,running,1.5\n5e-5,running,2.5\n").unwrap();
+        let csv =
+            Table::from_csv("# a note\nt_s,state,speed_rpm\n0.0,running,1.5\n5e-5,running,2.5\n")
+                .unwrap();
         assert_eq!(csv.column("speed_rpm"), Some(vec![1.5, 2.5]));
         assert!(csv.column("state").unwrap()[0].is_nan());
         let jsonl = Table::from_jsonl(

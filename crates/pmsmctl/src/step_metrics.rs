@@ -162,7 +162,11 @@ pub fn speed_step(
     let step = (to_rpm - from_rpm).abs();
     let end = f64::INFINITY;
     let worst = towards(&log.worst(to_rpm), from_rpm, sign);
-    let peak_side = if sign > 0.0 { &log.max_rpm } else { &log.min_rpm };
+    let peak_side = if sign > 0.0 {
+        &log.max_rpm
+    } else {
+        &log.min_rpm
+    };
     let peak = towards(peak_side, from_rpm, sign);
     let ripple_from = log.span_s() - ripple_window_s;
     let (rt, rv) = interleave(log);
@@ -191,7 +195,11 @@ pub fn load_step(
     check(log)?;
     // A load opposes the rotation: at a negative speed it "drops" upwards.
     let sign = if reference_rpm >= 0.0 { 1.0 } else { -1.0 };
-    let dip_side = if sign > 0.0 { &log.min_rpm } else { &log.max_rpm };
+    let dip_side = if sign > 0.0 {
+        &log.min_rpm
+    } else {
+        &log.max_rpm
+    };
     let dip = towards(dip_side, 0.0, sign);
     let worst = towards(&log.worst(reference_rpm), 0.0, sign);
     let reference = reference_rpm * sign;
@@ -199,8 +207,7 @@ pub fn load_step(
         reference_rpm,
         band_rpm,
         drop_rpm: speed_drop(&log.t_s, &dip, reference, 0.0),
-        recovery_ms: recovery_time_s(&log.t_s, &worst, reference, band_rpm, 0.0)
-            .map(|t| t * 1e3),
+        recovery_ms: recovery_time_s(&log.t_s, &worst, reference, band_rpm, 0.0).map(|t| t * 1e3),
         resolution_ms,
     })
 }

@@ -19,14 +19,18 @@ fn pmsmd_binary() -> &'static Path {
     static BINARY: OnceLock<PathBuf> = OnceLock::new();
     BINARY.get_or_init(|| {
         let mut cargo = Command::new(env!("CARGO"));
-        cargo.args(["build", "-p", "pmsmd", "--bin", "pmsmd", "--message-format=json"]);
+        cargo.args([
+            "build",
+            "-p",
+            "pmsmd",
+            "--bin",
+            "pmsmd",
+            "--message-format=json",
+        ]);
         if !cfg!(debug_assertions) {
             cargo.arg("--release");
         }
-        let out = cargo
-            .stderr(Stdio::inherit())
-            .output()
-            .expect("cargo runs");
+        let out = cargo.stderr(Stdio::inherit()).output().expect("cargo runs");
         assert!(out.status.success(), "cargo build -p pmsmd failed");
         String::from_utf8_lossy(&out.stdout)
             .lines()
@@ -65,7 +69,10 @@ impl Daemon {
             if let Ok(Some(status)) = daemon.child.try_wait() {
                 panic!("pmsmd exited with {status}: {}", daemon.log());
             }
-            assert!(started.elapsed() < Duration::from_secs(60), "pmsmd never listened");
+            assert!(
+                started.elapsed() < Duration::from_secs(60),
+                "pmsmd never listened"
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
         daemon
@@ -145,13 +152,25 @@ fn session(d: &Daemon) -> f64 {
 
     d.ok(&["enable"]);
     let reached = d.ok(&["speed", "1000", "--wait"]);
-    assert!(reached.contains("in band (1000 +- 20 rpm) after"), "{reached}");
+    assert!(
+        reached.contains("in band (1000 +- 20 rpm) after"),
+        "{reached}"
+    );
     d.ok(&["load", "2"]);
     // Let the load's dip pass before judging the steady state.
     d.ok(&["speed", "1000", "--wait", "--band", "20"]);
 
     let s = d.status();
-    for key in ["state", "controller", "speed_rpm", "speed_ref_rpm", "load_nm", "faults", "loop", "bus"] {
+    for key in [
+        "state",
+        "controller",
+        "speed_rpm",
+        "speed_ref_rpm",
+        "load_nm",
+        "faults",
+        "loop",
+        "bus",
+    ] {
         assert!(!s[key].is_null(), "status --json has no {key}: {s}");
     }
     assert_eq!(s["state"], "running");
@@ -172,7 +191,11 @@ fn session(d: &Daemon) -> f64 {
     // 20 windows per second of loop time: at least one in a second, however
     // slowly a loaded host runs the simulation.
     assert!(!rows.is_empty(), "{lines}");
-    assert!(rows.iter().all(|r| r.starts_with("t=") && r.contains("state=running")), "{lines}");
+    assert!(
+        rows.iter()
+            .all(|r| r.starts_with("t=") && r.contains("state=running")),
+        "{lines}"
+    );
 
     // The switch at steady state, watched from telemetry: every sample from
     // the switch on stays in the band (windows keep their min and max).
@@ -188,7 +211,11 @@ fn session(d: &Daemon) -> f64 {
         if w.period < at {
             continue;
         }
-        assert_eq!(w.lost + w.loop_dropped, 0, "telemetry lost: cannot vouch for the band");
+        assert_eq!(
+            w.lost + w.loop_dropped,
+            0,
+            "telemetry lost: cannot vouch for the band"
+        );
         let v = w.values[&Field::SpeedRpm];
         assert!(
             (v.min - 1000.0).abs() <= 20.0 && (v.max - 1000.0).abs() <= 20.0,
@@ -202,6 +229,42 @@ fn session(d: &Daemon) -> f64 {
     drop(sub);
     assert_eq!(d.status()["controller"], "ftc-ftdo");
 
+    // A step, judged from telemetry with the experiment's metrics.
+    let step = d.ok(&[
+        "step",
+        "load",
+        "0",
+        "--seconds",
+        "0.1",
+        "--rate",
+        "500",
+        "--json",
+    ]);
+    let m: serde_json::Value = serde_json::from_str(step.lines().last().unwrap()).unwrap();
+    assert!(
+        m["recovery_ms"].as_f64().is_some_and(f64::is_finite),
+        "{step}"
+    );
+    assert!(m["drop_rpm"].as_f64().is_some_and(f64::is_finite), "{step}");
+
+    // A recording by the daemon, drawn by plot.
+    let csv = d.dir.join("r.csv");
+    let recorded = d.ok(&["record", csv.to_str().unwrap(), "--seconds", "0.05"]);
+    assert!(
+        recorded.contains("recorded 1000 samples") && recorded.contains(", 0 lost"),
+        "{recorded}"
+    );
+    let png = d.dir.join("r.png");
+    d.ok(&[
+        "plot",
+        csv.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(std::fs::read(&png)
+        .unwrap()
+        .starts_with(b"\x89PNG\r\n\x1a\n"));
+
     // Quick stop: the speed ramps down, the drive ends disabled.
     d.ok(&["stop"]);
     let started = Instant::now();
@@ -210,11 +273,17 @@ fn session(d: &Daemon) -> f64 {
         if s["state"] == "disabled" {
             break s;
         }
-        assert!(started.elapsed() < Duration::from_secs(30), "never disabled: {s}");
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "never disabled: {s}"
+        );
         std::thread::sleep(Duration::from_millis(20));
     };
     let left = stopped["speed_rpm"].as_f64().unwrap();
-    assert!(left.abs() < 100.0, "quick stop left the motor at {left} rpm");
+    assert!(
+        left.abs() < 100.0,
+        "quick stop left the motor at {left} rpm"
+    );
     d.ok(&["disable"]);
 
     // Still up, and it answers.
@@ -238,7 +307,10 @@ fn a_session_at_real_time_pace() {
     let out = d.ctl(&["speed", "90000"]);
     assert_eq!(out.status.code(), Some(1));
     let err = text(&out.stderr);
-    assert!(err.contains("pmsmd refused") && err.contains("out_of_range") && err.contains("90000"), "{err}");
+    assert!(
+        err.contains("pmsmd refused") && err.contains("out_of_range") && err.contains("90000"),
+        "{err}"
+    );
     assert_eq!(d.status()["speed_ref_rpm"], 0.0);
     d.terminate();
 }
@@ -259,6 +331,40 @@ fn the_same_session_at_max_pace() {
 }
 
 #[test]
+fn the_demo_checks_out_at_max_pace() {
+    let out_dir = std::env::temp_dir().join(format!("pmsmctl-e2e-demo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out_dir);
+    let out = Command::new(env!("CARGO_BIN_EXE_pmsmctl"))
+        .args(["demo", "--pace", "max", "--lines", "--out"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", text(&out.stderr));
+    assert!(stdout.contains("demo: all 7 checks passed"), "{stdout}");
+    assert!(
+        stdout.contains("t=") && stdout.contains("state=running"),
+        "{stdout}"
+    );
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("metrics.json")).unwrap())
+            .unwrap();
+    assert!(
+        metrics["speed_step"]["settling_ms"].as_f64().is_some(),
+        "{metrics}"
+    );
+    assert!(
+        metrics["load_step"]["recovery_ms"].as_f64().is_some(),
+        "{metrics}"
+    );
+    for png in ["demo.png", "demo-start-up.png", "demo-load-step.png"] {
+        let bytes = std::fs::read(out_dir.join(png)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "{png}");
+    }
+    std::fs::remove_dir_all(&out_dir).unwrap();
+}
+
+#[test]
 fn bad_command_lines_exit_2_with_a_message() {
     let ctl = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_pmsmctl"))
@@ -269,15 +375,27 @@ fn bad_command_lines_exit_2_with_a_message() {
     for (args, needle) in [
         (&["speed", "fast"][..], "'fast' is not a number"),
         (&["speed", "NaN"][..], "not a finite number"),
-        (&["speed", "100", "--ramp", "-5"][..], "must be greater than 0"),
+        (
+            &["speed", "100", "--ramp", "-5"][..],
+            "must be greater than 0",
+        ),
         (&["speed", "100", "--band", "5"][..], "--wait"),
-        (&["controller", "pid"][..], "unknown controller 'pid': use one of pi, p-eso, ftc-ftdo, ftc-ftdo-plus"),
+        (
+            &["controller", "pid"][..],
+            "unknown controller 'pid': use one of pi, p-eso, ftc-ftdo, ftc-ftdo-plus",
+        ),
         (&["load"][..], "<NM>"),
         (&["load", "1", "--rise", "-1"][..], "must be 0 or more"),
         (&["record", "x.csv"][..], "--seconds"),
-        (&["record", "x.csv", "--seconds", "1", "--fields", "rpm"][..], "unknown field 'rpm'"),
+        (
+            &["record", "x.csv", "--seconds", "1", "--fields", "rpm"][..],
+            "unknown field 'rpm'",
+        ),
         (&["warp"][..], "unrecognized subcommand 'warp'"),
-        (&["demo", "--pace", "0"][..], "pace must be a positive number"),
+        (
+            &["demo", "--pace", "0"][..],
+            "pace must be a positive number",
+        ),
     ] {
         let out = ctl(args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
@@ -286,17 +404,39 @@ fn bad_command_lines_exit_2_with_a_message() {
         assert!(!err.contains("panicked"), "{err}");
     }
     // --help succeeds for every verb and names the exit codes.
-    for verb in ["speed", "load", "enable", "disable", "stop", "clear", "controller", "status", "monitor", "record", "plot", "step", "demo"] {
+    for verb in [
+        "speed",
+        "load",
+        "enable",
+        "disable",
+        "stop",
+        "clear",
+        "controller",
+        "status",
+        "monitor",
+        "record",
+        "plot",
+        "step",
+        "demo",
+    ] {
         let out = ctl(&[verb, "--help"]);
         assert!(out.status.success(), "{verb} --help");
-        assert!(text(&out.stdout).contains("3 cannot reach the daemon"), "{verb}");
+        assert!(
+            text(&out.stdout).contains("3 cannot reach the daemon"),
+            "{verb}"
+        );
     }
 }
 
 #[test]
 fn no_daemon_exits_3_naming_the_socket_and_how_to_start_one() {
     let socket = std::env::temp_dir().join(format!("pmsmctl-none-{}.sock", std::process::id()));
-    for args in [&["status"][..], &["enable"], &["speed", "100", "--wait"], &["monitor"]] {
+    for args in [
+        &["status"][..],
+        &["enable"],
+        &["speed", "100", "--wait"],
+        &["monitor"],
+    ] {
         let out = Command::new(env!("CARGO_BIN_EXE_pmsmctl"))
             .arg("--socket")
             .arg(&socket)
@@ -305,6 +445,9 @@ fn no_daemon_exits_3_naming_the_socket_and_how_to_start_one() {
             .unwrap();
         assert_eq!(out.status.code(), Some(3), "{args:?}");
         let err = text(&out.stderr);
-        assert!(err.contains(&socket.display().to_string()) && err.contains("start it with `pmsmd`"), "{err}");
+        assert!(
+            err.contains(&socket.display().to_string()) && err.contains("start it with `pmsmd`"),
+            "{err}"
+        );
     }
 }

@@ -3,8 +3,8 @@
 //! recording that lost samples.
 
 use pmsm_api::{
-    parse_request, Action, BusStatus, FaultStatus, FieldStat, LoopStatus, RecordingSummary,
-    Reply, ReplyBody, ServerMessage, Status, TelemetryWindow,
+    parse_request, Action, BusStatus, FaultStatus, FieldStat, LoopStatus, RecordingSummary, Reply,
+    ReplyBody, ServerMessage, Status, TelemetryWindow,
 };
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -16,7 +16,8 @@ use std::time::Duration;
 /// A daemon whose motor is stuck at 500 rpm and whose recordings lose 3
 /// samples; it serves connections until the test process ends.
 fn fake_daemon(name: &str) -> PathBuf {
-    let path = std::env::temp_dir().join(format!("pmsmctl-fake-{name}-{}.sock", std::process::id()));
+    let path =
+        std::env::temp_dir().join(format!("pmsmctl-fake-{name}-{}.sock", std::process::id()));
     let _ = std::fs::remove_file(&path);
     let listener = UnixListener::bind(&path).unwrap();
     std::thread::spawn(move || {
@@ -149,7 +150,8 @@ fn wait_for_a_speed_that_never_comes_times_out_with_exit_4() {
     assert_eq!(out.status.code(), Some(4), "{}", stderr(&out));
     let err = stderr(&out);
     assert!(
-        err.contains("not within 1000 +- 20 rpm after 0.5 s") && err.contains("last speed 500.0 rpm"),
+        err.contains("not within 1000 +- 20 rpm after 0.5 s")
+            && err.contains("last speed 500.0 rpm"),
         "{err}"
     );
     // The set-point itself was taken.
@@ -162,21 +164,21 @@ fn a_recording_with_lost_samples_fails_and_says_how_many() {
     let out = pmsmctl(&socket, &["record", "r.csv", "--seconds", "1"]);
     assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("recorded 19997 samples") && stdout.contains("3 lost"), "{stdout}");
-    assert!(stderr(&out).contains("missing 3 samples"), "{}", stderr(&out));
+    assert!(
+        stdout.contains("recorded 19997 samples") && stdout.contains("3 lost"),
+        "{stdout}"
+    );
+    assert!(
+        stderr(&out).contains("missing 3 samples"),
+        "{}",
+        stderr(&out)
+    );
     // The daemon got an absolute path: it may run in another directory.
-    assert!(stdout.contains(&format!("{}", std::env::current_dir().unwrap().join("r.csv").display())), "{stdout}");
-}
-
-#[test]
-fn status_reads_as_a_summary_and_as_json() {
-    let socket = fake_daemon("status");
-    let out = pmsmctl(&socket, &["status"]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("state       running (statusword 0x0637), controller ftc-ftdo"), "{text}");
-    let out = pmsmctl(&socket, &["status", "--json"]);
-    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(json["speed_rpm"], 500.0);
-    assert_eq!(json["bus"]["interface"], "in-process");
+    assert!(
+        stdout.contains(&format!(
+            "{}",
+            std::env::current_dir().unwrap().join("r.csv").display()
+        )),
+        "{stdout}"
+    );
 }

@@ -7,6 +7,10 @@ use std::path::Path;
 /// Sends the request and says when the loop applied it.
 pub fn run(socket: &Path) -> Result<()> {
     let mut client = crate::daemon::connect(socket)?;
-    super::apply(&mut client, Action::ClearFaults, "faults cleared: drive disabled")?;
+    super::apply(
+        &mut client,
+        Action::ClearFaults,
+        "faults cleared: drive disabled",
+    )?;
     Ok(())
 }

@@ -110,9 +110,16 @@ pub fn run(args: &Args) -> Result<()> {
     checks.push(Check::new(
         "the figures were written",
         plots.is_ok(),
-        plots.as_ref().err().map(|e| format!("{e:#}")).unwrap_or_default(),
+        plots
+            .as_ref()
+            .err()
+            .map(|e| format!("{e:#}"))
+            .unwrap_or_default(),
     ));
-    let mut files = vec![outcome.csv.display().to_string(), metrics_path.display().to_string()];
+    let mut files = vec![
+        outcome.csv.display().to_string(),
+        metrics_path.display().to_string(),
+    ];
     files.extend(plots.iter().flatten().map(|p| p.display().to_string()));
     println!("wrote {}", files.join(", "));
     let failed: Vec<&Check> = checks.iter().filter(|c| !c.ok).collect();
@@ -122,7 +129,11 @@ pub fn run(args: &Args) -> Result<()> {
         } else {
             format!(" ({})", c.detail)
         };
-        println!("  [{}] {}{detail}", if c.ok { "ok" } else { "FAILED" }, c.what);
+        println!(
+            "  [{}] {}{detail}",
+            if c.ok { "ok" } else { "FAILED" },
+            c.what
+        );
     }
     if failed.is_empty() {
         println!("demo: all {} checks passed", checks.len());
@@ -134,19 +145,18 @@ pub fn run(args: &Args) -> Result<()> {
 
 /// The paper's three views (whole run, start-up, load step; like
 /// `experiment paper --plots`), time from the speed step.
-fn write_figures(
-    args: &Args,
-    csv: &Path,
-    step_at_s: f64,
-    load: f64,
-) -> Result<Vec<PathBuf>> {
+fn write_figures(args: &Args, csv: &Path, step_at_s: f64, load: f64) -> Result<Vec<PathBuf>> {
     use crate::figure::{draw, Span};
     let table = crate::recording::Table::read(csv)?;
     let paper = Scenario::paper();
     let views = [
         ("demo.png", "whole run", None),
         ("demo-start-up.png", "start-up", Some((0.0, 0.025))),
-        ("demo-load-step.png", "load step", Some((load - 0.002, load + 0.02))),
+        (
+            "demo-load-step.png",
+            "load step",
+            Some((load - 0.002, load + 0.02)),
+        ),
     ];
     let mut written = Vec::new();
     for (name, what, window_s) in views {
@@ -162,7 +172,8 @@ fn write_figures(
             zero_s: step_at_s,
             window_s,
         };
-        draw(&table, &png, &title, span).with_context(|| format!("cannot draw {}", png.display()))?;
+        draw(&table, &png, &title, span)
+            .with_context(|| format!("cannot draw {}", png.display()))?;
         written.push(png);
     }
     Ok(written)
@@ -238,9 +249,14 @@ fn scenario(socket: &Path, args: &Args) -> Result<Outcome> {
     .context("pmsmd did not say when it applied the speed")?;
     let periods = |s: f64| (s / SAMPLE_PERIOD_S).round() as u64;
     let mut speed_log = SpeedLog::default();
-    follow(&mut sub, &mut view, step_at + periods(paper.load_step_at_s), |w| {
-        speed_log.push(w, step_at);
-    })?;
+    follow(
+        &mut sub,
+        &mut view,
+        step_at + periods(paper.load_step_at_s),
+        |w| {
+            speed_log.push(w, step_at);
+        },
+    )?;
     let load_at = super::apply(
         sub.client(),
         Action::Load {
@@ -264,7 +280,14 @@ fn scenario(socket: &Path, args: &Args) -> Result<Outcome> {
     let band = paper.settling_band_fraction * paper.speed_ref_rpm;
     let resolution_ms = 1e3 / args.rate;
     let ripple_window_s = paper.load_step_at_s - paper.ripple_window_start_s;
-    let speed = speed_step(&speed_log, 0.0, paper.speed_ref_rpm, band, ripple_window_s, resolution_ms);
+    let speed = speed_step(
+        &speed_log,
+        0.0,
+        paper.speed_ref_rpm,
+        band,
+        ripple_window_s,
+        resolution_ms,
+    );
     let load = load_step(&load_log, paper.speed_ref_rpm, band, resolution_ms);
     let lost = speed_log.lost_samples + load_log.lost_samples;
     let l = &after.loop_status;
@@ -277,12 +300,15 @@ fn scenario(socket: &Path, args: &Args) -> Result<Outcome> {
         Check::new(
             "the speed settled within 2 % of 1000 rpm before the load step",
             speed.as_ref().is_ok_and(|m| m.settling_ms.is_some()),
-            speed.as_ref().map_or_else(|e| e.to_string(), |m| fmt_ms(m.settling_ms)),
+            speed
+                .as_ref()
+                .map_or_else(|e| e.to_string(), |m| fmt_ms(m.settling_ms)),
         ),
         Check::new(
             "the speed recovered into the band after the load step",
             load.as_ref().is_ok_and(|m| m.recovery_ms.is_some()),
-            load.as_ref().map_or_else(|e| e.to_string(), |m| fmt_ms(m.recovery_ms)),
+            load.as_ref()
+                .map_or_else(|e| e.to_string(), |m| fmt_ms(m.recovery_ms)),
         ),
         Check::new(
             "the drive ran without a fault",

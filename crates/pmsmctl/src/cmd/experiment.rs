@@ -4,13 +4,13 @@
 use crate::hil::SharedHil;
 use crate::progress::Progress;
 use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
 use pmsm_control::ActuationDelay;
 use pmsm_experiment::offline::{physical_limits, ClosedLoopConfig, OfflineRunner};
 use pmsm_experiment::{
     run_experiment, write_plots, ClosedLoopRunner, ExperimentPlan, ExperimentReport, LoadSweep,
     RunError,
 };
-use clap::{Args, Subcommand};
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
@@ -104,7 +104,6 @@ impl FromStr for BusSpec {
         }
     }
 }
-
 
 /// Run the experiment, print the table, write what was asked for.
 fn run_paper(args: &PaperArgs) -> Result<()> {

@@ -207,7 +207,10 @@ impl View {
         } else if w.t_s >= self.last_line_t_s + self.line_every_s * 0.999 {
             self.last_line_t_s = w.t_s;
             let mut out = std::io::stdout().lock();
-            if writeln!(out, "{}", line(w)).and_then(|()| out.flush()).is_err() {
+            if writeln!(out, "{}", line(w))
+                .and_then(|()| out.flush())
+                .is_err()
+            {
                 self.stdout_closed = true;
             }
         }

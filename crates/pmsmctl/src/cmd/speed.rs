@@ -52,11 +52,19 @@ pub fn run(socket: &Path, args: &Args) -> Result<()> {
         band_rpm: args.band.unwrap_or_else(|| default_band_rpm(args.rpm)),
     };
     let mut sub = client
-        .subscribe(WAIT_RATE_HZ, Some(vec![Field::SpeedRpm, Field::SpeedRefRpm]))
+        .subscribe(
+            WAIT_RATE_HZ,
+            Some(vec![Field::SpeedRpm, Field::SpeedRefRpm]),
+        )
         .context("subscribe")?;
     let started = Instant::now();
     let applied = super::apply(sub.client(), action, &done)?.unwrap_or(0);
-    let reached = wait_in_band(&mut sub, band, applied, Duration::from_secs_f64(args.timeout))?;
+    let reached = wait_in_band(
+        &mut sub,
+        band,
+        applied,
+        Duration::from_secs_f64(args.timeout),
+    )?;
     println!(
         "in band ({} +- {} rpm) after {:.4} s of loop time ({:.3} s wall clock)",
         band.setpoint_rpm,

@@ -15,9 +15,7 @@ pub struct Args {
 
 /// Asks for the status and prints it.
 pub fn run(socket: &Path, args: &Args) -> Result<()> {
-    let status = crate::daemon::connect(socket)?
-        .status()
-        .context("status")?;
+    let status = crate::daemon::connect(socket)?.status().context("status")?;
     if args.json {
         println!(
             "{}",
@@ -57,11 +55,7 @@ pub fn summary(s: &Status) -> String {
         ),
         None => "none latched".to_string(),
     };
-    let _ = writeln!(
-        out,
-        "faults      {latched}; {} since start",
-        s.faults.count
-    );
+    let _ = writeln!(out, "faults      {latched}; {} since start", s.faults.count);
     let _ = writeln!(
         out,
         "loop        {} periods, {} overruns ({} periods missed), feedback {} lost / {} late, {} bad frames, {} telemetry samples dropped",

@@ -169,7 +169,11 @@ fn measure(sub: &mut Subscription, action: Action, common: &Common) -> Result<Sp
         let w = sub.next_window().context("telemetry")?;
         log.push(&w, applied);
         if w.period >= applied && w.state != "running" {
-            bail!("the drive left running during the step: it is {} (fault {})", w.state, w.fault_code);
+            bail!(
+                "the drive left running during the step: it is {} (fault {})",
+                w.state,
+                w.fault_code
+            );
         }
         if w.period >= until {
             return Ok(log);
