@@ -32,12 +32,18 @@ struct Curve {
     points: Vec<(f64, f64)>,
 }
 
+/// Vertical bars (t, min, max) in one colour.
+struct Band {
+    colour: RGBColor,
+    bars: Vec<(f64, f64, f64)>,
+}
+
 /// A panel: curves and an optional min..max band.
 struct Panel {
     caption: &'static str,
     y_label: &'static str,
     curves: Vec<Curve>,
-    band: Option<(RGBColor, Vec<(f64, f64, f64)>)>,
+    band: Option<Band>,
 }
 
 fn points(t: &[f64], v: Option<Vec<f64>>, scale: f64) -> Vec<(f64, f64)> {
@@ -101,14 +107,15 @@ pub fn draw(table: &Table, png: &Path, title: &str, span: Span) -> Result<()> {
         bail!("the recording has no speed_rpm values");
     }
     let band = match (table.column("speed_rpm_min"), table.column("speed_rpm_max")) {
-        (Some(lo), Some(hi)) => Some((
-            RGBColor(160, 200, 160),
-            t.iter()
+        (Some(lo), Some(hi)) => Some(Band {
+            colour: RGBColor(160, 200, 160),
+            bars: t
+                .iter()
                 .zip(lo.iter().zip(&hi))
                 .filter(|(t, (a, b))| t.is_finite() && a.is_finite() && b.is_finite())
                 .map(|(&t, (&a, &b))| (t * scale, a, b))
                 .collect(),
-        )),
+        }),
         _ => None,
     };
     let grey = RGBColor(60, 60, 60);
@@ -188,7 +195,7 @@ fn draw_panel<DB: DrawingBackend>(
             panel
                 .band
                 .iter()
-                .flat_map(|(_, b)| b.iter().flat_map(|p| [p.1, p.2])),
+                .flat_map(|b| b.bars.iter().flat_map(|p| [p.1, p.2])),
         );
     let (mut lo, mut hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
         (a.min(v), b.max(v))
@@ -228,11 +235,12 @@ fn draw_panel<DB: DrawingBackend>(
         .axis_desc_style((FONT_FAMILY, 18))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()?;
-    if let Some((colour, band)) = &panel.band {
-        let colour = *colour;
+    if let Some(band) = &panel.band {
+        let colour = band.colour;
         chart
             .draw_series(
-                band.iter()
+                band.bars
+                    .iter()
                     .map(|&(t, a, b)| PathElement::new(vec![(t, a), (t, b)], colour)),
             )?
             .label("min .. max per window")
