@@ -8,7 +8,7 @@ use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Why a client call failed.
 #[derive(Debug, thiserror::Error)]
@@ -85,11 +85,43 @@ impl Client {
 
     /// Sends `request` as it is and returns its reply, ok or not.
     pub fn request_with_id(&mut self, request: Request) -> Result<Reply, ClientError> {
+        self.exchange(request, None)
+    }
+
+    /// [`Client::request`], but the reply must come by `deadline` even while
+    /// telemetry keeps arriving on a subscribed connection (which the read
+    /// timeout alone cannot bound): else [`ClientError::Io`] of kind
+    /// `TimedOut`.
+    pub fn request_by(&mut self, action: Action, deadline: Instant) -> Result<Reply, ClientError> {
+        let id = self.next_id;
+        self.next_id += 1;
+        self.exchange(
+            Request {
+                id: Some(id),
+                action,
+            },
+            Some(deadline),
+        )?
+        .into_result()
+        .map_err(ClientError::Refused)
+    }
+
+    fn exchange(
+        &mut self,
+        request: Request,
+        deadline: Option<Instant>,
+    ) -> Result<Reply, ClientError> {
         let mut line =
             serde_json::to_string(&request).map_err(|e| ClientError::Protocol(e.to_string()))?;
         line.push('\n');
         self.send_raw(line.as_bytes())?;
         loop {
+            if deadline.is_some_and(|d| Instant::now() >= d) {
+                return Err(ClientError::Io(std::io::Error::new(
+                    std::io::ErrorKind::TimedOut,
+                    "no reply from pmsmd by the deadline",
+                )));
+            }
             match self.read_message()? {
                 ServerMessage::Reply(r) => return Ok(r),
                 ServerMessage::Telemetry(t) => self.pending.push_back(t),
@@ -157,5 +189,60 @@ impl Subscription {
     /// arrives meanwhile is kept for [`Subscription::next_window`]).
     pub fn client(&mut self) -> &mut Client {
         &mut self.client
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::telemetry::TelemetryWindow;
+
+    /// A connected client and the daemon's end of its socket.
+    fn pair() -> (Client, UnixStream) {
+        let (ours, theirs) = UnixStream::pair().unwrap();
+        ours.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        let writer = ours.try_clone().unwrap();
+        let client = Client {
+            reader: BufReader::new(ours),
+            writer,
+            next_id: 1,
+            pending: VecDeque::new(),
+        };
+        (client, theirs)
+    }
+
+    #[test]
+    fn request_by_gives_up_while_telemetry_keeps_coming() {
+        let (mut client, mut daemon) = pair();
+        let line = serde_json::to_string(&ServerMessage::Telemetry(TelemetryWindow {
+            seq: 0,
+            period: 1,
+            t_s: 5e-5,
+            samples: 1,
+            lost: 0,
+            loop_dropped: 0,
+            state: "running".into(),
+            fault_code: 0,
+            last_command_id: None,
+            values: Default::default(),
+        }))
+        .unwrap()
+            + "\n";
+        let streamer = std::thread::spawn(move || {
+            // Telemetry, never a reply, until the client hangs up.
+            while daemon.write_all(line.as_bytes()).is_ok() {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        });
+        let deadline = Instant::now() + Duration::from_millis(200);
+        match client.request_by(Action::Status, deadline) {
+            Err(ClientError::Io(e)) => assert_eq!(e.kind(), std::io::ErrorKind::TimedOut),
+            other => panic!("expected a timeout, got {other:?}"),
+        }
+        assert!(Instant::now() < deadline + Duration::from_secs(1));
+        // What arrived meanwhile is kept for the subscription.
+        assert!(!client.pending.is_empty());
+        drop(client);
+        streamer.join().unwrap();
     }
 }

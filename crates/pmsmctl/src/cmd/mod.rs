@@ -44,7 +44,12 @@ pub fn run(cli: &Cli) -> Result<()> {
 /// applied it at. Returns that period.
 pub fn apply(client: &mut Client, action: Action, done: &str) -> Result<Option<u64>> {
     let what = action_name(&action);
-    let reply = client.request(action).with_context(|| what.to_string())?;
+    // A deadline, not only the read timeout: on a subscribed connection
+    // telemetry keeps arriving while the reply is awaited.
+    let deadline = std::time::Instant::now() + crate::daemon::REPLY_TIMEOUT;
+    let reply = client
+        .request_by(action, deadline)
+        .with_context(|| what.to_string())?;
     let period = reply.body.applied_period;
     match period {
         Some(p) => println!("{done} (applied at loop period {p})"),

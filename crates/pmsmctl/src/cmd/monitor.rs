@@ -87,8 +87,13 @@ pub fn run(socket: &Path, args: &Args) -> Result<()> {
         }
         if last_status.elapsed() >= STATUS_EVERY {
             last_status = Instant::now();
-            match sub.client().status() {
-                Ok(s) => view.set_status(&s),
+            let deadline = Instant::now() + crate::daemon::REPLY_TIMEOUT;
+            match sub.client().request_by(pmsm_api::Action::Status, deadline) {
+                Ok(reply) => {
+                    if let Some(s) = reply.body.status {
+                        view.set_status(&s);
+                    }
+                }
                 Err(e) => break Err(anyhow::Error::new(e).context("status")),
             }
         }

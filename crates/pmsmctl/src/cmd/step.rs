@@ -147,7 +147,8 @@ pub fn fmt_ms(ms: Option<f64>) -> String {
 /// Sends `action` and logs the speed for `common.seconds` of loop time
 /// from the period it was applied at.
 fn measure(sub: &mut Subscription, action: Action, common: &Common) -> Result<SpeedLog> {
-    let reply = sub.client().request(action).context("step")?;
+    let deadline = Instant::now() + crate::daemon::REPLY_TIMEOUT;
+    let reply = sub.client().request_by(action, deadline).context("step")?;
     let Some(applied) = reply.body.applied_period else {
         bail!("pmsmd did not say at which period it applied the step");
     };
