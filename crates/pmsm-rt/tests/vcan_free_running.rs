@@ -8,7 +8,8 @@
 //! harness asserts it where the guest's clock counts the guest's own
 //! instructions (hil/vm/suite-icount.txt, qemu -icount); on plain TCG the
 //! guest's clock is the shared host's and the criterion holds only when the
-//! host is quiet, so there it is printed (docs/realtime.md has the figures).
+//! host is quiet, so there it is printed (figures:
+//! docs/measurements/2026-12-17-free-running-vm.md).
 //!
 //! The steady-state criterion, on the drive's true speed (the emulator's
 //! trace, one row per Command it answered) over the last 2 s of plant
@@ -16,9 +17,9 @@
 //! 90 % of the rows are within the +-5 % band. Both are about control, not
 //! timing: under qemu TCG the loop misses periods (overruns) and loses
 //! feedbacks; a lost sample is bridged by a step on the model, a missed
-//! period coasts, a gap longer than `max_coast` resyncs the controller,
-//! and a run of losses puts the drive in the safe state, left by itself
-//! here (`auto_reenable`). Rows outside the band, the longest excursion and
+//! period coasts unpowered, a gap longer than `max_coast` resyncs the
+//! controller, and a run of losses trips the loop into a lost-feedback
+//! fault (gates off), left by itself here (`auto_reenable`). Rows outside the band, the longest excursion and
 //! those counts are printed, with the latencies and what one period's
 //! arithmetic and socket calls cost on the machine. In the VM harness the
 //! drive's trace and the loop's telemetry are written to `PMSM_VM_OUT`
@@ -130,7 +131,8 @@ struct LoopRow {
     period: u64,
     feedback_period: i64,
     vector_sent: u8,
-    state: u8,
+    /// CiA 402 statusword of the drive state.
+    state: u16,
     wake_latency_us: f32,
     /// The Feedback due came in (false: lost, or none due).
     sampled: bool,
@@ -149,7 +151,7 @@ impl LoopRow {
             period: t.period,
             feedback_period: t.feedback_period.map_or(-1, |p| p as i64),
             vector_sent: t.vector_sent.index(),
-            state: t.state as u8,
+            state: t.state.statusword(),
             wake_latency_us: t.wake_latency_ns as f32 / 1e3,
             sampled: t.sample.is_some(),
             stepped: o.is_some(),
@@ -307,8 +309,8 @@ fn free_running_loop_keeps_control_over_vcan() {
     let rt = RtConfig {
         mode: RtMode::FreeRunning,
         max_periods: Some(periods),
-        // 1 ms of silence is the safe state; feedback coming back leaves it
-        // (counted, reported below).
+        // 1 ms of silence trips a lost-feedback fault; feedback coming back
+        // leaves it (counted, reported below).
         max_consecutive_lost: env_u64("PMSM_LOOP_MAX_LOST", 20) as u32,
         max_coast: Duration::from_micros(env_u64("PMSM_LOOP_MAX_COAST_US", 1000)),
         auto_reenable: true,
@@ -343,7 +345,7 @@ fn free_running_loop_keeps_control_over_vcan() {
     // observer's voltage model integrating a voltage the motor did not get
     // (gates off, late Commands); the current model, exact with the encoder
     // and known parameters, is not. So the observer leans on it from
-    // 1000 rad/s down instead of 10 Hz (docs/realtime.md has the runs); a
+    // 1000 rad/s down instead of 10 Hz (docs/measurements/ has the runs); a
     // real drive picks this by how well it knows its motor.
     drive_cfg.dtc.flux_crossover_rad_s = env_u64("PMSM_LOOP_FLUX_CROSSOVER", 1000) as f64;
     let (plant_us, control_us) = compute_cost_us(plant_cfg, drive_cfg);
@@ -417,7 +419,7 @@ fn free_running_loop_keeps_control_over_vcan() {
     let jitter = stats.period_jitter_percentiles();
     println!(
         "vcan free-running {SECONDS} s: {} periods sent, {} missed in {} overruns, {} lost \
-         feedbacks (longest run {}), {} late, {} safe-state trips; drive: {} watchdog trips, \
+         feedbacks (longest run {}), {} late, {} fault trips; drive: {} watchdog trips, \
          {} sequence gaps, {} Commands answered, {} vector expiries, {} gates-off expiries, {} stale Commands skipped",
         stats.periods,
         stats.missed_periods,
@@ -425,7 +427,7 @@ fn free_running_loop_keeps_control_over_vcan() {
         stats.lost_feedback,
         stats.max_consecutive_lost,
         stats.late_feedback,
-        stats.safe_state_trips,
+        stats.fault_trips,
         report.stats.watchdog_trips,
         report.stats.sequence_gaps,
         report.stats.commands,
@@ -434,12 +436,13 @@ fn free_running_loop_keeps_control_over_vcan() {
         report.stats.stale_commands
     );
     println!(
-        "vcan controller: {} steps, {} periods coasted, {} resets after a stall over max_coast, \
-         {} automatic re-enables; {cpus} CPUs, emulator busy-polls: {}, loop busy-polls: {}, \
-         loop spin tail {} us",
+        "vcan controller: {} steps, {} steps on the model, {} periods coasted unpowered, {} \
+         resyncs after a gap over max_coast, {} automatic re-enables; {cpus} CPUs, emulator \
+         busy-polls: {}, loop busy-polls: {}, loop spin tail {} us",
         stats.controller_steps,
-        stats.coasted_periods,
-        stats.controller_resets,
+        stats.steps_on_model,
+        stats.coasted_unpowered_periods,
+        stats.controller_resyncs,
         stats.auto_reenables,
         emulator_busy_poll,
         rt.feedback_busy_poll,
