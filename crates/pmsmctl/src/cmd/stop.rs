@@ -4,13 +4,13 @@ use anyhow::Result;
 use pmsm_api::Action;
 use std::path::Path;
 
-/// Sends the request and says when the loop applied it.
+/// Sends the request; the daemon answers once the loop left QuickStop.
 pub fn run(socket: &Path) -> Result<()> {
     let mut client = crate::daemon::connect(socket)?;
     super::apply(
         &mut client,
         Action::QuickStop,
-        "quick stop: ramping to zero, then disabled",
+        "quick stop: ramped to zero, drive disabled",
     )?;
     Ok(())
 }
