@@ -48,7 +48,7 @@ pub enum Command {
     /// Enable the drive (refused while a fault is latched).
     #[command(after_help = EXIT_CODES)]
     Enable,
-    /// Disable the drive: gates off.
+    /// Disable the drive: gates off (running -> ready; ready -> disabled).
     #[command(after_help = EXIT_CODES)]
     Disable,
     /// Quick stop: ramp to zero at the configured deceleration, then

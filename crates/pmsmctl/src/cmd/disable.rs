@@ -7,6 +7,6 @@ use std::path::Path;
 /// Sends the request and says when the loop applied it.
 pub fn run(socket: &Path) -> Result<()> {
     let mut client = crate::daemon::connect(socket)?;
-    super::apply(&mut client, Action::Disable, "disabled")?;
+    super::apply(&mut client, Action::Disable, "disabled: gates off")?;
     Ok(())
 }
