@@ -32,6 +32,10 @@ pub struct Cli {
     /// Start even if the loop's traffic does not fit the bus's bit rate.
     #[arg(long)]
     pub allow_overload: bool,
+    /// Periods from a sample to its vector: 1 or 2 (default: 1 with the
+    /// embedded drive, 2 over CAN).
+    #[arg(long, value_name = "1|2", value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub actuation_delay: Option<u8>,
     /// The drive's CAN node id (1..=15).
     #[arg(long, value_name = "N")]
     pub node: Option<u8>,
@@ -117,6 +121,9 @@ impl Cli {
         }
         if self.allow_overload {
             c.drive.allow_overload = true;
+        }
+        if let Some(n) = self.actuation_delay {
+            c.drive.actuation_delay = Some(n);
         }
         if let Some(n) = self.node {
             c.drive.node = n;

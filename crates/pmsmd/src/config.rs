@@ -57,6 +57,12 @@ pub struct DriveSection {
     pub allow_overload: bool,
     /// The drive's CAN node id, 1..=15.
     pub node: u8,
+    /// Periods from a sample to the vector decided on it: 1 (the paper's
+    /// timing: the Feedback must come back within the period) or 2 (the
+    /// loop's two-sample pipeline, for round trips longer than a period;
+    /// docs/realtime.md). Absent: 1 in `sim`, 2 in `can`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub actuation_delay: Option<u8>,
 }
 
 impl Default for DriveSection {
@@ -67,6 +73,7 @@ impl Default for DriveSection {
             pace: Pace::Factor(1.0),
             allow_overload: false,
             node: 1,
+            actuation_delay: None,
         }
     }
 }
@@ -433,6 +440,16 @@ impl Config {
             .unwrap_or_else(pmsm_api::default_socket_path)
     }
 
+    /// The drive's actuation delay: `drive.actuation_delay`, else one
+    /// sample on the embedded drive and two over CAN.
+    pub fn actuation_delay(&self) -> pmsm_control::ActuationDelay {
+        use pmsm_control::ActuationDelay;
+        match (self.drive.actuation_delay, self.drive.mode) {
+            (Some(2), _) | (None, DriveMode::Can) => ActuationDelay::TwoSample,
+            _ => ActuationDelay::OneSample,
+        }
+    }
+
     /// Checks every value; the daemon only runs a validated configuration.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let d = &self.drive;
@@ -440,11 +457,10 @@ impl Config {
             (DriveMode::Can, None) => {
                 return Err(bad("drive.interface", "mode \"can\" needs an interface"))
             }
-            (DriveMode::Can, Some(i)) if i.is_empty() || i.len() >= 16 => {
-                return Err(bad(
-                    "drive.interface",
-                    format!("{i:?} is not an interface name (1 to 15 bytes)"),
-                ))
+            (DriveMode::Can, Some(i)) => {
+                if let Err(e) = pmsm_bus::check_interface_name(i) {
+                    return Err(bad("drive.interface", e.to_string()));
+                }
             }
             _ => {}
         }
@@ -455,6 +471,9 @@ impl Config {
         }
         if !(1..=15).contains(&d.node) {
             return Err(bad("drive.node", format!("must be 1..=15, got {}", d.node)));
+        }
+        if let Some(n) = d.actuation_delay.filter(|n| !(1..=2).contains(n)) {
+            return Err(bad("drive.actuation_delay", format!("must be 1 or 2, got {n}")));
         }
         if let Some(p) = &self.socket.path {
             if p.as_os_str().is_empty() {

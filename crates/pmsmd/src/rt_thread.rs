@@ -50,7 +50,7 @@ pub fn speed_controller(
     config: &Config,
     kind: ControllerKind,
 ) -> Result<AnySpeedController, DaemonError> {
-    let drive = DriveConfig::default();
+    let drive = DriveConfig::for_actuation_delay(config.actuation_delay());
     config
         .gains
         .speed_gains()
@@ -73,7 +73,10 @@ pub fn speed_controller(
 /// The drive controller the configuration asks for.
 pub fn drive_controller(config: &Config) -> Result<DriveController, DaemonError> {
     let speed = speed_controller(config, config.controller.name)?;
-    DriveController::new(DriveConfig::default(), speed)
+    DriveController::new(
+        DriveConfig::for_actuation_delay(config.actuation_delay()),
+        speed,
+    )
         .map_err(|e| DaemonError::Config(format!("drive controller: {e}")))
 }
 
