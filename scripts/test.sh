@@ -5,13 +5,16 @@
 #   2. cargo fmt --all -- --check
 #   3. cargo clippy --workspace --all-targets --all-features -- -D warnings (the vcan-gated VM tests too)
 #   4. cargo test --workspace            (host tests)
-#   5. scripts/vcan-vm.sh                (vcan tests in qemu VMs: hil/vm/suite.txt, suite-icount.txt)
+#   5. tests/fuzz/run.sh                 (each fuzz target for PMSM_FUZZ_SECONDS, default 30;
+#                                         installs cargo-fuzz when missing)
+#   6. scripts/vcan-vm.sh                (vcan tests in qemu VMs: hil/vm/suite.txt, suite-icount.txt)
 # "scripts/test.sh vm clippy" runs only those steps (always in the order above).
 # Stops at the first failing step, says which, and prints a summary with the time of each step
-# and the lines "host: N passed, M failed" and "vm: N passed, M failed".
+# and the lines "host: N passed, M failed", "fuzz: N passed, M failed" (targets) and
+# "vm: N passed, M failed".
 #
 # Environment: PMSM_STEP_TIMEOUT (seconds per step, default 1800); the PMSM_VM_* variables
-# of scripts/vcan-vm.sh.
+# of scripts/vcan-vm.sh; the PMSM_FUZZ_* variables of tests/fuzz/run.sh.
 set -euo pipefail
 
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -46,9 +49,10 @@ step() { # <name> <command...>
     # Shell functions cannot run under timeout(1); they bound their own commands.
     if declare -F "$1" >/dev/null; then runner=(); fi
     set +e
-    # The VM's "vm: N passed, M failed" is shown once, in the summary, so that a reader
-    # summing such lines counts each test once.
-    "${runner[@]}" "$@" 2>&1 | tee "$logs/$name.log" | { grep --line-buffered -v '^vm: ' || true; }
+    # The VM's "vm: N passed, M failed" and the fuzzers' "fuzz: ..." are shown once, in the
+    # summary, so that a reader summing such lines counts each test once.
+    "${runner[@]}" "$@" 2>&1 | tee "$logs/$name.log" |
+        { grep --line-buffered -v -E '^vm: |^fuzz: [0-9]+ passed' || true; }
     rc=${PIPESTATUS[0]}
     set -e
     local took=$((SECONDS - start))
@@ -75,6 +79,9 @@ collect_counts() {
                 }
             } END { printf "host: %d passed, %d failed", p, f }' "$logs/test.log")")
     fi
+    if [[ -f "$logs/fuzz.log" ]] && grep -q -E '^fuzz: [0-9]+ passed' "$logs/fuzz.log"; then
+        counts+=("$(grep -E '^fuzz: [0-9]+ passed' "$logs/fuzz.log" | tail -n1)")
+    fi
     if [[ -f "$logs/vm.log" ]] && grep -q '^vm: ' "$logs/vm.log"; then
         counts+=("$(grep '^vm: ' "$logs/vm.log" | tail -n1)")
     fi
@@ -97,10 +104,10 @@ install_tools() {
     echo "tools: $(qemu-system-x86_64 --version | head -n1); $(cargo --version); cantools $(python3 -c 'import cantools; print(cantools.__version__)')"
 }
 
-wanted=" ${*:-tools fmt clippy test vm} "
+wanted=" ${*:-tools fmt clippy test fuzz vm} "
 for arg in "$@"; do
-    [[ " tools fmt clippy test vm " == *" $arg "* ]] || {
-        echo "usage: scripts/test.sh [tools|fmt|clippy|test|vm]...  (no argument: all, in this order)" >&2
+    [[ " tools fmt clippy test fuzz vm " == *" $arg "* ]] || {
+        echo "usage: scripts/test.sh [tools|fmt|clippy|test|fuzz|vm]...  (no argument: all, in this order)" >&2
         exit 2
     }
 done
@@ -110,6 +117,7 @@ selected tools && step tools install_tools
 selected fmt && step fmt cargo fmt --all -- --check
 selected clippy && step clippy cargo clippy --workspace --all-targets --all-features -- -D warnings
 selected test && step test cargo test --workspace --no-fail-fast
+selected fuzz && step fuzz tests/fuzz/run.sh
 selected vm && step vm scripts/vcan-vm.sh
 collect_counts
 took=$((SECONDS - run_start))
