@@ -2,7 +2,7 @@
 //! its last value and its minimum and maximum over the window, so that a
 //! short dip survives decimation.
 
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Deserializer, Serialize};
 use std::collections::BTreeMap;
 
 /// A signal of the loop's telemetry. Names (JSON keys and CSV columns) carry
@@ -69,15 +69,26 @@ impl Field {
     }
 }
 
-/// One field over one window.
+/// One field over one window. A value that is NaN (a signal with none
+/// now, such as PI's disturbance estimate) is written as `null`, as
+/// serde_json writes every NaN, and read back as NaN.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FieldStat {
     /// The window's last value.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub last: f64,
     /// Its smallest value.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub min: f64,
     /// Its largest value.
+    #[serde(deserialize_with = "f64_or_nan")]
     pub max: f64,
+}
+
+/// A number, or `null` for NaN: without this a window holding a NaN is
+/// written fine and then refused by every reader.
+fn f64_or_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 impl FieldStat {
@@ -150,6 +161,15 @@ mod tests {
                 max: 1000.0
             }
         );
+    }
+
+    #[test]
+    fn a_nan_value_reads_back_as_nan() {
+        let json = serde_json::to_string(&FieldStat::new(f64::NAN)).unwrap();
+        assert_eq!(json, r#"{"last":null,"min":null,"max":null}"#);
+        let back: FieldStat = serde_json::from_str(&json).unwrap();
+        assert!(back.last.is_nan() && back.min.is_nan() && back.max.is_nan());
+        assert!(serde_json::from_str::<FieldStat>(r#"{"last":1,"min":0}"#).is_err());
     }
 
     #[test]

@@ -19,7 +19,8 @@ pub fn check_request(line: &[u8]) {
 
 /// A line from the daemon as the client reads it: `from_str` on any text
 /// never panics, and what it accepts re-serialises to a line that reads
-/// back equal.
+/// back as the same line (compared as text: a telemetry value may be NaN,
+/// written `null`, and NaN is not equal to itself).
 pub fn check_server_message(bytes: &[u8]) {
     let Ok(text) = std::str::from_utf8(bytes) else {
         // The client reads lines into a String: not UTF-8 is an I/O error
@@ -32,7 +33,8 @@ pub fn check_server_message(bytes: &[u8]) {
     let again = serde_json::to_string(&message).expect("a ServerMessage serialises");
     let back: ServerMessage = serde_json::from_str(&again)
         .unwrap_or_else(|e| panic!("{message:?} re-serialised as {again} does not read: {e}"));
-    assert_eq!(back, message, "{again}");
+    let twice = serde_json::to_string(&back).expect("a ServerMessage serialises");
+    assert_eq!(twice, again, "{message:?}");
     if let ServerMessage::Reply(reply) = message {
         let _ = reply.into_result();
     }
