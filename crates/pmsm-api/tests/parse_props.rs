@@ -53,7 +53,10 @@ fn action() -> impl Strategy<Value = Action> {
         (
             "[a-zA-Z0-9_./ \u{e9}\u{1F600}\\\\\"-]{1,40}",
             positive(),
-            proptest::option::of(prop_oneof![Just(RecordFormat::Csv), Just(RecordFormat::Jsonl)]),
+            proptest::option::of(prop_oneof![
+                Just(RecordFormat::Csv),
+                Just(RecordFormat::Jsonl)
+            ]),
             fields()
         )
             .prop_map(|(path, seconds, format, fields)| Action::Record {
@@ -73,12 +76,47 @@ fn request() -> impl Strategy<Value = Request> {
 /// real requests, glued at random.
 fn request_like_line() -> impl Strategy<Value = String> {
     let token = proptest::sample::select(vec![
-        "{", "}", "[", "]", ",", ":", "\"", "\"cmd\"", "\"id\"", "\"speed\"", "\"rpm\"",
-        "\"ramp_rpm_s\"", "\"load\"", "\"nm\"", "\"rise_s\"", "\"record\"", "\"path\"",
-        "\"seconds\"", "\"format\"", "\"csv\"", "\"fields\"", "\"subscribe\"", "\"rate_hz\"",
-        "\"controller\"", "\"name\"", "\"pi\"", "\"speed_rpm\"", "null", "true", "1", "-1",
-        "0", "1e308", "1e309", "-0.0", "18446744073709551616", "1.5", "\"\\u0000\"", " ",
-        "\\", "\u{ff}",
+        "{",
+        "}",
+        "[",
+        "]",
+        ",",
+        ":",
+        "\"",
+        "\"cmd\"",
+        "\"id\"",
+        "\"speed\"",
+        "\"rpm\"",
+        "\"ramp_rpm_s\"",
+        "\"load\"",
+        "\"nm\"",
+        "\"rise_s\"",
+        "\"record\"",
+        "\"path\"",
+        "\"seconds\"",
+        "\"format\"",
+        "\"csv\"",
+        "\"fields\"",
+        "\"subscribe\"",
+        "\"rate_hz\"",
+        "\"controller\"",
+        "\"name\"",
+        "\"pi\"",
+        "\"speed_rpm\"",
+        "null",
+        "true",
+        "1",
+        "-1",
+        "0",
+        "1e308",
+        "1e309",
+        "-0.0",
+        "18446744073709551616",
+        "1.5",
+        "\"\\u0000\"",
+        " ",
+        "\\",
+        "\u{ff}",
     ]);
     proptest::collection::vec(token, 0..40).prop_map(|t| t.concat())
 }
@@ -102,8 +140,7 @@ fn same_window(a: &TelemetryWindow, b: &TelemetryWindow) -> bool {
         && a.fault_code == b.fault_code
         && a.last_command_id == b.last_command_id
         && a.values.len() == b.values.len()
-        && a
-            .values
+        && a.values
             .iter()
             .zip(&b.values)
             .all(|((fa, sa), (fb, sb))| fa == fb && stat(sa, sb))
@@ -130,7 +167,14 @@ fn telemetry_window() -> impl Strategy<Value = TelemetryWindow> {
         ),
     )
         .prop_map(
-            |((seq, period, samples, lost, loop_dropped), t_s, state, fault_code, last_command_id, values)| {
+            |(
+                (seq, period, samples, lost, loop_dropped),
+                t_s,
+                state,
+                fault_code,
+                last_command_id,
+                values,
+            )| {
                 TelemetryWindow {
                     seq,
                     period,

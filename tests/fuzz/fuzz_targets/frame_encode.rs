@@ -2,4 +2,6 @@
 
 use libfuzzer_sys::fuzz_target;
 
-fuzz_target!(|input: pmsm_fuzz::frames::AnyAddressedMessage| pmsm_fuzz::frames::check_encode(&input));
+fuzz_target!(
+    |input: pmsm_fuzz::frames::AnyAddressedMessage| pmsm_fuzz::frames::check_encode(&input)
+);

@@ -41,7 +41,10 @@ pub fn raw_frame_to_bytes(raw: &RawFrame) -> [u8; RAW_FRAME_INPUT_LEN] {
 pub fn check_decode(raw: &RawFrame) {
     // The bus-load arithmetic takes the same untrusted frames.
     let bits = frame_bits(raw);
-    assert!(bits <= worst_case_frame_bits(raw.len), "{raw:?}: {bits} bits");
+    assert!(
+        bits <= worst_case_frame_bits(raw.len),
+        "{raw:?}: {bits} bits"
+    );
     assert!(raw.payload().len() <= 8);
     match Frame::decode(raw) {
         Ok((node, frame)) => {

@@ -6,5 +6,6 @@
 //! code under test broke a property: it panicked itself, or it accepted an
 //! input and then did not round-trip it.
 
+pub mod emu;
 pub mod frames;
 pub mod json;

@@ -6,10 +6,11 @@
 
 use pmsm_api::{
     Action, BusStatus, ControllerKind, ErrorCode, FaultInfo, FaultStatus, Field, FieldStat,
-    LatencyUs, LoopStatus, RecordFormat, RecordingSummary, Reply, ReplyBody, Request,
-    RequestError, ServerMessage, Status, TelemetryWindow,
+    LatencyUs, LoopStatus, RecordFormat, RecordingSummary, Reply, ReplyBody, Request, RequestError,
+    ServerMessage, Status, TelemetryWindow,
 };
 use pmsm_core::VoltageVector;
+use pmsm_fuzz::emu::{check_emulator, FLAG_TICK};
 use pmsm_fuzz::frames::{check_decode, raw_frame_from_bytes, raw_frame_to_bytes};
 use pmsm_fuzz::json::{check_request, check_server_message};
 use pmsm_protocol::{
@@ -315,6 +316,52 @@ fn server_message_seeds() -> Vec<(String, Vec<u8>)> {
         .collect()
 }
 
+/// One emulator step: the frame, the time since the previous step, flags.
+fn step(raw: &RawFrame, dt_us: u16, flags: u8) -> Vec<u8> {
+    let mut out = raw_frame_to_bytes(raw).to_vec();
+    out.extend_from_slice(&(dt_us * 100).to_le_bytes());
+    out.push(flags);
+    out
+}
+
+/// A controller's session with the drive: boot-up, enabled Commands each
+/// period with a load step, a bad CRC, a lost Command, a late one, and the
+/// "stopped" heartbeat that ends the run.
+fn emulator_session(free_running: bool) -> Vec<u8> {
+    let drive = node(1);
+    let heartbeat = |state| Heartbeat { state, counter: 0 }.encode_for(NodeId::CONTROLLER);
+    let mut input = vec![u8::from(free_running)];
+    input.extend(step(&heartbeat(NodeState::BootUp), 0, FLAG_TICK));
+    input.extend(step(&heartbeat(NodeState::Operational), 10, 0));
+    input.extend(step(
+        &LoadCommand::new(1.5, 2, true, 0).encode_for(drive),
+        10,
+        0,
+    ));
+    for k in 0..12u8 {
+        let vector = VoltageVector::ALL[usize::from(k % 6) + 1];
+        let mut raw = Command::new(vector, true, k).encode_for(drive);
+        if k == 5 {
+            raw.data[7] ^= 0x40; // a bad CRC
+        }
+        let dt_us = if k == 8 { 400 } else { 50 }; // Command 8 is late
+        if k != 10 {
+            // Command 10 is lost.
+            input.extend(step(&raw, dt_us, FLAG_TICK));
+        }
+    }
+    input.extend(step(&Command::safe(12).encode_for(drive), 50, FLAG_TICK));
+    input.extend(step(&heartbeat(NodeState::Stopped), 50, FLAG_TICK));
+    input
+}
+
+fn emulator_seeds() -> Vec<(String, Vec<u8>)> {
+    vec![
+        ("session-lockstep".into(), emulator_session(false)),
+        ("session-free-running".into(), emulator_session(true)),
+    ]
+}
+
 fn fuzz_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -331,15 +378,26 @@ fn check_seeds(target: &str, seeds: &[(String, Vec<u8>)]) {
     }
     let mut on_disk: Vec<String> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e} (PMSM_FUZZ_WRITE_SEEDS=1 writes it)", dir.display()))
-        .map(|e| e.expect("a directory entry").file_name().to_string_lossy().into_owned())
+        .map(|e| {
+            e.expect("a directory entry")
+                .file_name()
+                .to_string_lossy()
+                .into_owned()
+        })
         .collect();
     on_disk.sort();
     let mut names: Vec<String> = seeds.iter().map(|(n, _)| n.clone()).collect();
     names.sort();
-    assert_eq!(on_disk, names, "seeds of {target} (PMSM_FUZZ_WRITE_SEEDS=1 rewrites them)");
+    assert_eq!(
+        on_disk, names,
+        "seeds of {target} (PMSM_FUZZ_WRITE_SEEDS=1 rewrites them)"
+    );
     for (name, bytes) in seeds {
         let disk = std::fs::read(dir.join(name)).expect("read a seed");
-        assert_eq!(&disk, bytes, "{target}/{name} is stale (PMSM_FUZZ_WRITE_SEEDS=1 rewrites it)");
+        assert_eq!(
+            &disk, bytes,
+            "{target}/{name} is stale (PMSM_FUZZ_WRITE_SEEDS=1 rewrites it)"
+        );
     }
 }
 
@@ -385,6 +443,12 @@ fn request_seeds_are_current_and_pass() {
 fn server_message_seeds_are_current_and_pass() {
     check_seeds("server_message", &server_message_seeds());
     replay_target("server_message", check_server_message);
+}
+
+#[test]
+fn emulator_seeds_are_current_and_pass() {
+    check_seeds("emulator_frames", &emulator_seeds());
+    replay_target("emulator_frames", check_emulator);
 }
 
 #[test]
