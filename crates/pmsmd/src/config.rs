@@ -473,7 +473,10 @@ impl Config {
             return Err(bad("drive.node", format!("must be 1..=15, got {}", d.node)));
         }
         if let Some(n) = d.actuation_delay.filter(|n| !(1..=2).contains(n)) {
-            return Err(bad("drive.actuation_delay", format!("must be 1 or 2, got {n}")));
+            return Err(bad(
+                "drive.actuation_delay",
+                format!("must be 1 or 2, got {n}"),
+            ));
         }
         if let Some(p) = &self.socket.path {
             if p.as_os_str().is_empty() {

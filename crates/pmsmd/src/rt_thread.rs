@@ -77,7 +77,7 @@ pub fn drive_controller(config: &Config) -> Result<DriveController, DaemonError>
         DriveConfig::for_actuation_delay(config.actuation_delay()),
         speed,
     )
-        .map_err(|e| DaemonError::Config(format!("drive controller: {e}")))
+    .map_err(|e| DaemonError::Config(format!("drive controller: {e}")))
 }
 
 /// The loop's configuration for this daemon.
