@@ -6,6 +6,8 @@ use crate::error::PlantError;
 
 /// Upper bound on RK4 sub-steps per 50 us period.
 pub const MAX_SUBSTEPS_PER_PERIOD: u32 = 4096;
+/// Default RK4 sub-steps per control period.
+pub const DEFAULT_SUBSTEPS_PER_PERIOD: u32 = 2;
 /// Highest DC-bus voltage the status frame can carry (0.1 V LSB in a `u16`).
 pub const MAX_DC_BUS_V: f64 = 6000.0;
 
@@ -45,8 +47,13 @@ pub struct PlantConfig {
     pub motor: MotorParams,
     /// DC-bus voltage, V; default 311 V. Held constant (stiff bus, no ripple).
     pub dc_bus_v: f64,
-    /// RK4 sub-steps inside each 50 us period (>= 1). A free-running
-    /// `advance(dt)` uses steps no longer than `SAMPLE_PERIOD_S / substeps`.
+    /// RK4 sub-steps inside each 50 us period (>= 1); default 2. A
+    /// free-running `advance(dt)` uses steps no longer than
+    /// `SAMPLE_PERIOD_S / substeps`, and shorter ones where the load stand's
+    /// brake band is stiff (see `Plant::advance`). Over the paper's scenario
+    /// the default stays within 4e-9 A and 6e-7 rpm of 8 sub-steps
+    /// (`pmsm-experiment`'s `plant_accuracy` test; RK4's error falls as the
+    /// fourth power of the step: 1 sub-step is within 7e-8 A and 9e-6 rpm).
     pub substeps_per_period: u32,
     pub encoder: EncoderModel,
     pub current_sensor: CurrentSensorModel,
@@ -59,7 +66,7 @@ impl Default for PlantConfig {
         Self {
             motor: MotorParams::PAPER_TABLE1,
             dc_bus_v: DEFAULT_DC_BUS_V,
-            substeps_per_period: 8,
+            substeps_per_period: DEFAULT_SUBSTEPS_PER_PERIOD,
             encoder: EncoderModel::default(),
             current_sensor: CurrentSensorModel::default(),
             initial_theta_m_rad: 0.0,

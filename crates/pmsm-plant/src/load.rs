@@ -54,8 +54,9 @@ pub enum LoadCharacteristic {
     /// Powder brake: `TL = |T_cmd| * clamp(w / band, -1, 1)`. It opposes the
     /// rotation, is exact outside `|w| < band`, and is zero at standstill.
     /// The slope inside the band is stiff (`|T_cmd| / (J band)`, 1.5e4 1/s
-    /// for 2 N m and 1 rad/s on Table 1), well inside the RK4 stability
-    /// limit at the default 8 sub-steps.
+    /// for 2 N m and 1 rad/s on Table 1; 2.2e5 1/s at the rated 30 N m):
+    /// the plant shortens its sub-steps near the band to stay well inside
+    /// RK4's stability limit.
     Brake { zero_speed_band_rad_s: f64 },
 }
 
@@ -264,6 +265,31 @@ impl LoadStand {
         let since = span_s(self.segment.start_ps, t_ps) + offset_s;
         self.characteristic
             .shaft_torque_nm(self.segment.commanded_nm(since), omega_m_rad_s)
+    }
+
+    /// Largest `|d TL / d omega|` the stand can present at any speed within
+    /// `omega_margin_rad_s` of `omega_m_rad_s` under the profile in force
+    /// and every scheduled command, N m s/rad: the brake's slope inside its
+    /// zero-speed band, zero outside it and for a constant load. The
+    /// integrator sizes its sub-steps by it (a stiff band needs short ones).
+    pub(crate) fn max_slope_nm_s_rad(&self, omega_m_rad_s: f64, omega_margin_rad_s: f64) -> f64 {
+        let LoadCharacteristic::Brake {
+            zero_speed_band_rad_s,
+        } = self.characteristic
+        else {
+            return 0.0;
+        };
+        if omega_m_rad_s.abs() - omega_margin_rad_s >= zero_speed_band_rad_s {
+            return 0.0;
+        }
+        let torque_nm = self.pending[..self.pending_len]
+            .iter()
+            .map(|p| p.torque_nm.abs())
+            .fold(
+                self.segment.from_nm.abs().max(self.segment.to_nm.abs()),
+                f64::max,
+            );
+        torque_nm / zero_speed_band_rad_s
     }
 
     /// Move the stand's clock to the plant's time and refresh the sensor.

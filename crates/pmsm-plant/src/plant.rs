@@ -32,7 +32,9 @@ use pmsm_core::{scaling, AlphaBeta, Dq, SensorSample, VoltageVector, SAMPLE_PERI
 
 use crate::clock::{ps_to_s, s_to_ps, span_s};
 use crate::config::{CurrentSensorModel, EncoderModel, PlantConfig};
-use crate::dynamics::{rk4_step, torque_nm, Electrical, MachineState};
+use crate::dynamics::{
+    rk4_step, rk4_step_vector, Electrical, MachineState, MotorConstants, RotorTrig,
+};
 use crate::error::PlantError;
 use crate::inverter::{DiodeBridge, InverterCommand};
 use crate::load::LoadStand;
@@ -77,6 +79,12 @@ pub struct PlantState {
 #[derive(Debug, Clone)]
 pub struct Plant {
     cfg: PlantConfig,
+    /// `cfg.motor`'s coefficients as the integrator uses them.
+    consts: MotorConstants,
+    /// `SAMPLE_PERIOD_S` on the clock, ps.
+    period_ps: u64,
+    /// What the bus-voltage sensor reads (constant: the bus is stiff), V.
+    measured_dc_bus_v: f64,
     x: MachineState,
     time_ps: u64,
     latched: InverterCommand,
@@ -109,6 +117,14 @@ impl Plant {
                 theta_m_rad: wrap_angle_rad(cfg.initial_theta_m_rad),
                 ..MachineState::default()
             },
+            consts: MotorConstants::new(&cfg.motor),
+            period_ps: s_to_ps(SAMPLE_PERIOD_S).unwrap_or(50_000_000),
+            measured_dc_bus_v: match cfg.current_sensor {
+                CurrentSensorModel::Ideal => cfg.dc_bus_v,
+                CurrentSensorModel::Quantised1mA => {
+                    scaling::dc_bus_from_raw(scaling::dc_bus_to_raw(cfg.dc_bus_v))
+                }
+            },
             cfg,
             time_ps: 0,
             latched: InverterCommand::default(),
@@ -137,14 +153,14 @@ impl Plant {
                 scaling::counts_to_angle_rad(scaling::angle_to_counts(self.x.theta_m_rad))
             }
         };
-        let (i_a_a, i_b_a, dc_bus_v) = match self.cfg.current_sensor {
-            CurrentSensorModel::Ideal => (ia, ib, self.cfg.dc_bus_v),
+        let (i_a_a, i_b_a) = match self.cfg.current_sensor {
+            CurrentSensorModel::Ideal => (ia, ib),
             CurrentSensorModel::Quantised1mA => (
                 scaling::current_from_raw(scaling::current_to_raw(ia)),
                 scaling::current_from_raw(scaling::current_to_raw(ib)),
-                scaling::dc_bus_from_raw(scaling::dc_bus_to_raw(self.cfg.dc_bus_v)),
             ),
         };
+        let dc_bus_v = self.measured_dc_bus_v;
         SensorSample {
             i_a_a,
             i_b_a,
@@ -200,23 +216,33 @@ impl Plant {
         if dt_s.is_nan() || dt_s > MAX_ADVANCE_S {
             return Err(out_of_range);
         }
-        let dt_ps = s_to_ps(dt_s).ok_or(out_of_range)?;
+        let dt_ps = if dt_s == SAMPLE_PERIOD_S {
+            self.period_ps
+        } else {
+            s_to_ps(dt_s).ok_or(out_of_range)?
+        };
         let t0 = self.time_ps;
         let t_end = t0
             .checked_add(dt_ps)
             .filter(|&t| ps_to_s(t) <= crate::clock::MAX_TIME_S)
             .ok_or(PlantError::ClockOverflow)?;
-        let period_ps = s_to_ps(SAMPLE_PERIOD_S).unwrap_or(50_000_000);
+        let period_ps = self.period_ps;
         let substeps = u64::from(self.cfg.substeps_per_period);
-        let n = (dt_ps * substeps).div_ceil(period_ps).max(1);
+        let n = (dt_ps * substeps)
+            .div_ceil(period_ps)
+            .max(self.stiff_substeps(dt_s))
+            .max(1);
         let vector = self
             .latched
             .vector()
-            .map(|v| Electrical::Voltage(v.alpha_beta_v(self.cfg.dc_bus_v)));
+            .map(|v| v.alpha_beta_v(self.cfg.dc_bus_v));
+        // The rotor's trig, from one `sincos` per call, then carried from
+        // sub-step to sub-step (see `RotorTrig`).
+        let mut trig = RotorTrig::of(self.consts.electrical_rad(self.x.theta_m_rad));
 
         let mut ta = t0;
         for k in 1..=n {
-            let tb = t0 + ((u128::from(dt_ps) * u128::from(k)) / u128::from(n)) as u64;
+            let tb = t0 + fraction_ps(dt_ps, k, n);
             while ta < tb {
                 self.stand.activate_due(ta);
                 let end = match self.stand.next_breakpoint_after(ta) {
@@ -224,7 +250,7 @@ impl Plant {
                     _ => tb,
                 };
                 match vector {
-                    Some(e) => self.step(ta, end, e),
+                    Some(u) => trig = self.step(ta, end, u, trig),
                     None => self.gates_off_step(ta, end),
                 }
                 ta = end;
@@ -250,6 +276,39 @@ impl Plant {
         Ok(())
     }
 
+    /// Sub-steps `dt_s` needs so that `h |d(dw/dt)/dw| <= 1` (RK4 is stable
+    /// up to 2.78) wherever the speed can get within `dt_s`: the brake's
+    /// zero-speed band is stiff (2 N m over 1 rad/s on Table 1: 1.5e4 1/s,
+    /// 30 N m: 2.2e5 1/s). 0 outside the band.
+    fn stiff_substeps(&self, dt_s: f64) -> u64 {
+        if self.locked {
+            return 0;
+        }
+        let k = &self.consts;
+        let m = &self.cfg.motor;
+        // |i_alpha| + |i_beta| >= |i|: a bound without a square root.
+        let i_a = self.x.i_alpha_a.abs() + self.x.i_beta_a.abs();
+        // What the current can reach within dt_s, and the speed with it.
+        let i_reach_a = i_a
+            + (self.cfg.dc_bus_v + k.electrical_rad(self.x.omega_m_rad_s.abs()) * m.psi_r_wb)
+                / m.ls_h
+                * dt_s;
+        let torque_reach_nm = m.torque_constant_nm_a() * i_reach_a
+            + crate::load::MAX_LOAD_TORQUE_NM
+            + m.b_nm_s_rad * self.x.omega_m_rad_s.abs();
+        let margin_rad_s = torque_reach_nm / m.j_kg_m2 * dt_s;
+        let slope = self
+            .stand
+            .max_slope_nm_s_rad(self.x.omega_m_rad_s, margin_rad_s);
+        let rate_per_s = (slope + m.b_nm_s_rad) / m.j_kg_m2;
+        let n = (dt_s * rate_per_s).ceil();
+        if n.is_finite() && n > 0.0 {
+            (n as u64).min(u64::from(crate::config::MAX_SUBSTEPS_PER_PERIOD) * 20_000)
+        } else {
+            0
+        }
+    }
+
     fn latch(&mut self, next: InverterCommand) {
         if next.is_gates_off() && !self.latched.is_gates_off() {
             self.bridge = DiodeBridge::at_gates_off(&self.x);
@@ -257,14 +316,18 @@ impl Plant {
         self.latched = next;
     }
 
-    fn step(&mut self, from_ps: u64, to_ps: u64, e: Electrical) {
+    /// One sub-step under the vector `u`, from the rotor trig `trig` of
+    /// the present state; returns the trig of the new state.
+    fn step(&mut self, from_ps: u64, to_ps: u64, u: AlphaBeta, trig: RotorTrig) -> RotorTrig {
         let h = span_s(from_ps, to_ps);
         let stand = &self.stand;
-        let (x, bus_j) = rk4_step(&self.cfg.motor, e, &self.x, h, self.locked, |off, w| {
-            stand.torque_at(from_ps, off, w)
-        });
+        let (x, bus_j, trig) =
+            rk4_step_vector(&self.consts, u, &self.x, trig, h, self.locked, |off, w| {
+                stand.torque_at(from_ps, off, w)
+            });
         self.x = x;
         self.bus_energy_j += bus_j;
+        trig
     }
 
     /// One sub-step with the gates off: integrate, and where a conducting
@@ -351,8 +414,17 @@ impl Plant {
         let m = &self.cfg.motor;
         let theta_e = wrap_angle_rad(m.np() * self.x.theta_m_rad);
         let i_ab = AlphaBeta::new(self.x.i_alpha_a, self.x.i_beta_a);
-        let i_dq = i_ab.to_dq(theta_e);
-        let psi_s_ab = i_ab * m.ls_h + Dq::new(m.psi_r_wb, 0.0).to_alpha_beta(theta_e);
+        // One sincos for the Park transform, the magnet flux and the torque
+        // (`Te = 1.5 np psi_r i_q` of a surface PMSM).
+        let (s, c) = libm::sincos(theta_e);
+        let i_dq = Dq::new(
+            i_ab.alpha * c + i_ab.beta * s,
+            -i_ab.alpha * s + i_ab.beta * c,
+        );
+        let psi_s_ab = AlphaBeta::new(
+            m.ls_h * i_ab.alpha + m.psi_r_wb * c,
+            m.ls_h * i_ab.beta + m.psi_r_wb * s,
+        );
         PlantState {
             time_s: self.time_s(),
             omega_m_rad_s: self.x.omega_m_rad_s,
@@ -362,8 +434,8 @@ impl Plant {
             i_q_a: i_dq.q,
             i_ab,
             psi_s_ab,
-            psi_s_wb: psi_s_ab.magnitude(),
-            torque_em_nm: torque_nm(m, &self.x),
+            psi_s_wb: (psi_s_ab.alpha * psi_s_ab.alpha + psi_s_ab.beta * psi_s_ab.beta).sqrt(),
+            torque_em_nm: m.torque_constant_nm_a() * i_dq.q,
             load_torque_nm: self.stand.shaft_torque_nm(),
             load_command_nm: self.stand.commanded_torque_nm(),
             applied_vector: self.latched.vector().unwrap_or(VoltageVector::V0),
@@ -439,5 +511,14 @@ impl Plant {
         let m = &self.cfg.motor;
         let i2 = self.x.i_alpha_a * self.x.i_alpha_a + self.x.i_beta_a * self.x.i_beta_a;
         0.75 * m.ls_h * i2 + 0.5 * m.j_kg_m2 * self.x.omega_m_rad_s * self.x.omega_m_rad_s
+    }
+}
+
+/// `span_ps * k / n` rounded down, in u64 where the product fits (every
+/// control period does) and u128 otherwise: the same value either way.
+fn fraction_ps(span_ps: u64, k: u64, n: u64) -> u64 {
+    match span_ps.checked_mul(k) {
+        Some(p) => p / n,
+        None => ((u128::from(span_ps) * u128::from(k)) / u128::from(n)) as u64,
     }
 }

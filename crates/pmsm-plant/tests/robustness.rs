@@ -59,3 +59,23 @@ proptest! {
         }
     }
 }
+
+/// The rated 30 N m brake on a rotor at rest is the stiffest the stand gets
+/// (2.2e5 1/s inside its 1 rad/s band): one sub-step per period would be
+/// unstable there, so the plant shortens its sub-steps and the brake holds
+/// the rotor inside the band, as a brake does.
+#[test]
+fn rated_brake_at_standstill_holds_with_one_substep() {
+    let mut plant = Plant::new(PlantConfig {
+        substeps_per_period: 1,
+        ..PlantConfig::default()
+    });
+    plant.set_operating_point(0.5, Dq::new(0.0, 0.0)).unwrap();
+    plant.load_stand().set_target(30.0, 0.0).unwrap();
+    for _ in 0..2000 {
+        plant.advance_period(VoltageVector::V0);
+        let s = plant.state();
+        assert!(finite(&s), "{s:?}");
+        assert!(s.omega_m_rad_s.abs() <= 0.5 + 1e-9, "{}", s.omega_m_rad_s);
+    }
+}

@@ -87,8 +87,10 @@ fn split_advances_agree_with_whole_periods() {
     }
     let (a, b) = (one.state(), many.state());
     assert_eq!(a.time_s, b.time_s);
+    // 25 us sub-steps against 12.5 us ones through a 40-period full-voltage
+    // start: RK4's error there is 5e-11 A and 4e-9 rad/s.
     assert!((a.i_ab.alpha - b.i_ab.alpha).abs() < 1e-9);
-    assert!((a.omega_m_rad_s - b.omega_m_rad_s).abs() < 1e-9);
+    assert!((a.omega_m_rad_s - b.omega_m_rad_s).abs() < 1e-7);
 }
 
 /// No magnet flux: no torque and no back-EMF, so with B = 0 the speed only
