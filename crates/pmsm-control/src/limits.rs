@@ -31,7 +31,7 @@ pub(crate) fn wrap_angle_exact(angle_rad: f64) -> f64 {
     if !angle_rad.is_finite() {
         return 0.0;
     }
-    let r = libm::fmod(angle_rad, TAU);
+    let r = fmod_tau(angle_rad);
     let r = if r < 0.0 { r + TAU } else { r };
     if r >= TAU {
         0.0
@@ -41,6 +41,25 @@ pub(crate) fn wrap_angle_exact(angle_rad: f64) -> f64 {
 }
 
 /// Wrap an angle difference into `(-pi, pi]`, exactly for any finite input.
+/// `libm::fmod(x, TAU)`, bit for bit, without its bit-by-bit loop for
+/// the angles a drive sees (`|x| < 16 TAU`): binary long division by `TAU`,
+/// where each subtraction of `m TAU` (m = 8, 4, 2, 1) from an `r` in
+/// `[m TAU, 2 m TAU)` is exact (Sterbenz), so the remainder is the exact
+/// one, as fmod's.
+fn fmod_tau(x: f64) -> f64 {
+    let a = libm::fabs(x);
+    if a.is_nan() || a >= 16.0 * TAU {
+        return libm::fmod(x, TAU);
+    }
+    let mut r = a;
+    for m in [8.0, 4.0, 2.0, 1.0] {
+        if r >= m * TAU {
+            r -= m * TAU;
+        }
+    }
+    libm::copysign(r, x)
+}
+
 pub(crate) fn wrap_delta_exact(delta_rad: f64) -> f64 {
     let w = wrap_angle_exact(delta_rad);
     if w > core::f64::consts::PI {
@@ -76,6 +95,21 @@ mod tests {
             (wrap_delta_exact(1.5 * core::f64::consts::PI) + 0.5 * core::f64::consts::PI).abs()
                 < 1e-12
         );
+    }
+
+    #[test]
+    fn fmod_tau_is_fmod_bit_for_bit() {
+        let mut x = 1.0e-300f64;
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..200_000 {
+            seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+            let u = (seed >> 11) as f64 / (1u64 << 53) as f64;
+            let y = (u - 0.5) * 220.0;
+            for v in [x, -x, y, y * TAU, 16.0 * TAU - 1e-13, 16.0 * TAU, 8.0 * TAU, -TAU] {
+                assert_eq!(fmod_tau(v).to_bits(), libm::fmod(v, TAU).to_bits(), "{v:e}");
+            }
+            x *= 1.003;
+        }
     }
 
     #[test]
