@@ -17,13 +17,12 @@
 
 use crate::delay::ActuationDelay;
 use crate::error::{positive, ConfigError};
-use crate::flux::{FluxObserver, DEFAULT_CROSSOVER_RAD_S};
+use crate::flux::{FluxObserver, RotorPhasor, DEFAULT_CROSSOVER_RAD_S};
 use crate::hysteresis::{FluxComparator, TorqueComparator, TorqueDemand};
-use crate::limits::{bound, wrap_delta_exact, MAX_TORQUE_NM};
-use crate::sector::sector_of;
+use crate::limits::{bound, MAX_TORQUE_NM};
+use crate::sector::sector_of_flux;
 use crate::switching::switching_table_after;
 use crate::torque::estimate_torque_nm;
-use core::f64::consts::FRAC_PI_2;
 use pmsm_core::{AlphaBeta, MotorParams, VoltageVector};
 
 /// How the stator-flux magnitude reference is set.
@@ -166,7 +165,8 @@ impl Dtc {
             FluxReference::Mtpa => {
                 let m = &self.motor;
                 let lq_iq = m.ls_h * bound(torque_ref_nm, MAX_TORQUE_NM) / m.torque_constant_nm_a();
-                libm::hypot(m.psi_r_wb, lq_iq)
+                // Both terms are bounded (|lq_iq| < 1e3 Wb): sqrt, not hypot.
+                libm::sqrt(m.psi_r_wb * m.psi_r_wb + lq_iq * lq_iq)
             }
         }
     }
@@ -182,28 +182,30 @@ impl Dtc {
         dc_bus_v: f64,
         torque_ref_nm: f64,
     ) -> DtcOutput {
+        let rotor = RotorPhasor::of(theta_e_rad);
         let psi_now = self
             .observer
-            .update(self.applied_last_period(), dc_bus_v, i_ab, theta_e_rad);
+            .update_at(self.applied_last_period(), dc_bus_v, i_ab, rotor);
         let (psi, current) = if self.config.delay_compensation {
             self.predict(i_ab, theta_e_rad, omega_e_rad_s, dc_bus_v)
         } else {
             (psi_now, i_ab)
         };
         let torque_est_nm = estimate_torque_nm(psi, current, &self.motor);
-        let flux_est_wb = psi.magnitude();
+        // No overflow to guard against (|psi| < 1e3 Wb): sqrt, not hypot.
+        let flux_est_wb = libm::sqrt(psi.alpha * psi.alpha + psi.beta * psi.beta);
         let flux_ref_wb = self.flux_reference_wb(torque_ref_nm);
         let flux_up = self.flux_comparator.update(flux_ref_wb - flux_est_wb);
         let torque_demand = self.torque_comparator.update(torque_ref_nm - torque_est_nm);
-        let sector = sector_of(psi.angle_rad());
-        let rotor_angle_rad = if self.config.delay_compensation {
-            theta_e_rad + omega_e_rad_s * self.lead_s()
+        let sector = sector_of_flux(psi);
+        let rotor_then = if self.config.delay_compensation {
+            RotorPhasor::of(theta_e_rad + omega_e_rad_s * self.lead_s())
         } else {
-            theta_e_rad
+            rotor
         };
         let vector = self.choose_vector(
             psi,
-            rotor_angle_rad,
+            rotor_then,
             sector,
             flux_up,
             flux_ref_wb - flux_est_wb,
@@ -233,16 +235,22 @@ impl Dtc {
     fn choose_vector(
         &self,
         psi: AlphaBeta,
-        rotor_angle_rad: f64,
+        rotor: RotorPhasor,
         sector: u8,
         flux_up: bool,
         flux_error_wb: f64,
         demand: TorqueDemand,
     ) -> VoltageVector {
-        let load_angle_rad = wrap_delta_exact(psi.angle_rad() - rotor_angle_rad);
+        // The load angle `delta` from the rotor axis to the flux, in
+        // (-pi, pi], by its cosine and sine (times |psi|): `|delta| >= 90
+        // deg` is a cosine <= 0, its side the sign of the sine.
+        let cos_delta = psi.alpha * rotor.cos + psi.beta * rotor.sin;
+        let sin_delta = rotor.cos * psi.beta - rotor.sin * psi.alpha;
         let demand = match demand {
-            TorqueDemand::Increase if load_angle_rad >= FRAC_PI_2 => TorqueDemand::Decrease,
-            TorqueDemand::Decrease if load_angle_rad <= -FRAC_PI_2 => TorqueDemand::Increase,
+            TorqueDemand::Increase if cos_delta <= 0.0 && sin_delta >= 0.0 => {
+                TorqueDemand::Decrease
+            }
+            TorqueDemand::Decrease if cos_delta <= 0.0 && sin_delta < 0.0 => TorqueDemand::Increase,
             d => d,
         };
         if demand == TorqueDemand::Hold && flux_error_wb > self.config.flux_band_wb {

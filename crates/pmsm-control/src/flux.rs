@@ -19,6 +19,20 @@
 use crate::error::{positive, ConfigError};
 use pmsm_core::{AlphaBeta, MotorParams, VoltageVector};
 
+/// The unit phasor `(cos, sin)` of the rotor's electrical angle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RotorPhasor {
+    pub cos: f64,
+    pub sin: f64,
+}
+
+impl RotorPhasor {
+    pub fn of(theta_e_rad: f64) -> RotorPhasor {
+        let (sin, cos) = libm::sincos(theta_e_rad);
+        RotorPhasor { cos, sin }
+    }
+}
+
 /// Default crossover: 2 pi * 10 Hz. At the 1000 rpm operating point the
 /// electrical frequency is 419 rad/s, so the voltage model carries 99 % of
 /// the estimate there; at standstill the current model takes over with a
@@ -75,8 +89,12 @@ impl FluxObserver {
 
     /// The current model `Ls i + psi_r e^{j theta_e}`.
     pub fn current_model(&self, i_ab: AlphaBeta, theta_e_rad: f64) -> AlphaBeta {
-        let (s, c) = libm::sincos(theta_e_rad);
-        i_ab * self.ls_h + AlphaBeta::new(self.psi_r_wb * c, self.psi_r_wb * s)
+        self.current_model_at(i_ab, RotorPhasor::of(theta_e_rad))
+    }
+
+    /// [`Self::current_model`] with the rotor's `(cos, sin)` given.
+    pub fn current_model_at(&self, i_ab: AlphaBeta, rotor: RotorPhasor) -> AlphaBeta {
+        i_ab * self.ls_h + AlphaBeta::new(self.psi_r_wb * rotor.cos, self.psi_r_wb * rotor.sin)
     }
 
     /// Advance to sample `t_k`. `applied` is the vector that was on the
@@ -91,7 +109,19 @@ impl FluxObserver {
         i_ab: AlphaBeta,
         theta_e_rad: f64,
     ) -> AlphaBeta {
-        let psi_cm = self.current_model(i_ab, theta_e_rad);
+        self.update_at(applied, dc_bus_v, i_ab, RotorPhasor::of(theta_e_rad))
+    }
+
+    /// [`Self::update`] with the rotor's `(cos, sin)` at `t_k` given (the
+    /// DTC computes it once for the observer and its pull-out guard).
+    pub fn update_at(
+        &mut self,
+        applied: VoltageVector,
+        dc_bus_v: f64,
+        i_ab: AlphaBeta,
+        rotor: RotorPhasor,
+    ) -> AlphaBeta {
+        let psi_cm = self.current_model_at(i_ab, rotor);
         if !self.initialised {
             self.psi_wb = psi_cm;
             self.initialised = true;

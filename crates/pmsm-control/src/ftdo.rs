@@ -103,6 +103,12 @@ pub struct Ftdo {
     period_s: f64,
     k1: f64,
     k2: f64,
+    /// `h k1`, `h^2 k2`, `1 / (h^2 k2)`, `h k2`: the implicit step's
+    /// constants, computed once.
+    hk1: f64,
+    h2k2: f64,
+    inv_h2k2: f64,
+    hk2: f64,
     r1_rad_s: f64,
     r2_rad_s2: f64,
     initialised: bool,
@@ -124,12 +130,18 @@ impl Ftdo {
         crate::error::in_range("lambda2", config.lambda2, 1.0 + 1e-9, 1e9)?;
         let l = positive("l", config.l)?;
         crate::error::in_range("l", l, 0.0, 1e12)?;
+        let k1 = lambda1 * libm::sqrt(l);
+        let k2 = config.lambda2 * l;
         Ok(Self {
             config,
             discretisation,
             period_s,
-            k1: lambda1 * libm::sqrt(l),
-            k2: config.lambda2 * l,
+            k1,
+            k2,
+            hk1: period_s * k1,
+            h2k2: period_s * period_s * k2,
+            inv_h2k2: 1.0 / (period_s * period_s * k2),
+            hk2: period_s * k2,
             r1_rad_s: 0.0,
             r2_rad_s2: 0.0,
             initialised: false,
@@ -163,11 +175,10 @@ impl Ftdo {
 
     fn implicit_step(&mut self, w: f64, u: f64) {
         let h = self.period_s;
-        let hk1 = h * self.k1;
-        let h2k2 = h * h * self.k2;
+        let (hk1, h2k2) = (self.hk1, self.h2k2);
         let z = self.r1_rad_s + h * (self.r2_rad_s2 + u) - w;
         let (e, s) = if libm::fabs(z) <= h2k2 {
-            (0.0, z / h2k2)
+            (0.0, z * self.inv_h2k2)
         } else {
             // x^2 + hk1 x - c = 0, c = |z| - h^2 k2 > 0; the cancellation-free
             // form of the positive root.
@@ -175,7 +186,7 @@ impl Ftdo {
             let x = 2.0 * c / (hk1 + libm::sqrt(hk1 * hk1 + 4.0 * c));
             (libm::copysign(x * x, z), libm::copysign(1.0, z))
         };
-        self.r2_rad_s2 -= h * self.k2 * s;
+        self.r2_rad_s2 -= self.hk2 * s;
         self.r1_rad_s = w + e;
     }
 

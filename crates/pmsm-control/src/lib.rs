@@ -39,11 +39,11 @@ pub use delay::ActuationDelay;
 pub use drive::{DriveConfig, DriveController, DriveOutput, SpeedReference};
 pub use dtc::{Dtc, DtcConfig, DtcOutput, FluxReference};
 pub use error::{ConfigError, InputError};
-pub use flux::FluxObserver;
+pub use flux::{FluxObserver, RotorPhasor};
 pub use ftdo::{Ftdo, FtdoConfig, FtdoDiscretisation};
 pub use hysteresis::{FluxComparator, TorqueComparator, TorqueDemand};
 pub use reference::{ReferenceShaper, ReferenceShaperConfig};
-pub use sector::sector_of;
+pub use sector::{sector_of, sector_of_flux};
 pub use speed::{
     AnySpeedController, ControllerKind, FtcFtdo, FtcFtdoConfig, FtcFtdoPlus, FtcFtdoPlusConfig,
     PEso, PEsoConfig, Pi, PiConfig, SpeedController, SpeedGains, SpeedLoopInput, TorqueLimit,
