@@ -7,6 +7,7 @@ use crate::scenario::{LoadSweep, Scenario, ScenarioError};
 use crate::trace::Trace;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::Mutex;
+use std::time::Instant;
 
 /// What to run.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,6 +60,11 @@ pub struct SweepRun {
     pub load_step_at_s: f64,
     /// Its metrics (against its own load instant).
     pub metrics: SpeedMetrics,
+    /// Simulated periods of the run.
+    pub periods: u64,
+    /// Wall-clock time of the run (the closed loop alone, not its
+    /// metrics), s.
+    pub wall_s: f64,
 }
 
 /// Everything measured for one controller.
@@ -105,7 +111,9 @@ struct Job {
     offset_index: usize,
 }
 
-type JobOutput = (Option<Trace>, SpeedMetrics);
+/// The nominal trace (kept for the plots), the metrics, the run's periods
+/// and its wall-clock time.
+type JobOutput = (Option<Trace>, SpeedMetrics, u64, f64);
 
 /// Run `plan` on `workers` threads (at least 1), each with its own runner
 /// from `make_runner`. `progress` gets the overall fraction done.
@@ -172,10 +180,13 @@ pub fn run_experiment(
                 done_fraction[index].store(f.clamp(0.0, 1.0).to_bits(), Ordering::Relaxed);
                 report_progress();
             };
+            let started = Instant::now();
             let outcome = runner
                 .run(&scenario, controller, &on_progress)
                 .map_err(ExperimentError::from)
                 .and_then(|trace| {
+                    let wall_s = started.elapsed().as_secs_f64();
+                    let periods = trace.len() as u64;
                     let metrics = SpeedMetrics::of_trace(&trace, &scenario).map_err(|source| {
                         ExperimentError::Metrics {
                             controller: controller.key(),
@@ -184,7 +195,7 @@ pub fn run_experiment(
                     })?;
                     // Only the nominal run is plotted; drop the others' traces.
                     let keep = (job.offset_index == 0).then_some(trace);
-                    Ok((keep, metrics))
+                    Ok((keep, metrics, periods, wall_s))
                 });
             on_progress(1.0);
             match outcome {
@@ -215,7 +226,8 @@ pub fn run_experiment(
         for (o, &offset) in offsets.iter().enumerate() {
             // Every job ran and succeeded when no error was recorded; a
             // missing output would mean a worker thread died.
-            let Some((trace, metrics)) = outputs[c * offsets.len() + o].take() else {
+            let Some((trace, metrics, periods, wall_s)) = outputs[c * offsets.len() + o].take()
+            else {
                 return Err(ExperimentError::Plan("a worker thread stopped early"));
             };
             if let Some(trace) = trace {
@@ -224,6 +236,8 @@ pub fn run_experiment(
             sweep.push(SweepRun {
                 load_step_at_s: plan.scenario.load_step_at_s + offset,
                 metrics,
+                periods,
+                wall_s,
             });
         }
         outcomes.push(ControllerOutcome {

@@ -111,6 +111,13 @@ impl HilRunner {
         &self.config
     }
 
+    /// Run the next runs with other plant, drive or gain settings (e.g. the
+    /// delay-compensated DTC), on the same bus and drive: the history and
+    /// the emulator's run numbering go on.
+    pub fn set_closed_loop(&mut self, closed_loop: ClosedLoopConfig) {
+        self.config.closed_loop = closed_loop;
+    }
+
     /// The transport figures of the last successful run.
     pub fn last_run(&self) -> Option<HilRunSummary> {
         self.last

@@ -19,9 +19,10 @@ pub use experiment::{
     run_experiment, ControllerOutcome, ExperimentError, ExperimentPlan, SweepRun,
 };
 pub use metrics::{MetricsError, SpeedMetrics};
-pub use plots::{write_plots, PlotError, PlotFiles};
+pub use plots::{write_plots, write_variant_plots, PlotError, PlotFiles};
 pub use report::{
-    paper_table4, ControllerReport, ExperimentReport, FluxCheck, PaperRow, PhysicalLimits,
+    paper_table4, ControllerReport, ExperimentReport, FluxCheck, PaperRow, PerformanceReport,
+    PhysicalLimits,
 };
 pub use runner::{ClosedLoopRunner, ControllerKind, RunError};
 pub use scenario::{LoadSweep, ReferencePoint, Scenario, ScenarioError};

@@ -148,6 +148,18 @@ pub fn write_plots(
     scenario: &Scenario,
     outcomes: &[ControllerOutcome],
 ) -> Result<PlotFiles, PlotError> {
+    write_variant_plots(dir, scenario, outcomes, None)
+}
+
+/// [`write_plots`] for a named variant of the table: `speed-<name>.png`
+/// and `torque-<name>.png`, the name in the titles (e.g. `compensated`).
+/// `None` is [`write_plots`].
+pub fn write_variant_plots(
+    dir: &Path,
+    scenario: &Scenario,
+    outcomes: &[ControllerOutcome],
+    variant: Option<&str>,
+) -> Result<PlotFiles, PlotError> {
     if outcomes.iter().all(|o| o.nominal_trace.is_empty()) {
         return Err(PlotError::NoData);
     }
@@ -156,12 +168,16 @@ pub fn write_plots(
         reason: e.to_string(),
     })?;
     register_font()?;
-    let files = PlotFiles {
-        speed: dir.join("speed.png"),
-        torque: dir.join("torque.png"),
+    let file = |stem: &str| match variant {
+        Some(v) => dir.join(format!("{stem}-{v}.png")),
+        None => dir.join(format!("{stem}.png")),
     };
-    draw_figure(&files.speed, Quantity::Speed, scenario, outcomes)?;
-    draw_figure(&files.torque, Quantity::Torque, scenario, outcomes)?;
+    let files = PlotFiles {
+        speed: file("speed"),
+        torque: file("torque"),
+    };
+    draw_figure(&files.speed, Quantity::Speed, scenario, outcomes, variant)?;
+    draw_figure(&files.torque, Quantity::Torque, scenario, outcomes, variant)?;
     Ok(files)
 }
 
@@ -170,6 +186,7 @@ fn draw_figure(
     quantity: Quantity,
     scenario: &Scenario,
     outcomes: &[ControllerOutcome],
+    variant: Option<&str>,
 ) -> Result<(), PlotError> {
     let drawing_error = |e: &dyn std::fmt::Display| PlotError::Drawing {
         path: path.to_path_buf(),
@@ -178,8 +195,9 @@ fn draw_figure(
     let root = BitMapBackend::new(path, FIGURE_SIZE_PX).into_drawing_area();
     root.fill(&WHITE).map_err(|e| drawing_error(&e))?;
     let title = format!(
-        "{}: {:.0} rpm step at 0 s, {:.0} N m load at {:.2} s, torque limit {:.0} N m",
+        "{}{}: {:.0} rpm step at 0 s, {:.0} N m load at {:.2} s, torque limit {:.0} N m",
         quantity.title(),
+        variant.map_or(String::new(), |v| format!(" ({v} DTC)")),
         scenario.speed_ref_rpm,
         scenario.load_torque_nm,
         scenario.load_step_at_s,

@@ -171,6 +171,19 @@ impl ControllerReport {
     }
 }
 
+/// Each outcome's summary, by controller key.
+fn controller_reports(outcomes: &[ControllerOutcome]) -> BTreeMap<String, ControllerReport> {
+    outcomes
+        .iter()
+        .map(|o| {
+            (
+                o.controller.key().to_string(),
+                ControllerReport::from_outcome(o),
+            )
+        })
+        .collect()
+}
+
 /// The scenario as the JSON report states it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ScenarioReport {
@@ -198,13 +211,70 @@ pub struct ScenarioReport {
     pub runner: String,
 }
 
+/// How fast the experiment ran on this machine.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PerformanceReport {
+    /// Wall-clock time of the whole experiment (every run of every
+    /// variant, the metrics and the report), s.
+    pub wall_s: f64,
+    /// Simulated periods, all runs.
+    pub periods: u64,
+    /// Simulated seconds per wall-clock second of one run, the slowest
+    /// run's.
+    pub throughput_x: f64,
+    /// Wall-clock time of a run per simulated period, over all runs (the
+    /// cost of one period on one core, whatever the number of workers), ns.
+    pub ns_per_period: f64,
+}
+
+impl PerformanceReport {
+    /// The figures of the runs of `variants` (each a whole table's
+    /// outcomes), with `wall_s` the whole experiment's wall-clock time and
+    /// `sample_period_s` the simulated length of one period.
+    pub fn of_runs(
+        wall_s: f64,
+        sample_period_s: f64,
+        variants: &[&[ControllerOutcome]],
+    ) -> PerformanceReport {
+        let runs = || {
+            variants
+                .iter()
+                .flat_map(|v| v.iter())
+                .flat_map(|o| o.sweep.iter())
+        };
+        let periods: u64 = runs().map(|r| r.periods).sum();
+        let run_wall_s: f64 = runs().map(|r| r.wall_s).sum();
+        let throughput_x = runs()
+            .map(|r| r.periods as f64 * sample_period_s / r.wall_s)
+            .fold(f64::INFINITY, f64::min);
+        PerformanceReport {
+            wall_s,
+            periods,
+            throughput_x,
+            ns_per_period: if periods > 0 {
+                run_wall_s / periods as f64 * 1e9
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
 /// Everything the experiment prints or writes.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ExperimentReport {
     /// The scenario.
     pub scenario: ScenarioReport,
-    /// Per controller key ("pi", "p-eso", "ftc-ftdo").
+    /// Per controller key ("pi", "p-eso", "ftc-ftdo", "ftc-ftdo-plus"), the
+    /// drive's DTC as configured: the paper's classic DTC by default.
     pub controllers: BTreeMap<String, ControllerReport>,
+    /// The same controllers, tuning and sweep on the delay-compensated DTC
+    /// (it decides on the state predicted to where its vector starts).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub compensated: Option<BTreeMap<String, ControllerReport>>,
+    /// How fast it ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub performance: Option<PerformanceReport>,
     /// Physical limits and the flux check.
     pub limits: PhysicalLimits,
     /// The paper's Table 4, per controller key.
@@ -223,15 +293,7 @@ impl ExperimentReport {
         runner: &str,
     ) -> ExperimentReport {
         let s = &plan.scenario;
-        let controllers = outcomes
-            .iter()
-            .map(|o| {
-                (
-                    o.controller.key().to_string(),
-                    ControllerReport::from_outcome(o),
-                )
-            })
-            .collect();
+        let controllers = controller_reports(outcomes);
         let paper = outcomes
             .iter()
             .filter_map(|o| Some((o.controller.key().to_string(), paper_table4(o.controller)?)))
@@ -251,10 +313,24 @@ impl ExperimentReport {
                 runner: runner.to_string(),
             },
             controllers,
+            compensated: None,
+            performance: None,
             limits,
             paper,
             order: outcomes.iter().map(|o| o.controller).collect(),
         }
+    }
+
+    /// Add the table of the delay-compensated DTC.
+    pub fn with_compensated(mut self, outcomes: &[ControllerOutcome]) -> ExperimentReport {
+        self.compensated = Some(controller_reports(outcomes));
+        self
+    }
+
+    /// Add the performance figures.
+    pub fn with_performance(mut self, performance: PerformanceReport) -> ExperimentReport {
+        self.performance = Some(performance);
+        self
     }
 
     /// The report as pretty JSON.
@@ -262,14 +338,21 @@ impl ExperimentReport {
         serde_json::to_string_pretty(self)
     }
 
-    /// The terminal table: model vs paper per controller, the physical
-    /// limits, footnotes and the flux check.
-    pub fn render_table(&self) -> String {
-        let mut out = String::new();
+    /// One table: model vs paper per controller of `controllers`, and the
+    /// physical limits; `title` (if any) above it.
+    fn render_variant(
+        &self,
+        out: &mut String,
+        title: &str,
+        controllers: &BTreeMap<String, ControllerReport>,
+        any_below_limit: &mut bool,
+        any_never: &mut bool,
+    ) {
         let limits = &self.limits;
         let below = |paper: f64, limit: f64| paper < limit;
-        let mut any_below_limit = false;
-        let mut any_never = false;
+        if !title.is_empty() {
+            let _ = writeln!(out, "{title}");
+        }
 
         let _ = write!(out, "{:<22}", "");
         for kind in &self.order {
@@ -291,7 +374,7 @@ impl ExperimentReport {
             let _ = write!(out, "{name:<22}");
             for kind in &self.order {
                 let key = kind.key();
-                let model_cell = self.controllers.get(key).map_or("-".into(), model);
+                let model_cell = controllers.get(key).map_or("-".into(), model);
                 let paper_cell = match self.paper.get(key).and_then(paper) {
                     None => String::new(),
                     Some((value, true)) => format!("{value:.1}*"),
@@ -344,13 +427,44 @@ impl ExperimentReport {
 
         for kind in &self.order {
             if let Some(p) = self.paper.get(kind.key()) {
-                any_below_limit |= below(p.settling_ms, limits.settling_ms_min)
+                *any_below_limit |= below(p.settling_ms, limits.settling_ms_min)
                     || below(p.drop_rpm, limits.drop_rpm_min);
             }
-            if let Some(c) = self.controllers.get(kind.key()) {
-                any_never |= !c.settled || !c.recovered;
+            if let Some(c) = controllers.get(kind.key()) {
+                *any_never |= !c.settled || !c.recovered;
             }
         }
+    }
+
+    /// The terminal table: model vs paper per controller, the physical
+    /// limits, footnotes and the flux check.
+    pub fn render_table(&self) -> String {
+        let mut out = String::new();
+        let mut any_below_limit = false;
+        let mut any_never = false;
+        let classic_title = if self.compensated.is_some() {
+            "classic DTC (the paper's)"
+        } else {
+            ""
+        };
+        self.render_variant(
+            &mut out,
+            classic_title,
+            &self.controllers,
+            &mut any_below_limit,
+            &mut any_never,
+        );
+        if let Some(compensated) = &self.compensated {
+            let _ = writeln!(out);
+            self.render_variant(
+                &mut out,
+                "delay-compensated DTC",
+                compensated,
+                &mut any_below_limit,
+                &mut any_never,
+            );
+        }
+        let limits = &self.limits;
         let s = &self.scenario;
         let _ = writeln!(
             out,
@@ -389,6 +503,14 @@ impl ExperimentReport {
             if f.sufficient { "OK" } else { "INSUFFICIENT" },
             f.flux_for_torque_limit_mtpa_wb
         );
+        if let Some(p) = &self.performance {
+            let _ = writeln!(
+                out,
+                "performance: {:.3} s wall for {} simulated periods ({:.0} ns per period and \
+                 core), slowest run at {:.1}x real time",
+                p.wall_s, p.periods, p.ns_per_period, p.throughput_x
+            );
+        }
         out
     }
 }

@@ -81,6 +81,12 @@ impl SharedHil {
         }))))
     }
 
+    /// The next runs use `closed_loop` (see `HilRunner::set_closed_loop`).
+    pub fn set_closed_loop(&self, closed_loop: ClosedLoopConfig) {
+        let mut runner = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        runner.set_closed_loop(closed_loop);
+    }
+
     /// Per run: transport counts and lockstep throughput.
     pub fn print_summary(&self) {
         let runner = self.0.lock().unwrap_or_else(|p| p.into_inner());

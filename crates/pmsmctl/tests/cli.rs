@@ -87,11 +87,29 @@ fn paper_run_writes_table_json_and_plots() {
         let v = report["limits"][key].as_f64().unwrap();
         assert!(v.is_finite() && v > 0.0, "limits.{key} = {v}");
     }
+    // The delay-compensated DTC: the same controllers and sweep.
+    for key in ["pi", "p-eso", "ftc-ftdo", "ftc-ftdo-plus"] {
+        let c = &report["compensated"][key];
+        assert!(c["drop_rpm"].as_f64().is_some_and(f64::is_finite), "{key}");
+        assert_eq!(c["sweep_runs"], 8);
+    }
+    // Two variants of 4 controllers x 8 load instants x 12 000 periods.
+    let p = &report["performance"];
+    assert_eq!(p["periods"], 2 * 4 * 8 * 12_000);
+    for key in ["wall_s", "throughput_x", "ns_per_period"] {
+        assert!(
+            p[key].as_f64().is_some_and(|v| v.is_finite() && v > 0.0),
+            "{key}"
+        );
+    }
+    assert!(table.contains("delay-compensated DTC") && table.contains("performance:"));
     assert_eq!(report["scenario"]["samples"], 12_000);
     assert_eq!(report["scenario"]["torque_limit_nm"], 4.0);
 
     assert!(is_png(&plots.join("speed.png")));
     assert!(is_png(&plots.join("torque.png")));
+    assert!(is_png(&plots.join("speed-compensated.png")));
+    assert!(is_png(&plots.join("torque-compensated.png")));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -56,10 +56,14 @@ fn sim_is_the_default_and_keeps_the_json_keys_of_the_offline_run() {
     for (name, c) in offline["controllers"].as_object().unwrap() {
         assert_eq!(keys(&hil["controllers"][name]), keys(c), "{name}");
     }
-    // One run per controller in the emulator's trace, 12 000 rows each.
+    for (name, c) in offline["compensated"].as_object().unwrap() {
+        assert_eq!(keys(&hil["compensated"][name]), keys(c), "{name}");
+    }
+    // One run per controller and DTC variant in the emulator's trace,
+    // 12 000 rows each.
     let csv = std::fs::read_to_string(&emu_trace).unwrap();
     let controllers = offline["controllers"].as_object().unwrap().len();
-    assert_eq!(csv.lines().count(), 1 + controllers * 12_000);
+    assert_eq!(csv.lines().count(), 1 + 2 * controllers * 12_000);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -21,6 +21,8 @@ fn outcome(kind: ControllerKind, drops: &[f64], recoveries: &[Option<f64>]) -> C
         .map(|(j, (&d, &r))| SweepRun {
             load_step_at_s: 0.3 + j as f64 * 1e-5,
             metrics: metrics(d, r),
+            periods: 12_000,
+            wall_s: 0.01 * (j + 1) as f64,
         })
         .collect();
     let trace = Trace {
@@ -138,4 +140,30 @@ fn table_marks_paper_figures_beyond_the_limit() {
         table.contains(">= 13.0") && table.contains(">= 25.0"),
         "{table}"
     );
+}
+
+#[test]
+fn performance_counts_every_run_and_takes_the_slowest_throughput() {
+    let outcomes = [
+        outcome(ControllerKind::Pi, &[30.0, 40.0], &[Some(5.0), Some(6.0)]),
+        outcome(ControllerKind::FtcFtdo, &[20.0], &[Some(4.0)]),
+    ];
+    let compensated = [outcome(ControllerKind::Pi, &[30.0], &[Some(5.0)])];
+    let p = PerformanceReport::of_runs(0.5, 50e-6, &[&outcomes, &compensated]);
+    assert_eq!(p.periods, 4 * 12_000);
+    assert_eq!(p.wall_s, 0.5);
+    // Runs of 0.6 s simulated took 0.01, 0.02, 0.01, 0.01 s: the slowest 30x.
+    assert!((p.throughput_x - 30.0).abs() < 1e-9, "{}", p.throughput_x);
+    assert!((p.ns_per_period - 0.05 / 48_000.0 * 1e9).abs() < 1e-6);
+    let r = report().with_compensated(&compensated).with_performance(p);
+    let table = r.render_table();
+    assert!(table.contains("delay-compensated DTC"), "{table}");
+    assert!(table.contains("classic DTC"), "{table}");
+    assert!(table.contains("30.0x real time"), "{table}");
+    let json: serde_json::Value = serde_json::from_str(&r.to_json().unwrap()).unwrap();
+    assert_eq!(json["performance"]["periods"], 48_000);
+    assert!(json["compensated"]["pi"]["drop_rpm"].is_number());
+    // Without them, neither key appears.
+    let plain: serde_json::Value = serde_json::from_str(&report().to_json().unwrap()).unwrap();
+    assert!(plain.get("performance").is_none() && plain.get("compensated").is_none());
 }
