@@ -213,6 +213,22 @@ pub fn physical_limits(
         scenario.sample_period_s,
         0,
     )?;
+    // The same bound when the load is noticed 0, 1 or 2 samples late: a
+    // speed estimate from a 17-bit encoder cannot see the first sample's
+    // deceleration (0.5 a h^2 = 1.9e-5 rad for 2 N m, below one count).
+    let mut by_delay = [0.0; 3];
+    for (samples, slot) in (0u32..).zip(by_delay.iter_mut()) {
+        *slot = load_step_drop_bound(
+            motor,
+            dc_bus_v,
+            limit_nm,
+            speed_ref_rad_s,
+            scenario.load_torque_nm,
+            scenario.sample_period_s,
+            samples,
+        )?
+        .drop_rpm;
+    }
     let (reference_name, flux_ref_wb) = match config.drive.dtc.flux_reference {
         FluxReference::Mtpa => ("MTPA".to_string(), flux_for_torque_mtpa(motor, limit_nm)),
         FluxReference::Constant(psi) => (format!("constant {psi:.4} Wb"), psi),
@@ -222,6 +238,7 @@ pub fn physical_limits(
     Ok(PhysicalLimits {
         settling_ms_min: settling.settling_s * 1e3,
         drop_rpm_min: drop.drop_rpm,
+        drop_rpm_min_by_detection_delay: by_delay,
         flux: FluxCheck {
             psi_r_wb: motor.psi_r_wb,
             torque_at_psi_r_nm,

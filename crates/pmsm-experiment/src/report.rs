@@ -89,6 +89,9 @@ pub struct PhysicalLimits {
     pub settling_ms_min: f64,
     /// Smallest possible speed drop at the load step, rpm.
     pub drop_rpm_min: f64,
+    /// `drop_rpm_min` when the load is noticed 0, 1 and 2 samples after the
+    /// first sample it could be seen in, rpm.
+    pub drop_rpm_min_by_detection_delay: [f64; 3],
     /// The flux-reference check.
     pub flux: FluxCheck,
     /// What the bounds assume, one sentence each.
@@ -502,6 +505,12 @@ impl ExperimentReport {
             f.torque_at_flux_ref_nm,
             if f.sufficient { "OK" } else { "INSUFFICIENT" },
             f.flux_for_torque_limit_mtpa_wb
+        );
+        let d = &limits.drop_rpm_min_by_detection_delay;
+        let _ = writeln!(
+            out,
+            "drop bound with the load noticed 0 / 1 / 2 samples late: {:.1} / {:.1} / {:.1} rpm",
+            d[0], d[1], d[2]
         );
         if let Some(p) = &self.performance {
             let _ = writeln!(

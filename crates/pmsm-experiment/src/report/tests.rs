@@ -41,6 +41,7 @@ fn limits() -> PhysicalLimits {
     PhysicalLimits {
         settling_ms_min: 13.0,
         drop_rpm_min: 25.0,
+        drop_rpm_min_by_detection_delay: [25.0, 30.0, 35.0],
         flux: FluxCheck {
             psi_r_wb: 0.084,
             torque_at_psi_r_nm: 1.63,
