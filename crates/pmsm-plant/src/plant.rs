@@ -177,10 +177,11 @@ impl Plant {
     }
 
     /// Integrate `dt_s` with the latched vector, then latch `next_vector`.
-    /// Sub-steps are no longer than `SAMPLE_PERIOD_S / substeps_per_period`
-    /// and split at every load instant. A `dt_s` that [`Plant::try_advance`]
-    /// refuses (negative, non-finite, above `MAX_ADVANCE_S`) changes nothing,
-    /// not even the latch.
+    /// Sub-steps are no longer than `SAMPLE_PERIOD_S / substeps_per_period`,
+    /// shorter where the brake's zero-speed band is within reach (see
+    /// `stiff_substeps`), and split at every load instant. A `dt_s` that
+    /// [`Plant::try_advance`] refuses (negative, non-finite, above
+    /// `MAX_ADVANCE_S`) changes nothing, not even the latch.
     pub fn advance(&mut self, dt_s: f64, next_vector: VoltageVector) {
         // The refusal is documented above; the emulator checks with try_advance.
         let _ = self.try_advance(dt_s, next_vector);
