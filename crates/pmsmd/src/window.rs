@@ -115,7 +115,7 @@ impl Decimator {
         self.samples += 1;
         self.last = Some(*s);
         // The window's last period is in: no need to wait for the next one.
-        if (s.period + 1) % self.periods_per_window == 0 {
+        if (s.period + 1).is_multiple_of(self.periods_per_window) {
             self.emit(out);
         }
     }
