@@ -109,7 +109,14 @@ pub async fn serve(stream: UnixStream, shared: Arc<Shared>) {
             let _ = g.send(());
         }
     }
-    conn.stop_subscription();
+    // At shutdown the subscription sends what the fan-out still holds.
+    if let Some(t) = conn.subscription.take() {
+        if shared.is_shutting_down() {
+            let _ = tokio::time::timeout(Duration::from_millis(500), t).await;
+        } else {
+            t.abort();
+        }
+    }
     drop(conn);
     if !writer_done {
         // Let queued replies reach a client that reads; not forever.

@@ -11,7 +11,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use tokio::sync::broadcast::error::RecvError;
+use tokio::sync::broadcast::error::{RecvError, TryRecvError};
 
 /// Longest recording accepted, s of loop time.
 pub const MAX_RECORD_S: f64 = 3600.0;
@@ -152,14 +152,29 @@ async fn run(
     let mut first_period = None;
     let mut last_period = 0u64;
     let mut expected: Option<u64> = None;
+    let mut ending = false;
     let complete = 'rec: loop {
-        let batch = tokio::select! {
-            r = rx.recv() => match r {
+        let batch = if ending {
+            // Shutting down: what the broadcast still holds, then the end.
+            match rx.try_recv() {
                 Ok(b) => b,
-                Err(RecvError::Lagged(_)) => continue,
-                Err(RecvError::Closed) => break 'rec false,
-            },
-            _ = shutdown.wait_for(|s| *s) => break 'rec false,
+                Err(TryRecvError::Lagged(_)) => continue,
+                Err(_) => break 'rec false,
+            }
+        } else {
+            let r = tokio::select! {
+                r = rx.recv() => Some(r),
+                _ = shutdown.wait_for(|s| *s) => None,
+            };
+            match r {
+                Some(Ok(b)) => b,
+                Some(Err(RecvError::Lagged(_))) => continue,
+                Some(Err(RecvError::Closed)) => break 'rec false,
+                None => {
+                    ending = true;
+                    continue;
+                }
+            }
         };
         if let Some(e) = expected {
             let gap = batch.first_seq.saturating_sub(e);

@@ -97,14 +97,16 @@ impl Shared {
             .then(|| self.last_command_id.load(Ordering::Relaxed))
     }
 
-    /// The drive state and the period it is of: from the newer of the
-    /// loop's status snapshot (published every 10 ms of loop time) and the
-    /// latest telemetry sample.
+    /// The drive state and the period it is of: from the latest telemetry
+    /// sample (every period), or the loop's status snapshot before the
+    /// first one.
     pub fn drive_state_at(&self) -> (DriveState, u64) {
-        let snapshot = self.link.status().status();
         match self.fanout.view().latest {
-            Some(s) if s.period > snapshot.period => (s.state, s.period),
-            _ => (snapshot.state, snapshot.period),
+            Some(s) => (s.state, s.period),
+            None => {
+                let snapshot = self.link.status().status();
+                (snapshot.state, snapshot.period)
+            }
         }
     }
 

@@ -15,16 +15,12 @@ const RECORDING_FLUSH_TIMEOUT: Duration = Duration::from_secs(5);
 /// get before their connections close (10 ms): they see it disabled.
 const TELEMETRY_TAIL_PERIODS: u64 = 200;
 
-/// Waits (at most a second) until the fan-out has published `period`,
-/// then a moment for subscriber tasks to send what they hold.
+/// Waits (at most a second) until the fan-out has broadcast `period`;
+/// subscribers and recordings take what the broadcast still holds when
+/// they end.
 async fn telemetry_caught_up(shared: &Arc<Shared>, period: u64) {
     let _ = tokio::time::timeout(Duration::from_secs(1), async {
-        while shared
-            .fanout
-            .view()
-            .latest
-            .is_none_or(|s| s.period < period)
-        {
+        while shared.fanout.published_until() <= period {
             tokio::time::sleep(Duration::from_millis(1)).await;
         }
     })

@@ -8,7 +8,7 @@
 use crate::sample::Sample;
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 use pmsm_rt::Telemetry;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -58,6 +58,8 @@ pub struct Fanout {
     tx: broadcast::Sender<Arc<Batch>>,
     view: Arc<Mutex<LoopView>>,
     stop: Arc<AtomicBool>,
+    /// One past the period of the last sample broadcast.
+    published: Arc<AtomicU64>,
     thread: Mutex<Option<JoinHandle<()>>>,
 }
 
@@ -72,21 +74,33 @@ impl Fanout {
         let (tx, _) = broadcast::channel(capacity.max(1));
         let view = Arc::new(Mutex::new(LoopView::default()));
         let stop = Arc::new(AtomicBool::new(false));
+        let published = Arc::new(AtomicU64::new(0));
         let thread = {
-            let (tx, view, stop) = (tx.clone(), Arc::clone(&view), Arc::clone(&stop));
+            let (tx, view, stop, published) = (
+                tx.clone(),
+                Arc::clone(&view),
+                Arc::clone(&stop),
+                Arc::clone(&published),
+            );
             std::thread::Builder::new()
                 .name("pmsmd-telemetry".into())
                 .spawn(move || {
                     crate::affinity::exclude_cpu(loop_cpu);
-                    run(rx, tx, view, stop)
+                    run(rx, tx, view, stop, published)
                 })?
         };
         Ok(Fanout {
             tx,
             view,
             stop,
+            published,
             thread: Mutex::new(Some(thread)),
         })
+    }
+
+    /// One past the period of the last sample broadcast.
+    pub fn published_until(&self) -> u64 {
+        self.published.load(Ordering::Acquire)
     }
 
     /// A new receiver of every batch from now on.
@@ -122,6 +136,7 @@ fn run(
     tx: broadcast::Sender<Arc<Batch>>,
     view: Arc<Mutex<LoopView>>,
     stop: Arc<AtomicBool>,
+    published: Arc<AtomicU64>,
 ) {
     let mut seq = 0u64;
     let mut gaps = 0u64;
@@ -135,22 +150,28 @@ fn run(
         };
         let until = Instant::now() + BATCH_SPAN;
         let mut samples = Vec::with_capacity(64);
-        samples.push(Sample::from_loop(&first));
-        while samples.len() < BATCH_MAX {
-            match rx.recv_deadline(until) {
-                Ok(t) => samples.push(Sample::from_loop(&t)),
-                Err(_) => break,
-            }
-        }
-        let mut speed = None;
-        for s in &samples {
+        let mut next = Some(first);
+        while let Some(t) = next.take() {
+            let s = Sample::from_loop(&t);
             if let Some(p) = next_period {
                 gaps += s.period.saturating_sub(p);
             }
             next_period = Some(s.period + 1);
-            let v = s.get(pmsm_api::Field::SpeedRpm);
-            if v.is_finite() {
-                speed = Some(v);
+            // The newest sample is visible at once (a command's reply waits
+            // for it), not only when its batch is complete.
+            {
+                let mut v = view.lock().unwrap_or_else(|p| p.into_inner());
+                v.latest = Some(s);
+                let speed = s.get(pmsm_api::Field::SpeedRpm);
+                if speed.is_finite() {
+                    v.speed_rpm = speed;
+                }
+                v.samples = seq + samples.len() as u64 + 1;
+                v.gaps = gaps;
+            }
+            samples.push(s);
+            if samples.len() < BATCH_MAX {
+                next = rx.recv_deadline(until).ok();
             }
         }
         let batch = Arc::new(Batch {
@@ -159,16 +180,9 @@ fn run(
             samples,
         });
         seq = batch.end_seq();
-        {
-            let mut v = view.lock().unwrap_or_else(|p| p.into_inner());
-            v.latest = batch.samples.last().copied();
-            if let Some(s) = speed {
-                v.speed_rpm = s;
-            }
-            v.samples = seq;
-            v.gaps = gaps;
-        }
+        let end = batch.samples.last().map_or(0, |s| s.period + 1);
         // No receiver is fine: nobody subscribed.
         let _ = tx.send(batch);
+        published.store(end, Ordering::Release);
     }
 }

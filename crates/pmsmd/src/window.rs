@@ -61,8 +61,9 @@ impl Decimator {
         self.lost += samples;
     }
 
-    /// A batch this subscriber has no room for: its samples are lost (and
-    /// the window under way is dropped with them), at no cost per sample.
+    /// A batch this subscriber has no room for: its samples are lost, at
+    /// no cost per sample, but for the last one, which starts a window of
+    /// its own (the stream's end still shows the latest state).
     pub fn skip_batch(&mut self, batch: &Batch) {
         self.lost += self.samples;
         self.samples = 0;
@@ -72,11 +73,16 @@ impl Decimator {
             self.lost += batch.first_seq.saturating_sub(e);
         }
         self.expected_seq = Some(batch.end_seq());
-        self.lost += batch.samples.len() as u64;
         if let Some(g) = self.gaps_seen {
             self.loop_dropped += batch.gaps_total.saturating_sub(g);
         }
         self.gaps_seen = Some(batch.gaps_total);
+        if let Some((last, skipped)) = batch.samples.split_last() {
+            self.lost += skipped.len() as u64;
+            let mut none = Vec::new();
+            self.push(last, &mut none);
+            self.lost += none.iter().map(|w| w.samples).sum::<u64>();
+        }
     }
 
     /// Takes a batch; completed windows are appended to `out`.
@@ -118,6 +124,12 @@ impl Decimator {
         if (s.period + 1).is_multiple_of(self.periods_per_window) {
             self.emit(out);
         }
+    }
+
+    /// Ends the window under way early (the stream ends): it is sent
+    /// with the samples it has.
+    pub fn flush(&mut self, out: &mut Vec<TelemetryWindow>) {
+        self.emit(out);
     }
 
     fn emit(&mut self, out: &mut Vec<TelemetryWindow>) {
@@ -208,8 +220,9 @@ mod tests {
         out.clear();
         d.skip_batch(&batch(50, 50..60, |_| 1000.0));
         d.push_batch(&batch(60, 60..70, |_| 1000.0), &mut out);
-        assert_eq!(out.len(), 1);
-        assert_eq!(out[0].lost, 10);
+        assert_eq!(out.len(), 2, "{out:?}");
+        assert_eq!((out[0].samples, out[0].lost), (1, 9));
+        assert_eq!((out[1].samples, out[1].lost), (10, 0));
     }
 
     #[test]

@@ -112,6 +112,17 @@ fn bad_lines_are_refused_with_a_reason_and_change_nothing() {
         })
         .unwrap();
     assert_eq!((r.id, r.ok), (Some(9), false));
+    let r = c
+        .request_with_id(pmsm_api::Request {
+            id: Some(1 << 63),
+            action: Action::Status,
+        })
+        .unwrap();
+    assert_eq!(
+        (r.id, r.ok),
+        (Some(1 << 63), false),
+        "ids from 2^63 on are the daemon's"
+    );
     let after = c.status().unwrap();
     assert_eq!(fingerprint(&after), fingerprint(&before));
     assert!(after.loop_status.periods > before.loop_status.periods);

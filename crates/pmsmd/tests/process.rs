@@ -179,6 +179,12 @@ fn notify_second_daemon_and_sigterm_mid_recording() {
         assert!(Instant::now() < until, "the recording does not grow");
         std::thread::sleep(Duration::from_millis(20));
     }
+    // A fresh subscription that reads from now on: it sees the end.
+    drop(sub);
+    let mut sub = client(&path)
+        .subscribe(500.0, Some(vec![Field::SpeedRpm]))
+        .unwrap();
+    sub.next_window().unwrap();
     // SAFETY: kill(2) on our own child's pid.
     assert_eq!(
         unsafe { libc::kill(daemon.0.id() as i32, libc::SIGTERM) },
@@ -187,13 +193,29 @@ fn notify_second_daemon_and_sigterm_mid_recording() {
 
     // The subscriber sees the ramp down and the drive disabled, then the end.
     let mut states = Vec::new();
-    while let Ok(w) = sub.next_window() {
-        states.push(w.state);
+    let mut tail = Vec::new();
+    loop {
+        match sub.next_window() {
+            Ok(w) => {
+                tail.push(format!(
+                    "{} {} {} {} {}",
+                    w.seq, w.period, w.samples, w.lost, w.state
+                ));
+                states.push(w.state);
+            }
+            Err(e) => {
+                println!("stream ended: {e}");
+                break;
+            }
+        }
     }
+    println!("last windows: {:?}", &tail[tail.len().saturating_sub(4)..]);
+    assert!(states.iter().any(|s| s == "quick-stop"), "{tail:?}");
     assert_eq!(
         states.last().map(String::as_str),
         Some("disabled"),
-        "{states:?}"
+        "{:?}",
+        &tail[tail.len().saturating_sub(4)..]
     );
     // The recording's reply says it was cut short.
     let mut line = String::new();
@@ -219,6 +241,9 @@ fn notify_second_daemon_and_sigterm_mid_recording() {
         .inspect(|l| assert_eq!(l.split(',').count(), columns, "{l}"))
         .count() as u64;
     assert_eq!(rows, summary.samples);
+    // The drive was disabled before the recording ended.
+    let last_row = lines.iter().rev().find(|l| !l.starts_with('#')).unwrap();
+    assert_eq!(last_row.split(',').nth(2), Some("disabled"), "{last_row}");
     let trailer = lines.last().unwrap();
     assert!(
         trailer.starts_with("# recording:") && trailer.contains("complete=false"),

@@ -15,6 +15,7 @@ const BAND_RPM: f64 = 20.0;
 #[test]
 fn enable_speed_load_status_subscribe_quick_stop_disable() {
     let dir = tempfile::tempdir().unwrap();
+    let session = Instant::now();
     let daemon = start(dir.path(), Pace::Max);
     let path = daemon.socket_path().to_path_buf();
     let mut c = client(&path);
@@ -132,6 +133,12 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
         (l.overruns, l.missed_periods, l.lost_feedback),
         (0, 0, 0),
         "{l:?}"
+    );
+    // --pace max: simulated against wall time, printed (never asserted).
+    println!(
+        "session: {:.2} s simulated in {:.2} s wall",
+        l.periods as f64 * pmsm_core::SAMPLE_PERIOD_S,
+        session.elapsed().as_secs_f64()
     );
     drop(sub);
     daemon.shutdown().unwrap();

@@ -23,6 +23,15 @@ pub type CmdResult = Result<ReplyBody, RequestError>;
 /// The reply to `request` (commands to the loop reply once applied).
 pub async fn dispatch(shared: &Arc<Shared>, conn: &mut ConnectionState, request: Request) -> Reply {
     let id = request.id;
+    if id.is_some_and(|i| i >= 1 << 63) {
+        return Reply::error(
+            id,
+            &RequestError::new(
+                pmsm_api::ErrorCode::InvalidRequest,
+                "\"id\" must be below 2^63 (larger ids are the daemon's own)",
+            ),
+        );
+    }
     let result = match request.action {
         Action::Enable => enable::run(shared, id).await,
         Action::Disable => disable::run(shared, id).await,

@@ -8,7 +8,8 @@ use crate::shared::Shared;
 use crate::window::Decimator;
 use pmsm_api::{ErrorCode, Field, RequestError, ServerMessage, ALL_FIELDS};
 use std::sync::Arc;
-use tokio::sync::broadcast::error::RecvError;
+use std::time::Duration;
+use tokio::sync::broadcast::error::{RecvError, TryRecvError};
 use tokio::sync::mpsc::error::TrySendError;
 
 pub fn subscribe(
@@ -34,6 +35,7 @@ pub fn subscribe(
     conn.stop_subscription();
     let mut decimator = Decimator::new(rate_hz, &fields, pmsm_core::SAMPLE_PERIOD_S);
     let mut rx = shared.fanout.subscribe();
+    let mut shutdown = shared.shutdown.subscribe();
     let out = conn.out.clone();
     // The reply is queued before the first window: this task only starts
     // sending after the dispatcher has queued it.
@@ -44,7 +46,17 @@ pub fn subscribe(
         }
         let mut windows = Vec::new();
         loop {
-            match rx.recv().await {
+            let received = tokio::select! {
+                r = rx.recv() => Some(r),
+                _ = shutdown.wait_for(|s| *s) => None,
+            };
+            let Some(received) = received else {
+                // The daemon stops: send what the fan-out still holds (the
+                // drive disabled), then end.
+                final_windows(&mut rx, &out, &mut decimator).await;
+                return;
+            };
+            match received {
                 // A client that does not read costs no decimation.
                 Ok(batch) if out.capacity() == 0 => decimator.skip_batch(&batch),
                 Ok(batch) => decimator.push_batch(&batch, &mut windows),
@@ -53,20 +65,8 @@ pub fn subscribe(
                 Err(RecvError::Lagged(_)) => continue,
                 Err(RecvError::Closed) => return,
             }
-            for w in windows.drain(..) {
-                let samples = w.samples;
-                let line = match serde_json::to_string(&ServerMessage::Telemetry(w)) {
-                    Ok(mut l) => {
-                        l.push('\n');
-                        l
-                    }
-                    Err(_) => continue,
-                };
-                match out.try_send(line) {
-                    Ok(()) => {}
-                    Err(TrySendError::Full(_)) => decimator.note_lost(samples),
-                    Err(TrySendError::Closed(_)) => return,
-                }
+            if !send(&out, &mut decimator, &mut windows) {
+                return;
             }
         }
     }));
@@ -76,4 +76,50 @@ pub fn subscribe(
 pub fn unsubscribe(conn: &mut ConnectionState) -> CmdResult {
     conn.stop_subscription();
     Ok(Default::default())
+}
+
+/// Queues `windows`; one that does not fit is lost (counted). False when
+/// the connection is gone.
+fn send(
+    out: &tokio::sync::mpsc::Sender<String>,
+    decimator: &mut Decimator,
+    windows: &mut Vec<pmsm_api::TelemetryWindow>,
+) -> bool {
+    for w in windows.drain(..) {
+        let samples = w.samples;
+        let Ok(mut line) = serde_json::to_string(&ServerMessage::Telemetry(w)) else {
+            continue;
+        };
+        line.push('\n');
+        match out.try_send(line) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => decimator.note_lost(samples),
+            Err(TrySendError::Closed(_)) => return false,
+        }
+    }
+    true
+}
+
+/// The rest of the stream at shutdown: every batch still held, the window
+/// under way, each line waiting for room (briefly).
+async fn final_windows(
+    rx: &mut tokio::sync::broadcast::Receiver<Arc<crate::telemetry::Batch>>,
+    out: &tokio::sync::mpsc::Sender<String>,
+    decimator: &mut Decimator,
+) {
+    let mut windows = Vec::new();
+    loop {
+        match rx.try_recv() {
+            Ok(batch) => decimator.push_batch(&batch, &mut windows),
+            Err(TryRecvError::Lagged(_)) => continue,
+            Err(_) => break,
+        }
+    }
+    decimator.flush(&mut windows);
+    for w in windows {
+        if let Ok(mut line) = serde_json::to_string(&ServerMessage::Telemetry(w)) {
+            line.push('\n');
+            let _ = tokio::time::timeout(Duration::from_millis(200), out.send(line)).await;
+        }
+    }
 }
