@@ -81,7 +81,13 @@ impl Decimator {
             self.lost += skipped.len() as u64;
             let mut none = Vec::new();
             self.push(last, &mut none);
-            self.lost += none.iter().map(|w| w.samples).sum::<u64>();
+            // A window it closed cannot be sent either: its samples are
+            // lost, and its counts carry over to the next one.
+            for w in none {
+                self.lost += w.samples + w.lost;
+                self.loop_dropped += w.loop_dropped;
+                self.seq -= 1;
+            }
         }
     }
 
@@ -220,9 +226,16 @@ mod tests {
         out.clear();
         d.skip_batch(&batch(50, 50..60, |_| 1000.0));
         d.push_batch(&batch(60, 60..70, |_| 1000.0), &mut out);
-        assert_eq!(out.len(), 2, "{out:?}");
-        assert_eq!((out[0].samples, out[0].lost), (1, 9));
-        assert_eq!((out[1].samples, out[1].lost), (10, 0));
+        // (Its last sample closed its window, which had no room either.)
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!((out[0].samples, out[0].lost), (10, 10));
+        // A skipped batch whose last sample opens a window: it is sent
+        // with the next batch's samples.
+        out.clear();
+        d.skip_batch(&batch(70, 70..75, |_| 1000.0));
+        d.push_batch(&batch(75, 75..80, |_| 1000.0), &mut out);
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!((out[0].samples, out[0].lost), (6, 4));
     }
 
     #[test]
