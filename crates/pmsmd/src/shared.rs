@@ -97,16 +97,14 @@ impl Shared {
             .then(|| self.last_command_id.load(Ordering::Relaxed))
     }
 
-    /// The drive state and the period it is of: from the latest telemetry
-    /// sample (every period), or the loop's status snapshot before the
-    /// first one.
+    /// The drive state and the period it is of: from the newer of the
+    /// latest telemetry sample (every period, but it may lag on a loaded
+    /// host) and the loop's status snapshot (every 10 ms of loop time).
     pub fn drive_state_at(&self) -> (DriveState, u64) {
+        let snapshot = self.link.status().status();
         match self.fanout.view().latest {
-            Some(s) => (s.state, s.period),
-            None => {
-                let snapshot = self.link.status().status();
-                (snapshot.state, snapshot.period)
-            }
+            Some(s) if s.period >= snapshot.period => (s.state, s.period),
+            _ => (snapshot.state, snapshot.period),
         }
     }
 
@@ -137,7 +135,21 @@ impl Shared {
         self.last_command_id
             .store(id.unwrap_or(0), Ordering::Relaxed);
         self.has_command_id.store(id.is_some(), Ordering::Release);
+        self.wait_visible(period).await;
         Ok(period)
+    }
+
+    /// Waits (at most 5 s) until the telemetry or the status snapshot
+    /// shows period `period`, so that a status asked after a reply
+    /// reflects the command.
+    async fn wait_visible(&self, period: u64) {
+        let until = Instant::now() + Duration::from_secs(5);
+        while self.drive_state_at().1 < period && Instant::now() < until && self.link.is_running() {
+            // A period is 50 us and tokio's timer steps by 1 ms: sleep
+            // briefly off the runtime instead.
+            let _ =
+                tokio::task::spawn_blocking(|| std::thread::sleep(Duration::from_micros(20))).await;
+        }
     }
 
     /// Waits until the loop has run `target` periods; fails after
