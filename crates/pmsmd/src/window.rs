@@ -61,8 +61,9 @@ impl Decimator {
         self.lost += samples;
     }
 
-    /// A batch this subscriber has no room for: its samples are lost (and
-    /// the window under way is dropped with them), at no cost per sample.
+    /// A batch this subscriber has no room for: its samples are lost, at
+    /// no cost per sample, but for the last one, which starts a window of
+    /// its own (the stream's end still shows the latest state).
     pub fn skip_batch(&mut self, batch: &Batch) {
         self.lost += self.samples;
         self.samples = 0;
@@ -72,11 +73,22 @@ impl Decimator {
             self.lost += batch.first_seq.saturating_sub(e);
         }
         self.expected_seq = Some(batch.end_seq());
-        self.lost += batch.samples.len() as u64;
         if let Some(g) = self.gaps_seen {
             self.loop_dropped += batch.gaps_total.saturating_sub(g);
         }
         self.gaps_seen = Some(batch.gaps_total);
+        if let Some((last, skipped)) = batch.samples.split_last() {
+            self.lost += skipped.len() as u64;
+            let mut none = Vec::new();
+            self.push(last, &mut none);
+            // A window it closed cannot be sent either: its samples are
+            // lost, and its counts carry over to the next one.
+            for w in none {
+                self.lost += w.samples + w.lost;
+                self.loop_dropped += w.loop_dropped;
+                self.seq -= 1;
+            }
+        }
     }
 
     /// Takes a batch; completed windows are appended to `out`.
@@ -118,6 +130,12 @@ impl Decimator {
         if (s.period + 1).is_multiple_of(self.periods_per_window) {
             self.emit(out);
         }
+    }
+
+    /// Ends the window under way early (the stream ends): it is sent
+    /// with the samples it has.
+    pub fn flush(&mut self, out: &mut Vec<TelemetryWindow>) {
+        self.emit(out);
     }
 
     fn emit(&mut self, out: &mut Vec<TelemetryWindow>) {
@@ -208,8 +226,16 @@ mod tests {
         out.clear();
         d.skip_batch(&batch(50, 50..60, |_| 1000.0));
         d.push_batch(&batch(60, 60..70, |_| 1000.0), &mut out);
-        assert_eq!(out.len(), 1);
-        assert_eq!(out[0].lost, 10);
+        // (Its last sample closed its window, which had no room either.)
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!((out[0].samples, out[0].lost), (10, 10));
+        // A skipped batch whose last sample opens a window: it is sent
+        // with the next batch's samples.
+        out.clear();
+        d.skip_batch(&batch(70, 70..75, |_| 1000.0));
+        d.push_batch(&batch(75, 75..80, |_| 1000.0), &mut out);
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!((out[0].samples, out[0].lost), (6, 4));
     }
 
     #[test]
