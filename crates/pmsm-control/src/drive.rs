@@ -27,7 +27,9 @@ use pmsm_core::{
 /// Configuration of the per-sample controller.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveConfig {
+    /// Motor parameters the observers and the torque estimate use.
     pub motor: MotorParams,
+    /// DTC settings: hysteresis bands, flux reference, delay compensation.
     pub dtc: DtcConfig,
     /// Bandwidth of the angle-tracking speed observer, rad/s.
     pub speed_estimator_bandwidth_rad_s: f64,
@@ -73,7 +75,9 @@ impl DriveConfig {
 /// Speed set-point for one sample.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SpeedReference {
+    /// Speed reference w*, mechanical rad/s.
     pub omega_ref_rad_s: f64,
+    /// Its time derivative dw*/dt, rad/s^2 (fed forward; 0 for a step).
     pub omega_ref_dot_rad_s2: f64,
 }
 
@@ -83,13 +87,19 @@ pub struct DriveOutput {
     /// Vector to apply during `[t_{k+1}, t_{k+2}]` (`[t_{k+2}, t_{k+3}]`
     /// with [`ActuationDelay::TwoSample`]).
     pub vector: VoltageVector,
+    /// Torque reference Te* of the speed controller, N m.
     pub torque_ref_nm: f64,
+    /// Estimated electromagnetic torque Te, N m.
     pub torque_est_nm: f64,
+    /// Estimated stator-flux magnitude |psi_s|, Wb.
     pub flux_est_wb: f64,
+    /// Flux reference |psi_s|*, Wb.
     pub flux_ref_wb: f64,
+    /// Estimated mechanical speed, rad/s.
     pub omega_est_rad_s: f64,
     /// The speed controller's estimate of `d`, rad/s^2; NaN if it has none.
     pub disturbance_est_rad_s2: f64,
+    /// Sector (1..=6) of the estimated stator flux.
     pub sector: u8,
 }
 
@@ -120,6 +130,8 @@ pub struct DriveController {
 }
 
 impl DriveController {
+    /// A controller with `config`'s DTC and speed estimator around `speed`;
+    /// refuses settings the DTC or estimator cannot run with.
     pub fn new(config: DriveConfig, speed: AnySpeedController) -> Result<Self, ConfigError> {
         let h = positive("sample_period_s", config.sample_period_s)?;
         positive("j_kg_m2", config.motor.j_kg_m2)?;
@@ -387,6 +399,7 @@ impl DriveController {
         self.steps_on_model = 0;
     }
 
+    /// Its settings.
     pub fn config(&self) -> &DriveConfig {
         &self.config
     }
@@ -413,14 +426,17 @@ impl DriveController {
         core::mem::replace(&mut self.speed, next)
     }
 
+    /// The speed controller running.
     pub fn speed_controller(&self) -> &AnySpeedController {
         &self.speed
     }
 
+    /// The DTC (flux observer, comparators, switching table).
     pub fn dtc(&self) -> &Dtc {
         &self.dtc
     }
 
+    /// The speed and angle estimator.
     pub fn speed_estimator(&self) -> &SpeedEstimator {
         &self.speed_estimator
     }

@@ -41,7 +41,6 @@ extern crate std;
 pub use pmsm_core;
 
 pub mod delay;
-#[allow(missing_docs)] // some of its public items have no doc comment yet
 pub mod drive;
 pub mod dtc;
 pub mod error;

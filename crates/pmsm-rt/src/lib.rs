@@ -97,9 +97,6 @@ mod loop_core;
 mod period;
 pub mod policy;
 mod run;
-// Its public items are documented where the loop's and the emulator's
-// scheduling set-up is unified.
-#[allow(missing_docs)]
 mod sched;
 mod state;
 mod stats;
