@@ -22,12 +22,44 @@ pub(crate) enum Wait {
 impl<B: CanBus> Core<'_, B> {
     pub(crate) fn send(&mut self, frame: Frame, node: NodeId) {
         match self.bus.send(&frame.encode(node)) {
-            Ok(()) => {}
-            Err(BusError::Closed) => self.stop = Some(StopReason::BusClosed),
-            Err(_) => {
+            Ok(()) => {
+                // A frame went out: the link is up and the controller on
+                // the bus.
+                self.health.interface_down = false;
+                self.health.bus_off = false;
+            }
+            Err(BusError::Closed) => self.on_bus_closed(),
+            Err(e) => {
                 self.stats.send_failures += 1;
                 self.health.bus_error = true;
+                self.classify(&e);
             }
+        }
+    }
+
+    /// The bus was closed: the loop ends (`end_on_bus_closed`) or stays
+    /// up in `Fault(BusClosed)`.
+    pub(crate) fn on_bus_closed(&mut self) {
+        if self.config.end_on_bus_closed {
+            self.stop = Some(StopReason::BusClosed);
+        } else {
+            self.bus_closed = true;
+        }
+    }
+
+    /// Notes the class of a bus error for the supervisor: a full transmit
+    /// queue (ENOBUFS), the interface down (ENETDOWN), bus-off.
+    fn classify(&mut self, e: &BusError) {
+        match e {
+            BusError::QueueFull => self.health.tx_full = true,
+            BusError::Io { source, .. } => match source.raw_os_error() {
+                Some(libc::ENETDOWN) | Some(libc::ENODEV) | Some(libc::ENXIO) => {
+                    self.health.interface_down = true
+                }
+                Some(libc::ENOBUFS) => self.health.tx_full = true,
+                _ => {}
+            },
+            _ => {}
         }
     }
 
@@ -35,6 +67,7 @@ impl<B: CanBus> Core<'_, B> {
         let hb = Heartbeat {
             state,
             counter: self.heartbeat_counter,
+            faults: FaultFlags::NONE,
         };
         self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
         self.send(Frame::Heartbeat(hb), NodeId::CONTROLLER);
@@ -84,6 +117,9 @@ impl<B: CanBus> Core<'_, B> {
     /// the loop's own recovery answers the gap that caused it; a hardware
     /// fault flag is one whenever it is set.
     fn on_drive_status(&mut self, s: DriveStatus) {
+        self.health.drive_hardware = s.faults.contains(FaultFlags::OVER_CURRENT)
+            || s.faults.contains(FaultFlags::DC_BUS)
+            || s.faults.contains(FaultFlags::OVER_SPEED);
         self.dc_bus_v = s.dc_bus_v();
         self.stats.last_drive_status = Some(s);
         let trips = s.watchdog_trips;
@@ -97,7 +133,7 @@ impl<B: CanBus> Core<'_, B> {
             }
         }
         self.health.drive_watchdog_trips = Some(trips);
-        if s.faults.contains(FaultFlags::OVER_CURRENT) || s.faults.contains(FaultFlags::DC_BUS) {
+        if self.health.drive_hardware {
             self.health.pending_trip = Some(FaultCode::DriveHardware);
         }
     }
@@ -119,9 +155,10 @@ impl<B: CanBus> Core<'_, B> {
                 Ok(Some(raw)) => raw,
                 Ok(None) => return Wait::Lost,
                 Err(BusError::Closed) => return Wait::Closed,
-                Err(_) => {
+                Err(e) => {
                     self.stats.bus_errors += 1;
                     self.health.bus_error = true;
+                    self.classify(&e);
                     return Wait::Lost;
                 }
             };
@@ -237,7 +274,7 @@ impl<B: CanBus> Core<'_, B> {
     /// turns its gates off at once), then our heartbeat "stopped",
     /// acknowledged by the drive's "stopped".
     pub(crate) fn shutdown(&mut self) {
-        if self.stop == Some(StopReason::BusClosed) {
+        if self.stop == Some(StopReason::BusClosed) || self.bus_closed {
             return;
         }
         if self.config.mode == RtMode::FreeRunning {

@@ -275,6 +275,7 @@ fn the_controllers_stop_leaves_the_gates_off() {
     let stopped = Frame::Heartbeat(Heartbeat {
         state: NodeState::Stopped,
         counter: 0,
+        faults: pmsm_protocol::FaultFlags::NONE,
     })
     .encode(NodeId::CONTROLLER);
     // Without a run: the gates go off at once.

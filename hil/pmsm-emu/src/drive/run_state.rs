@@ -9,10 +9,8 @@ use pmsm_protocol::{FaultFlags, LoadCommand, SequenceTracker};
 pub(crate) struct RunState {
     /// Commands handled in this run.
     pub(crate) commands: u64,
-    /// Following Commands (enable = 1 and not tripped).
+    /// Following Commands (enable = 1 and no fault latched).
     pub(crate) enabled: bool,
-    /// The watchdog tripped; cleared by a Command with enable = 1.
-    pub(crate) tripped: bool,
     /// Fault bits DriveStatus reports.
     pub(crate) faults: FaultFlags,
     /// Sequence of the Commands.
@@ -38,7 +36,6 @@ impl RunState {
         RunState {
             commands: 0,
             enabled: false,
-            tripped: false,
             faults: FaultFlags::NONE,
             tracker: SequenceTracker::new(),
             consecutive_invalid: 0,

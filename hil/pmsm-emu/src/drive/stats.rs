@@ -44,4 +44,8 @@ pub struct EmuStats {
     /// Advances the plant refused (its clock at its end, an out-of-range
     /// step): the model did not move, and the frame's handling failed.
     pub plant_errors: u64,
+    /// Trips of the drive's protection (over-current, DC bus, over-speed).
+    pub protection_trips: u64,
+    /// Commands with the fault-reset bit that found a fault latched.
+    pub fault_resets: u64,
 }
