@@ -40,7 +40,7 @@ use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
 use pmsm_plant::{InverterCommand, LoadEvent as PlantLoad, Plant, PlantError, MAX_ADVANCE_S};
 use pmsm_protocol::{
-    Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Function, Heartbeat,
+    Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Freshness, Function, Heartbeat,
     LoadFeedback, LoadState, NodeId, NodeState, RawFrame,
 };
 use recorder::TrueStateRecorder;
@@ -244,15 +244,53 @@ impl Emulator {
         self.stats.bad_frames += 1;
         self.bad_frames_reported = self.bad_frames_reported.saturating_add(1);
         self.run.faults.insert(FaultFlags::BAD_FRAME);
-        // Lockstep has no wall clock: a Command that fails to decode is a
-        // period without a valid Command.
-        if was_command && self.cfg.mode == EmuMode::Lockstep {
+        if was_command {
+            self.no_valid_command(now_ns)?;
+        }
+        Ok(())
+    }
+
+    /// Lockstep has no wall clock: a Command that fails to decode, or
+    /// that is rejected, is a period without a valid Command.
+    fn no_valid_command(&mut self, now_ns: u64) -> Result<(), EmuError> {
+        if self.cfg.mode == EmuMode::Lockstep {
             self.run.consecutive_invalid += 1;
             if self.run.consecutive_invalid >= self.cfg.watchdog_periods && !self.run.tripped {
                 self.trip(now_ns)?;
             }
         }
         Ok(())
+    }
+
+    /// Whether Command `c` may be acted on: a run is open (the controller
+    /// booted it) and its sequence is ahead of the last one acted on. A
+    /// repeated or stale sequence is a duplicate, a replay or a forgery:
+    /// rejected and counted, and the period has no valid Command (the
+    /// watchdog counts it; its trip forgets the phase, so a controller
+    /// that lost more than half the sequence circle is taken again).
+    fn accept_command(&mut self, c: &Command, now_ns: u64) -> Result<bool, EmuError> {
+        if !self.run.booted {
+            self.stats.commands_outside_run += 1;
+            return Ok(false);
+        }
+        match self.run.command_sequence.check(c.sequence) {
+            Freshness::First | Freshness::Next => Ok(true),
+            Freshness::Gap { .. } => {
+                self.stats.sequence_gaps += 1;
+                self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
+                Ok(true)
+            }
+            verdict @ (Freshness::Repeated | Freshness::Stale) => {
+                if verdict == Freshness::Repeated {
+                    self.stats.repeated_commands += 1;
+                } else {
+                    self.stats.stale_sequence_commands += 1;
+                }
+                self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
+                self.no_valid_command(now_ns)?;
+                Ok(false)
+            }
+        }
     }
 
     fn trip(&mut self, now_ns: u64) -> Result<(), EmuError> {
@@ -265,6 +303,7 @@ impl Emulator {
         }
         self.run.tripped = true;
         self.run.enabled = false;
+        self.run.command_sequence.forget_phase();
         self.run.faults.insert(FaultFlags::WATCHDOG);
         self.watchdog_trips = self.watchdog_trips.saturating_add(1);
         self.stats.watchdog_trips += 1;
@@ -341,11 +380,10 @@ impl Emulator {
         send: &mut SendFrame<'_>,
     ) -> Result<(), EmuError> {
         self.stats.commands += 1;
-        self.run.consecutive_invalid = 0;
-        if self.run.tracker.observe(c.sequence).is_err() {
-            self.stats.sequence_gaps += 1;
-            self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
+        if !self.accept_command(&c, now_ns)? {
+            return Ok(());
         }
+        self.run.consecutive_invalid = 0;
         if c.enable && self.run.tripped {
             self.run.tripped = false;
             self.run.faults.remove(FaultFlags::WATCHDOG);
@@ -480,6 +518,7 @@ impl Emulator {
                     self.finish_run();
                 }
                 self.reset_run()?;
+                self.run.booted = true;
                 self.send_status(send);
                 self.send_heartbeat(NodeState::BootUp, send);
                 Ok(Event::None)
@@ -576,6 +615,12 @@ mod tests {
         })
         .unwrap();
         let mut send = |_: &RawFrame| true;
+        let boot = Frame::Heartbeat(Heartbeat {
+            state: NodeState::BootUp,
+            counter: 0,
+        })
+        .encode(NodeId::CONTROLLER);
+        e.handle_frame(&boot, 0, &mut send).unwrap();
         e.handle_frame(&command(0), 0, &mut send).unwrap();
         // A lifetime the configuration would refuse makes the plant refuse
         // the expiry's first stage, as its clock at its end would.

@@ -13,7 +13,16 @@ fn node() -> NodeId {
     NodeId::new(1).unwrap()
 }
 
+/// An emulator whose run the controller's boot-up heartbeat opened (the
+/// drive acts on Commands only inside a run).
 fn emu(mode: EmuMode, watchdog_periods: u32) -> Emulator {
+    let mut e = unbooted(mode, watchdog_periods);
+    e.handle_frame(&heartbeat(NodeState::BootUp), 0, &mut |_: &RawFrame| true)
+        .unwrap();
+    e
+}
+
+fn unbooted(mode: EmuMode, watchdog_periods: u32) -> Emulator {
     Emulator::new(EmuConfig {
         mode,
         watchdog_periods,

@@ -2,7 +2,7 @@
 //! to its "stopped": what a new run starts afresh (the node's lifetime
 //! counters, such as watchdog trips and the heartbeat counter, live on).
 
-use pmsm_protocol::{FaultFlags, LoadCommand, SequenceTracker};
+use pmsm_protocol::{FaultFlags, FreshnessFilter, LoadCommand};
 
 /// What a drive keeps per run.
 #[derive(Debug, Clone)]
@@ -15,8 +15,12 @@ pub(crate) struct RunState {
     pub(crate) tripped: bool,
     /// Fault bits DriveStatus reports.
     pub(crate) faults: FaultFlags,
-    /// Sequence of the Commands.
-    pub(crate) tracker: SequenceTracker,
+    /// The controller's boot-up heartbeat opened this run: only then are
+    /// Commands acted on.
+    pub(crate) booted: bool,
+    /// Sequence of the Commands: only fresh ones (ahead of the last one
+    /// acted on) are acted on.
+    pub(crate) command_sequence: FreshnessFilter,
     /// Lockstep: Command frames in a row that failed to decode.
     pub(crate) consecutive_invalid: u32,
     /// The LoadCommand received since the last Command, acting from the
@@ -40,7 +44,8 @@ impl RunState {
             enabled: false,
             tripped: false,
             faults: FaultFlags::NONE,
-            tracker: SequenceTracker::new(),
+            booted: false,
+            command_sequence: FreshnessFilter::new(),
             consecutive_invalid: 0,
             pending_load: None,
             load_refused: false,

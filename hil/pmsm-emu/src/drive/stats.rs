@@ -11,6 +11,15 @@ pub struct EmuStats {
     pub ignored_frames: u64,
     /// Commands that arrived out of sequence.
     pub sequence_gaps: u64,
+    /// Commands that repeated the sequence of the last one acted on (a
+    /// duplicate or a replay): rejected, nothing acted on.
+    pub repeated_commands: u64,
+    /// Commands whose sequence lay behind the last one acted on (stale or
+    /// replayed): rejected, nothing acted on.
+    pub stale_sequence_commands: u64,
+    /// Commands that came before the controller's boot-up heartbeat opened
+    /// a run (or after its "stopped" closed it): ignored.
+    pub commands_outside_run: u64,
     /// Times the watchdog put the gates off.
     pub watchdog_trips: u64,
     /// LoadCommands received.
