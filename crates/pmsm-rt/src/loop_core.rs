@@ -134,6 +134,8 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) fault_reset_periods: u32,
     /// The bus was closed and the loop stays up (`end_on_bus_closed` off).
     pub(crate) bus_closed: bool,
+    /// Commands in a row sent with the gates on.
+    pub(crate) gates_on_periods: u32,
 }
 
 /// The channels and the status board the loop talks through.
@@ -193,6 +195,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             overrun_now: false,
             fault_reset_periods: 0,
             bus_closed: false,
+            gates_on_periods: 0,
         }
     }
 

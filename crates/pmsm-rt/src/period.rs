@@ -253,6 +253,7 @@ impl<B: CanBus> Core<'_, B> {
     /// feedback trips in the step itself; the drive's watchdog trips are
     /// events of its DriveStatus).
     fn supervise(&mut self) {
+        self.take_bus_events();
         let timeout_periods =
             self.config.drive_heartbeat_timeout.as_nanos() as u64 / self.config.period_ns();
         if std::mem::take(&mut self.health.bus_error) {
@@ -316,6 +317,11 @@ impl<B: CanBus> Core<'_, B> {
     fn send_period(&mut self, k: u64) -> Sent {
         self.send_due_load(k);
         let enabled = self.state.gates_on();
+        self.gates_on_periods = if enabled {
+            self.gates_on_periods.saturating_add(1)
+        } else {
+            0
+        };
         let vector = if enabled {
             self.next_vector
         } else {
@@ -400,6 +406,13 @@ impl<B: CanBus> Core<'_, B> {
                 output: None,
             },
             Some(Wait::Feedback(fb)) => {
+                // The drive answers an enabled Command with its gates off
+                // and its fault bit: it tripped (its DriveStatus says why).
+                // Only after two periods with the gates on: the Feedback
+                // of the Command before the enable may still say disabled.
+                if fb.fault && !fb.enabled && self.gates_on_periods >= 3 {
+                    self.health.pending_trip = Some(FaultCode::DriveHardware);
+                }
                 let sample = fb.to_sample(self.dc_bus_v);
                 let output = self.handle_event(Event::Feedback(sample), sent.vector);
                 Decided {

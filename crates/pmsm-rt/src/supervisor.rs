@@ -158,8 +158,9 @@ impl FaultLimits {
     /// Checks the limits; the reason of the first one out of range.
     pub fn validate(&self) -> Result<(), &'static str> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
-        if !(pos(self.dc_bus_max_v) && self.dc_bus_min_v.is_finite())
-            || !(0.0..self.dc_bus_max_v).contains(&self.dc_bus_min_v)
+        if !(pos(self.dc_bus_max_v)
+            && self.dc_bus_min_v.is_finite()
+            && (0.0..self.dc_bus_max_v).contains(&self.dc_bus_min_v))
         {
             return Err("fault limits: need 0 <= dc_bus_min_v < dc_bus_max_v, finite");
         }

@@ -6,7 +6,7 @@ use crate::error::RtError;
 use crate::loop_core::{Core, Due};
 use crate::state::FaultCode;
 use crate::stats::StopReason;
-use pmsm_bus::{BusError, CanBus};
+use pmsm_bus::{BusCondition, BusError, BusEvents, CanBus};
 use pmsm_protocol::{
     Command, DriveStatus, FaultFlags, Feedback, Frame, Heartbeat, LoadCommand, NodeId, NodeState,
 };
@@ -22,12 +22,7 @@ pub(crate) enum Wait {
 impl<B: CanBus> Core<'_, B> {
     pub(crate) fn send(&mut self, frame: Frame, node: NodeId) {
         match self.bus.send(&frame.encode(node)) {
-            Ok(()) => {
-                // A frame went out: the link is up and the controller on
-                // the bus.
-                self.health.interface_down = false;
-                self.health.bus_off = false;
-            }
+            Ok(()) => {}
             Err(BusError::Closed) => self.on_bus_closed(),
             Err(e) => {
                 self.stats.send_failures += 1;
@@ -48,19 +43,31 @@ impl<B: CanBus> Core<'_, B> {
     }
 
     /// Notes the class of a bus error for the supervisor: a full transmit
-    /// queue (ENOBUFS), the interface down (ENETDOWN), bus-off.
+    /// queue (ENOBUFS), the interface down (ENETDOWN).
     fn classify(&mut self, e: &BusError) {
         match e {
-            BusError::QueueFull => self.health.tx_full = true,
-            BusError::Io { source, .. } => match source.raw_os_error() {
-                Some(libc::ENETDOWN) | Some(libc::ENODEV) | Some(libc::ENXIO) => {
-                    self.health.interface_down = true
-                }
-                Some(libc::ENOBUFS) => self.health.tx_full = true,
-                _ => {}
-            },
+            BusError::TxOverrun | BusError::QueueFull => self.health.tx_full = true,
+            BusError::InterfaceDown { .. } => self.health.interface_down = true,
             _ => {}
         }
+    }
+
+    /// Once per period: the bus's events since the last period (error
+    /// frames, overflows, the link) and its condition, for the supervisor.
+    pub(crate) fn take_bus_events(&mut self) {
+        let events = self.bus.take_events();
+        let condition = self.bus.condition();
+        if events.contains(BusEvents::TX_OVERRUN) {
+            self.health.tx_full = true;
+        }
+        if events.contains(BusEvents::RX_QUEUE_OVERFLOW) {
+            self.stats.rx_queue_overflows += 1;
+        }
+        self.health.interface_down =
+            condition == BusCondition::InterfaceDown || events.contains(BusEvents::INTERFACE_DOWN);
+        self.health.bus_off =
+            condition == BusCondition::BusOff || events.contains(BusEvents::BUS_OFF);
+        self.health.error_passive = condition == BusCondition::ErrorPassive;
     }
 
     pub(crate) fn send_heartbeat(&mut self, state: NodeState) {

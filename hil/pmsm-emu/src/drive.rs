@@ -42,7 +42,7 @@ use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
 use pmsm_plant::{InverterCommand, LoadEvent as PlantLoad, Plant, PlantError, MAX_ADVANCE_S};
 use pmsm_protocol::{
-    Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Function, Heartbeat,
+    Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Freshness, Function, Heartbeat,
     LoadFeedback, LoadState, NodeId, NodeState, RawFrame,
 };
 use protection::{Measured, Protection};
@@ -250,9 +250,16 @@ impl Emulator {
         self.stats.bad_frames += 1;
         self.bad_frames_reported = self.bad_frames_reported.saturating_add(1);
         self.run.faults.insert(FaultFlags::BAD_FRAME);
-        // Lockstep has no wall clock: a Command that fails to decode is a
-        // period without a valid Command.
-        if was_command && self.cfg.mode == EmuMode::Lockstep {
+        if was_command {
+            self.no_valid_command(now_ns)?;
+        }
+        Ok(())
+    }
+
+    /// Lockstep has no wall clock: a Command that fails to decode, or
+    /// that is rejected, is a period without a valid Command.
+    fn no_valid_command(&mut self, now_ns: u64) -> Result<(), EmuError> {
+        if self.cfg.mode == EmuMode::Lockstep {
             self.run.consecutive_invalid += 1;
             if self.run.consecutive_invalid >= self.cfg.watchdog_periods
                 && !self.protection.watchdog_tripped()
@@ -263,10 +270,43 @@ impl Emulator {
         Ok(())
     }
 
+    /// Whether Command `c` may be acted on: a run is open (the controller
+    /// booted it) and its sequence is ahead of the last one acted on. A
+    /// repeated or stale sequence is a duplicate, a replay or a forgery:
+    /// rejected and counted, and the period has no valid Command (the
+    /// watchdog counts it; its trip forgets the phase, so a controller
+    /// that lost more than half the sequence circle is taken again).
+    fn accept_command(&mut self, c: &Command, now_ns: u64) -> Result<bool, EmuError> {
+        if !self.run.booted {
+            self.stats.commands_outside_run += 1;
+            return Ok(false);
+        }
+        match self.run.command_sequence.check(c.sequence) {
+            Freshness::First | Freshness::Next => Ok(true),
+            Freshness::Gap { .. } => {
+                self.stats.sequence_gaps += 1;
+                self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
+                Ok(true)
+            }
+            verdict @ (Freshness::Repeated | Freshness::Stale) => {
+                if verdict == Freshness::Repeated {
+                    self.stats.repeated_commands += 1;
+                } else {
+                    self.stats.stale_sequence_commands += 1;
+                }
+                self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
+                self.no_valid_command(now_ns)?;
+                Ok(false)
+            }
+        }
+    }
+
     /// The command timeout: latched, and the configured safe reaction
-    /// from now on.
+    /// from now on; the sequence phase is forgotten (a controller that lost
+    /// more than half the sequence circle is taken again).
     fn trip(&mut self, now_ns: u64) -> Result<(), EmuError> {
         self.protection.trip_watchdog();
+        self.run.command_sequence.forget_phase();
         self.latch_safe(now_ns)?;
         self.watchdog_trips = self.watchdog_trips.saturating_add(1);
         self.stats.watchdog_trips += 1;
@@ -376,11 +416,10 @@ impl Emulator {
         send: &mut SendFrame<'_>,
     ) -> Result<(), EmuError> {
         self.stats.commands += 1;
-        self.run.consecutive_invalid = 0;
-        if self.run.tracker.observe(c.sequence).is_err() {
-            self.stats.sequence_gaps += 1;
-            self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
+        if !self.accept_command(&c, now_ns)? {
+            return Ok(());
         }
+        self.run.consecutive_invalid = 0;
         if c.fault_reset && self.protection.tripped() {
             self.stats.fault_resets += 1;
             let now = self.measure(self.run.commands);
@@ -534,6 +573,7 @@ impl Emulator {
                     self.finish_run();
                 }
                 self.reset_run()?;
+                self.run.booted = true;
                 self.send_status(send);
                 self.send_heartbeat(NodeState::BootUp, send);
                 Ok(Event::None)
@@ -634,6 +674,13 @@ mod tests {
         })
         .unwrap();
         let mut send = |_: &RawFrame| true;
+        let boot = Frame::Heartbeat(Heartbeat {
+            state: NodeState::BootUp,
+            counter: 0,
+            faults: FaultFlags::NONE,
+        })
+        .encode(NodeId::CONTROLLER);
+        e.handle_frame(&boot, 0, &mut send).unwrap();
         e.handle_frame(&command(0), 0, &mut send).unwrap();
         // A lifetime the configuration would refuse makes the plant refuse
         // the expiry's first stage, as its clock at its end would.

@@ -171,9 +171,11 @@ fn over_speed_trips_within_a_period_of_its_level() {
     boot(&mut e);
     let mut seen = Seen::default();
     let mut before_rpm = 0.0;
-    for k in 0..4000u32 {
+    let mut seq = 0u8;
+    for _ in 0..200 {
         before_rpm = pmsm_core::units::rad_s_to_rpm(e.plant().state().omega_m_rad_s);
-        if !seen.answer(&feed(&mut e, &command(k as u8, false))) {
+        seq = seq.wrapping_add(1);
+        if !seen.answer(&feed(&mut e, &command(seq, false))) {
             break;
         }
     }
@@ -183,8 +185,9 @@ fn over_speed_trips_within_a_period_of_its_level() {
         "{before_rpm} -> {rpm} rpm"
     );
     assert_eq!(e.plant().latched_command(), InverterCommand::GatesOff);
-    for k in 0..4u8 {
-        seen.answer(&feed(&mut e, &command(k, false)));
+    for _ in 0..4 {
+        seq = seq.wrapping_add(1);
+        seen.answer(&feed(&mut e, &command(seq, false)));
     }
     assert!(seen.both_contain(FaultFlags::OVER_SPEED));
 }

@@ -232,13 +232,14 @@ impl Protection {
             .inject
             .current_peak_a(m.period, measured_a, self.cfg.max_current_a);
         let mut present = FaultFlags::NONE;
-        if !(peak_a <= self.cfg.max_current_a) {
+        // Not a number counts as beyond the level.
+        if peak_a.is_nan() || peak_a > self.cfg.max_current_a {
             present.insert(FaultFlags::OVER_CURRENT);
         }
         if !(self.cfg.dc_bus_min_v..=self.cfg.dc_bus_max_v).contains(&m.dc_bus_v) {
             present.insert(FaultFlags::DC_BUS);
         }
-        if !(m.speed_rpm.abs() <= self.cfg.over_speed_rpm) {
+        if m.speed_rpm.is_nan() || m.speed_rpm.abs() > self.cfg.over_speed_rpm {
             present.insert(FaultFlags::OVER_SPEED);
         }
         present
