@@ -316,8 +316,17 @@ mod tests {
             },
         ];
         for c in bad {
-            assert!(c.validate().is_err(), "{c:?}");
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.fault_code(), Some(crate::FaultCode::ConfigInvalid));
         }
+        let bad_limits = RtConfig {
+            fault_limits: crate::FaultLimits {
+                dc_bus_min_v: 1000.0,
+                ..crate::FaultLimits::default()
+            },
+            ..d
+        };
+        assert!(bad_limits.validate().is_err());
         // A long feedback timeout is fine in lockstep.
         let ls = RtConfig {
             feedback_timeout: Duration::from_secs(5),
