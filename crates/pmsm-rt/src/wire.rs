@@ -124,9 +124,12 @@ impl<B: CanBus> Core<'_, B> {
     /// the loop's own recovery answers the gap that caused it; a hardware
     /// fault flag is one whenever it is set.
     fn on_drive_status(&mut self, s: DriveStatus) {
-        self.health.drive_hardware = s.faults.contains(FaultFlags::OVER_CURRENT)
-            || s.faults.contains(FaultFlags::DC_BUS)
-            || s.faults.contains(FaultFlags::OVER_SPEED);
+        // While the fault reset of a clear is still going out, a status
+        // the drive sent before it took the reset says nothing new.
+        self.health.drive_hardware = self.fault_reset_periods == 0
+            && (s.faults.contains(FaultFlags::OVER_CURRENT)
+                || s.faults.contains(FaultFlags::DC_BUS)
+                || s.faults.contains(FaultFlags::OVER_SPEED));
         self.dc_bus_v = s.dc_bus_v();
         self.stats.last_drive_status = Some(s);
         let trips = s.watchdog_trips;

@@ -178,8 +178,12 @@ fn a_dc_bus_sag_is_under_voltage_and_a_clear_waits_for_the_bus() {
         Some(from + 2000),
     );
     let (fault, safe) = fault_and_safe(&t, 0);
-    // The drive trips at once; its Feedback says so within two periods.
-    assert!((from..=from + 2).contains(&fault), "fault at {fault}");
+    // The bus sags at 0.2 V per period: the drive trips below 180 V, 656
+    // periods in; its Feedback says so within two periods.
+    assert!(
+        (from + 656..=from + 658).contains(&fault),
+        "fault at {fault}, sag from {from}"
+    );
     assert_eq!(safe, fault + 1);
     // DriveStatus (every 400 periods) brings the voltage: under-voltage.
     let later = &t[(fault + 401) as usize];

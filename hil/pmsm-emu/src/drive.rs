@@ -31,7 +31,9 @@ mod slow_frames;
 mod stats;
 
 pub use expiry::{VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS};
-pub use protection::{DcBusInjection, FaultInjection, ProtectionConfig, SafeReaction};
+pub use protection::{
+    DcBusInjection, FaultInjection, ProtectionConfig, SafeReaction, DC_BUS_SLEW_V_PER_PERIOD,
+};
 pub use stats::EmuStats;
 
 use crate::config::{EmuConfig, EmuMode};

@@ -63,7 +63,9 @@ mod run;
 pub mod trace;
 
 pub use config::{EmuConfig, EmuMode, DEFAULT_WATCHDOG_PERIODS, MAX_TRACE_CAPACITY};
-pub use drive::{DcBusInjection, FaultInjection, ProtectionConfig, SafeReaction};
+pub use drive::{
+    DcBusInjection, FaultInjection, ProtectionConfig, SafeReaction, DC_BUS_SLEW_V_PER_PERIOD,
+};
 pub use drive::{
     EmuStats, Emulator, Event, SendFrame, VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS,
 };

@@ -76,7 +76,9 @@ struct Args {
     #[arg(long)]
     inject_over_current_at: Option<u64>,
     /// Inject a DC-bus excursion in every run: VOLTS@PERIOD+COUNT (e.g.
-    /// `100@20000+4000`: 100 V from period 20000 for 4000 periods).
+    /// `150@20000+4000`: from period 20000 the bus moves towards 150 V at
+    /// 0.2 V per period, holds until 4000 periods have passed, then moves
+    /// back).
     #[arg(long, value_parser = parse_dc_bus_injection)]
     inject_dc_bus: Option<DcBusInjection>,
     /// Free-running: periods a Command's vector acts without a newer
@@ -136,7 +138,7 @@ fn parse_duration(text: &str) -> Result<Duration, String> {
 
 /// `--inject-dc-bus`: `VOLTS@PERIOD+COUNT`.
 fn parse_dc_bus_injection(text: &str) -> Result<DcBusInjection, String> {
-    let bad = || format!("`{text}`: expected VOLTS@PERIOD+COUNT, e.g. 100@20000+4000");
+    let bad = || format!("`{text}`: expected VOLTS@PERIOD+COUNT, e.g. 150@20000+4000");
     let (volts, rest) = text.split_once('@').ok_or_else(bad)?;
     let (from, count) = rest.split_once('+').ok_or_else(bad)?;
     let injection = DcBusInjection {

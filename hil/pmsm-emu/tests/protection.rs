@@ -124,39 +124,59 @@ fn an_injected_over_current_trips_in_its_period_and_clears_only_on_a_reset() {
 
 #[test]
 fn a_dc_bus_excursion_trips_and_a_reset_during_it_is_refused() {
+    // 0.2 V per period down from 311 V towards 300 V from period 2 for 20
+    // periods, then back; the window's floor at 310 V.
     let mut e = emu(EmuConfig {
         inject: FaultInjection {
             dc_bus: Some(DcBusInjection {
                 from_period: 2,
-                periods: 5,
-                volts: 100.0,
+                periods: 20,
+                volts: 300.0,
             }),
             ..FaultInjection::default()
+        },
+        protection: ProtectionConfig {
+            dc_bus_min_v: 310.0,
+            ..ProtectionConfig::default()
         },
         ..EmuConfig::default()
     });
     boot(&mut e);
     let mut seen = Seen::default();
-    seen.answer(&feed(&mut e, &command(0, false)));
-    seen.answer(&feed(&mut e, &command(1, false)));
-    assert!(!seen.answer(&feed(&mut e, &command(2, false))));
+    let mut seq = 0u8;
+    let mut next = |e: &mut Emulator, reset: bool| {
+        let frames = feed(e, &command(seq, reset));
+        seq = seq.wrapping_add(1);
+        frames
+    };
+    // Below 310 V from period 8 (311 - 0.2 * 6 = 309.8).
+    for k in 0..8 {
+        assert!(seen.answer(&next(&mut e, false)), "period {k}");
+    }
+    assert!(!seen.answer(&next(&mut e, false)), "period 8 trips");
     let mut dc = None;
-    for k in 3..5 {
-        let frames = feed(&mut e, &command(k, k == 4));
-        // Still at 100 V: the reset at period 4 keeps the fault.
+    for _ in 9..20 {
+        // Still below: a reset keeps the fault.
+        let frames = next(&mut e, true);
         assert!(!seen.answer(&frames));
-        dc = dc.or(frames.iter().find_map(|f| match f {
-            Frame::DriveStatus(s) => Some(s.dc_bus_v()),
-            _ => None,
-        }));
+        dc = frames
+            .iter()
+            .find_map(|f| match f {
+                Frame::DriveStatus(s) => Some(s.dc_bus_v()),
+                _ => None,
+            })
+            .or(dc);
     }
-    assert_eq!(dc, Some(100.0), "the status reports the bus it measures");
+    assert!(
+        dc.is_some_and(|v| v < 310.0),
+        "the status reports the bus it measures: {dc:?}"
+    );
     assert!(seen.both_contain(FaultFlags::DC_BUS));
-    for k in 5..7 {
-        assert!(!seen.answer(&feed(&mut e, &command(k, false))));
+    // Back above 310 V by period 40; the reset clears it.
+    for _ in 20..40 {
+        next(&mut e, false);
     }
-    // Period 7: the bus is back; the reset clears it.
-    assert!(seen.answer(&feed(&mut e, &command(7, true))));
+    assert!(seen.answer(&next(&mut e, true)));
 }
 
 #[test]

@@ -85,15 +85,32 @@ pub struct FaultInjection {
     pub dc_bus: Option<DcBusInjection>,
 }
 
-/// A DC-bus excursion.
+/// A DC-bus excursion: from `from_period` the bus moves towards `volts`
+/// at [`DC_BUS_SLEW_V_PER_PERIOD`], holds there, and after `periods`
+/// moves back at the same rate (a DC link's capacitor cannot jump).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DcBusInjection {
     /// First period of the excursion.
     pub from_period: u64,
-    /// How many periods it lasts.
+    /// How many periods it moves towards and holds `volts`.
     pub periods: u64,
-    /// The bus voltage meanwhile, V.
+    /// The bus voltage it moves to, V.
     pub volts: f64,
+}
+
+/// How fast an injected DC-bus excursion moves: 0.2 V per period (4000 V/s,
+/// 80 V per 20 ms DriveStatus interval: a 2 mF link with 8 A), slower than
+/// the controller's plausibility limit on DriveStatus.
+pub const DC_BUS_SLEW_V_PER_PERIOD: f64 = 0.2;
+
+/// `from` moved towards `to` by at most `periods * DC_BUS_SLEW_V_PER_PERIOD`.
+fn slew(from: f64, to: f64, periods: u64) -> f64 {
+    let step = periods as f64 * DC_BUS_SLEW_V_PER_PERIOD;
+    if (to - from).abs() <= step {
+        to
+    } else {
+        from + step.copysign(to - from)
+    }
 }
 
 impl FaultInjection {
@@ -109,14 +126,18 @@ impl FaultInjection {
 
     /// The DC bus the drive measures in `period`, given the true `dc_bus_v`.
     pub fn dc_bus_v(&self, period: u64, dc_bus_v: f64) -> f64 {
-        match self.dc_bus {
-            Some(d)
-                if (d.from_period..d.from_period.saturating_add(d.periods)).contains(&period) =>
-            {
-                d.volts
-            }
-            _ => dc_bus_v,
+        let Some(d) = self.dc_bus else {
+            return dc_bus_v;
+        };
+        if period < d.from_period {
+            return dc_bus_v;
         }
+        let end = d.from_period.saturating_add(d.periods);
+        if period < end {
+            return slew(dc_bus_v, d.volts, period - d.from_period);
+        }
+        let held = slew(dc_bus_v, d.volts, d.periods);
+        slew(held, dc_bus_v, period - end)
     }
 
     /// The phase current peak the comparator sees in `period`, A.
@@ -357,10 +378,23 @@ mod tests {
         let mut p = Protection::new(ProtectionConfig::default(), inject);
         assert!(p.check(&calm(4)).is_empty());
         assert_eq!(p.check(&calm(5)), FaultFlags::OVER_CURRENT);
+        // 0.2 V per period down from 311 V for 3 periods, then back.
+        let near = |a: f64, b: f64| (a - b).abs() < 1e-9;
         assert_eq!(inject.dc_bus_v(9, 311.0), 311.0);
-        assert_eq!(inject.dc_bus_v(10, 311.0), 100.0);
-        assert_eq!(inject.dc_bus_v(12, 311.0), 100.0);
-        assert_eq!(inject.dc_bus_v(13, 311.0), 311.0);
+        assert!(near(inject.dc_bus_v(10, 311.0), 311.0));
+        assert!(near(inject.dc_bus_v(12, 311.0), 310.6));
+        assert!(near(inject.dc_bus_v(13, 311.0), 310.4));
+        assert!(near(inject.dc_bus_v(15, 311.0), 310.8));
+        assert_eq!(inject.dc_bus_v(1000, 311.0), 311.0);
+        let deep = FaultInjection {
+            dc_bus: Some(DcBusInjection {
+                from_period: 0,
+                periods: 10_000,
+                volts: 150.0,
+            }),
+            ..FaultInjection::default()
+        };
+        assert_eq!(deep.dc_bus_v(9_999, 311.0), 150.0);
         let bad = FaultInjection {
             dc_bus: Some(DcBusInjection {
                 from_period: 0,
