@@ -7,9 +7,13 @@
 //! |---|---|---|
 //! | 0 | u8 | NMT state: 0x00 boot-up, 0x04 stopped, 0x05 operational, 0x7F pre-operational |
 //! | 1..=4 | u32 LE | counter, +1 per heartbeat, wrapping |
-//! | 5..=7 | all | reserved, 0 |
+//! | 5 | all | reserved, 0 |
+//! | 6..=7 | u16 LE | CRC-16/CCITT-FALSE over the id and bytes 0..=5 |
+//!
+//! The drive acts on the controller's heartbeat (boot-up opens a run,
+//! stopped closes it), the controller on the drive's: both are sealed.
 
-use crate::wire::reserved_zero;
+use crate::wire::{check_crc, reserved_zero, seal};
 use crate::DecodeError;
 
 /// The CANopen NMT states, with their CANopen codes.
@@ -50,17 +54,20 @@ pub struct Heartbeat {
 }
 
 impl Heartbeat {
-    /// The 8 data bytes.
-    pub fn to_bytes(&self) -> [u8; 8] {
+    /// The 8 data bytes of the frame with id `id`, CRC included.
+    pub fn to_bytes(&self, id: u16) -> [u8; 8] {
         let mut data = [0u8; 8];
         data[0] = self.state as u8;
         data[1..5].copy_from_slice(&self.counter.to_le_bytes());
+        seal(id, &mut data);
         data
     }
 
-    /// Decodes 8 data bytes: reserved bits, state.
-    pub fn from_bytes(data: &[u8; 8]) -> Result<Heartbeat, DecodeError> {
-        reserved_zero(u32::from_le_bytes([data[5], data[6], data[7], 0]), !0)?;
+    /// Decodes the 8 data bytes of the frame with id `id`: CRC, reserved
+    /// bits, state.
+    pub fn from_bytes(id: u16, data: &[u8; 8]) -> Result<Heartbeat, DecodeError> {
+        check_crc(id, data)?;
+        reserved_zero(u32::from(data[5]), 0xFF)?;
         let state = NodeState::from_code(data[0]).ok_or(DecodeError::OutOfRange {
             field: "Heartbeat.state",
             value: data[0],

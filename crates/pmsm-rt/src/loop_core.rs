@@ -54,7 +54,7 @@ pub(crate) struct Health {
     /// The period of the last drive heartbeat.
     pub(crate) last_heartbeat_period: u64,
     /// The drive's watchdog-trip count of its last DriveStatus.
-    pub(crate) drive_watchdog_trips: Option<u16>,
+    pub(crate) drive_watchdog_trips: Option<u8>,
     /// A fault the frames of this period showed.
     pub(crate) pending_trip: Option<FaultCode>,
     /// This period had a bus error (receive error, refused send).
@@ -101,6 +101,8 @@ pub(crate) struct Core<'m, B: CanBus> {
     /// Two-sample schedule, after the last period: the sequence of the
     /// last Command, whose Feedback no period steps on (not late).
     pub(crate) unanswered_last: Option<u8>,
+    /// What was sent and accepted, to judge the drive's frames by.
+    pub(crate) guard: crate::frame_check::FrameGuard,
 }
 
 /// The channels and the status board the loop talks through.
@@ -147,6 +149,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             stop: None,
             early_feedback: None,
             unanswered_last: None,
+            guard: crate::frame_check::FrameGuard::new(),
         }
     }
 

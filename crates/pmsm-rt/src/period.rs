@@ -280,6 +280,7 @@ impl<B: CanBus> Core<'_, B> {
             VoltageVector::V0
         };
         let sequence = self.command_sequence;
+        self.guard.sent(sequence, vector, enabled);
         let sent_ns = self.clock.now_ns();
         self.send(
             Frame::Command(Command::new(vector, enabled, sequence)),

@@ -110,17 +110,35 @@ pub enum FaultCode {
     BusErrors = 5,
     /// The bus was closed under the loop (the loop ends).
     BusClosed = 6,
+    /// Two different frames claim one slot: a second Feedback for a period
+    /// already answered, a DriveStatus repeating an accepted sequence.
+    /// CAN has no authentication: one of them is not the drive's.
+    ConflictingFrames = 21,
+    /// A DriveStatus whose DC-bus voltage moved further from the last
+    /// accepted one than the bus capacitance allows
+    /// (`frame_check::DC_BUS_MAX_SLEW_V_PER_S`): forged or corrupt.
+    DcBusImplausible = 22,
+    /// The drive's Feedback says it has a latched fault (its `fault` bit).
+    DriveReportedFault = 23,
+    /// The drive's Feedback contradicts the Command it answers: not enabled
+    /// while the loop commands enable (and no fault said why), or enabled
+    /// while it commands the gates off.
+    DriveEnableMismatch = 24,
 }
 
 impl FaultCode {
     /// Every code, in order.
-    pub const ALL: [FaultCode; 6] = [
+    pub const ALL: [FaultCode; 10] = [
         FaultCode::LostFeedback,
         FaultCode::DriveWatchdog,
         FaultCode::DriveHardware,
         FaultCode::HeartbeatLost,
         FaultCode::BusErrors,
         FaultCode::BusClosed,
+        FaultCode::ConflictingFrames,
+        FaultCode::DcBusImplausible,
+        FaultCode::DriveReportedFault,
+        FaultCode::DriveEnableMismatch,
     ];
 
     /// The number of the code (docs/faults.md).
@@ -143,6 +161,10 @@ impl FaultCode {
             FaultCode::HeartbeatLost => "heartbeat-lost",
             FaultCode::BusErrors => "bus-errors",
             FaultCode::BusClosed => "bus-closed",
+            FaultCode::ConflictingFrames => "conflicting-frames",
+            FaultCode::DcBusImplausible => "dc-bus-implausible",
+            FaultCode::DriveReportedFault => "drive-reported-fault",
+            FaultCode::DriveEnableMismatch => "drive-enable-mismatch",
         }
     }
 
@@ -155,6 +177,12 @@ impl FaultCode {
             FaultCode::HeartbeatLost => "no heartbeat from the drive",
             FaultCode::BusErrors => "repeated bus errors",
             FaultCode::BusClosed => "the bus was closed",
+            FaultCode::ConflictingFrames => {
+                "two different frames for one period or sequence (duplicate or forged)"
+            }
+            FaultCode::DcBusImplausible => "a DC-bus voltage jump no bus capacitance allows",
+            FaultCode::DriveReportedFault => "the drive's Feedback reports a latched fault",
+            FaultCode::DriveEnableMismatch => "the drive's enabled state contradicts the Command",
         }
     }
 
@@ -169,6 +197,10 @@ impl FaultCode {
             FaultCode::HeartbeatLost => Some(0x8130),
             FaultCode::BusErrors => Some(0x8100),
             FaultCode::BusClosed => Some(0x8100),
+            FaultCode::ConflictingFrames => Some(0x8100),
+            FaultCode::DcBusImplausible => None,
+            FaultCode::DriveReportedFault => Some(0x1000),
+            FaultCode::DriveEnableMismatch => Some(0x8100),
         }
     }
 }
