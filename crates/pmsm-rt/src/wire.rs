@@ -153,7 +153,9 @@ impl<B: CanBus> Core<'_, B> {
                 return false;
             }
         };
-        if fb.fault && self.state.gates_on() {
+        // The drive clears a watchdog trip on a Command with enable = 1:
+        // a latched fault in its answer to one is a fault it keeps.
+        if fb.fault && commanded_enable && self.state.gates_on() {
             self.flag(FaultCode::DriveReportedFault);
         }
         if commanded_enable != fb.enabled {
