@@ -60,8 +60,10 @@ pub fn check_emulator(input: &[u8]) {
             sent.push(*f);
             true
         };
-        if flags & FLAG_TICK != 0 {
-            emu.tick(now_ns, &mut send);
+        if flags & FLAG_TICK != 0 && emu.tick(now_ns, &mut send).is_err() {
+            // The plant refused the advance (a run failing loudly is an
+            // outcome, not a crash): this input ends here.
+            return;
         }
         check_sent(&sent, node);
         sent.clear();
@@ -80,7 +82,7 @@ pub fn check_emulator(input: &[u8]) {
         };
         let event = emu.handle_frame(&raw, now_ns, &mut send);
         if !acted_on {
-            assert_eq!(event, Event::None, "{raw:?}");
+            assert!(matches!(event, Ok(Event::None)), "{raw:?}: {event:?}");
             assert!(sent.is_empty(), "answered {raw:?} with {sent:?}");
             assert_eq!(
                 (emu.plant().time_s(), emu.plant().sample()),
@@ -96,6 +98,10 @@ pub fn check_emulator(input: &[u8]) {
             assert_eq!(stats.commands, stats_before.commands, "{raw:?}");
             assert_eq!(stats.load_commands, stats_before.load_commands, "{raw:?}");
         }
+        let Ok(event) = event else {
+            // A frame the drive acted on made the plant refuse to advance.
+            return;
+        };
         if event == Event::RunEnded {
             emu.acknowledge_stop(&mut |f: &RawFrame| {
                 sent.push(*f);
