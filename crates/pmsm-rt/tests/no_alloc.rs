@@ -13,7 +13,7 @@ use pmsm_emu::{EmuConfig, EmuLimits, EmuMode};
 use pmsm_rt::{Request, RtConfig, RtMode};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 struct Counting;
 
@@ -40,18 +40,6 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-fn wait_for_periods(handle: &pmsm_rt::RtHandle, n: u64) {
-    let give_up = Instant::now() + Duration::from_secs(120);
-    while handle.periods_done() < n {
-        assert!(
-            Instant::now() < give_up,
-            "loop stuck at {}",
-            handle.periods_done()
-        );
-        std::thread::sleep(Duration::from_millis(1));
-    }
-}
 
 /// Allocations seen between period `from` and period `to` of a loop run
 /// with `rt` against an emulator in `mode`.
@@ -101,7 +89,7 @@ fn allocations_between(
         )
         .unwrap();
     let reader = handle.status_reader().clone();
-    wait_for_periods(&handle, from);
+    common::wait_for_period(&handle, from);
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     let c = handle.commander();
     c.send(
@@ -120,7 +108,7 @@ fn allocations_between(
         },
     )
     .unwrap();
-    wait_for_periods(&handle, from + (to - from) / 2);
+    common::wait_for_period(&handle, from + (to - from) / 2);
     c.send(3, Request::SwitchController(next)).unwrap();
     let mut seen = 0;
     while handle.periods_done() < to {
@@ -129,7 +117,7 @@ fn allocations_between(
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     assert!(seen > from, "status snapshots were read in the window");
-    wait_for_periods(&handle, to + 400);
+    common::wait_for_period(&handle, to + 400);
     assert_eq!(reader.status().controller, ControllerKind::FtcFtdoPlus);
     let stats = handle.join().unwrap();
     rig.bus.close();

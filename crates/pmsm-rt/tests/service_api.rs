@@ -11,19 +11,9 @@ use pmsm_emu::EmuLimits;
 use pmsm_rt::{
     Ack, FaultCode, LoopState, Outcome, Refusal, Request, RtConfig, RtHandle, StopReason, Telemetry,
 };
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-fn wait_for_period(handle: &RtHandle, n: u64) {
-    let give_up = Instant::now() + Duration::from_secs(120);
-    while handle.periods_done() < n {
-        assert!(
-            Instant::now() < give_up,
-            "loop stuck at {}",
-            handle.periods_done()
-        );
-        std::thread::sleep(Duration::from_micros(200));
-    }
-}
+use common::wait_for_period;
 
 fn ack_of(handle: &RtHandle, id: u64) -> Ack {
     let ack = handle

@@ -115,3 +115,17 @@ pub fn run_dropping_feedbacks(
     let _ = rig.emu.finish();
     (stats, telemetry.try_iter().collect())
 }
+
+/// Waits until the loop has run `n` periods; fails the test if it is stuck
+/// for two minutes.
+pub fn wait_for_period(handle: &pmsm_rt::RtHandle, n: u64) {
+    let give_up = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while handle.periods_done() < n {
+        assert!(
+            std::time::Instant::now() < give_up,
+            "loop stuck at {}",
+            handle.periods_done()
+        );
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    }
+}
