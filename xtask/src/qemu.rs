@@ -41,9 +41,13 @@ impl Ended {
     }
 }
 
-/// The guest kernel's command line.
+/// The guest kernel's command line. `preempt=full`: the guest kernel (Debian's,
+/// PREEMPT_DYNAMIC) boots with voluntary preemption otherwise, and a long
+/// non-preemptible kernel path in a process start or exit then holds off the
+/// SCHED_FIFO loop and drive for a millisecond or more; a drive controller runs a
+/// fully preemptible (or PREEMPT_RT) kernel.
 pub fn kernel_cmdline(extra: &str) -> String {
-    let base = "console=ttyS0 quiet panic=-1 mitigations=off";
+    let base = "console=ttyS0 quiet panic=-1 mitigations=off preempt=full";
     match extra.trim() {
         "" => base.to_string(),
         extra => format!("{base} {extra}"),
@@ -170,7 +174,7 @@ mod tests {
             plain.join(" "),
             "-accel tcg -cpu max -m 512 -smp 2 -display none -monitor none -no-reboot -nic none \
              -kernel /c/vmlinuz -initrd /t/initramfs.cpio.gz \
-             -append console=ttyS0 quiet panic=-1 mitigations=off \
+             -append console=ttyS0 quiet panic=-1 mitigations=off preempt=full \
              -serial stdio -serial file:/o/ttyS1.bin"
         );
         let icount = Boot {
@@ -196,7 +200,7 @@ mod tests {
             .expect("-append");
         assert_eq!(
             counted[append + 1],
-            "console=ttyS0 quiet panic=-1 mitigations=off nohz_full=1"
+            "console=ttyS0 quiet panic=-1 mitigations=off preempt=full nohz_full=1"
         );
     }
 

@@ -165,9 +165,10 @@ impl DaemonHandle {
         let _ = std::fs::remove_file(&self.socket_path);
         match stats {
             Some(Ok(s)) => tracing::info!(
-                "loop ended after {} periods ({} lost feedbacks, {} overruns)",
+                "loop ended after {} periods ({} lost feedbacks, at most {} in a row, {} overruns)",
                 s.periods,
                 s.lost_feedback,
+                s.max_consecutive_lost,
                 s.overruns
             ),
             Some(Err(e)) => tracing::error!("{e}"),
