@@ -103,6 +103,12 @@ pub struct DriveOutput {
     pub sector: u8,
 }
 
+/// Time constant of the torque-reference low-pass a switched-in speed
+/// controller gets as the steady-state torque, s: long against the
+/// sample-to-sample ripple of the FTC laws (up to 0.3 N m), short against a
+/// load change.
+pub const STEADY_TORQUE_TIME_S: f64 = 2e-3;
+
 /// The controller side of the drive.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DriveController {
@@ -124,6 +130,11 @@ pub struct DriveController {
     /// The speed reference of the last step, rad/s (a switched-in speed
     /// controller starts from it).
     last_omega_ref_rad_s: f64,
+    /// Te* low-passed over [`STEADY_TORQUE_TIME_S`], N m: handed to a
+    /// switched-in controller as what holds the load.
+    steady_torque_ref_nm: f64,
+    /// That low-pass's weight of a new sample.
+    steady_torque_weight: f64,
     rejected_samples: u64,
     coasted_periods: u64,
     steps_on_model: u64,
@@ -152,6 +163,8 @@ impl DriveController {
             last_i_ab: AlphaBeta::default(),
             predicting: false,
             last_omega_ref_rad_s: 0.0,
+            steady_torque_ref_nm: 0.0,
+            steady_torque_weight: -libm::expm1(-h / STEADY_TORQUE_TIME_S),
             rejected_samples: 0,
             coasted_periods: 0,
             steps_on_model: 0,
@@ -219,6 +232,8 @@ impl DriveController {
             .dtc
             .step(i_ab, theta_e, np * omega_est_rad_s, dc_bus_v, torque_ref_nm);
         self.push_torque_ref(torque_ref_nm);
+        self.steady_torque_ref_nm +=
+            self.steady_torque_weight * (torque_ref_nm - self.steady_torque_ref_nm);
         self.last_dc_bus_v = dc_bus_v;
         self.last_i_ab = i_ab;
         self.last_omega_ref_rad_s = reference.omega_ref_rad_s;
@@ -378,6 +393,7 @@ impl DriveController {
         self.restart_observers();
         self.speed.reset();
         self.torque_ref_history_nm = [0.0; 3];
+        self.steady_torque_ref_nm = 0.0;
         self.last_output = DriveOutput {
             omega_est_rad_s: self.speed_estimator.omega_rad_s(),
             ..Self::idle_output(&self.config)
@@ -390,6 +406,7 @@ impl DriveController {
         self.speed_estimator.reset();
         self.speed.reset();
         self.torque_ref_history_nm = [0.0; 3];
+        self.steady_torque_ref_nm = 0.0;
         self.last_output = Self::idle_output(&self.config);
         self.last_dc_bus_v = 0.0;
         self.last_i_ab = AlphaBeta::default();
@@ -406,10 +423,10 @@ impl DriveController {
 
     /// Replaces the speed controller without a bump: `next` takes the
     /// drive's actuation delay and is preset ([`SpeedController::preset`])
-    /// from the running state, the torque reference of the last step and
-    /// the running controller's disturbance estimate (`-Te*/J`, the steady
-    /// state, if it has none). Returns the controller it replaced. No
-    /// allocation.
+    /// from the running state, the torque reference of the last step, its
+    /// low-passed value and the running controller's disturbance estimate
+    /// (`-Te*/J`, the steady state, if it has none). Returns the controller
+    /// it replaced. No allocation.
     pub fn switch_speed_controller(&mut self, mut next: AnySpeedController) -> AnySpeedController {
         next.set_actuation_delay(self.config.actuation_delay);
         let torque_ref_nm = self.last_output.torque_ref_nm;
@@ -417,6 +434,7 @@ impl DriveController {
             omega_meas_rad_s: self.speed_estimator.omega_rad_s(),
             omega_ref_rad_s: self.last_omega_ref_rad_s,
             torque_ref_nm,
+            steady_torque_ref_nm: self.steady_torque_ref_nm,
             disturbance_rad_s2: self
                 .speed
                 .disturbance_estimate_rad_s2()

@@ -266,13 +266,45 @@ fn a_silent_drive_heartbeat_and_a_closed_bus_are_faults() {
     );
 }
 
+/// From FTC+FTDO (the one running), every ordered pair of the four
+/// controllers exactly once.
+const SWITCH_TOUR: [ControllerKind; 12] = {
+    use ControllerKind::*;
+    [
+        Pi,
+        PEso,
+        FtcFtdo,
+        FtcFtdoPlus,
+        Pi,
+        FtcFtdo,
+        PEso,
+        FtcFtdoPlus,
+        PEso,
+        Pi,
+        FtcFtdoPlus,
+        FtcFtdo,
+    ]
+};
+
+/// Largest torque-reference step a switch may make, N m: under the DTC's
+/// own torque ripple (+-0.5 N m at one sample of delay,
+/// docs/experiments.md), so the drive cannot tell.
+const SWITCH_TORQUE_STEP_NM: f64 = 0.5;
+
+/// Largest speed deviation from the set-point in the 75 ms after a
+/// switch, rpm.
+const SWITCH_SPEED_BAND_RPM: f64 = 15.0;
+
 #[test]
-fn a_controller_switch_at_steady_state_keeps_the_speed_in_its_band() {
-    // 1000 rpm, 2 N m from 0.2 s, FTC+FTDO; at 0.5 s a switch to each of
-    // the others in turn, 0.1 s apart.
+fn every_controller_switch_at_steady_state_is_bumpless() {
+    // 1000 rpm, 2 N m from 0.2 s, FTC+FTDO; from 0.5 s a switch every
+    // 0.1 s along SWITCH_TOUR.
+    let spacing = 2000u64;
+    let first = 10_000u64;
+    let end = first + spacing * SWITCH_TOUR.len() as u64;
     let rt = RtConfig {
-        max_periods: Some(20_000),
-        telemetry_capacity: 32_768,
+        max_periods: Some(end + 1000),
+        telemetry_capacity: 65_536,
         ..RtConfig::lockstep()
     };
     let rig = common::rig(rt, common::lockstep_emu(), EmuLimits::default());
@@ -284,15 +316,9 @@ fn a_controller_switch_at_steady_state_keeps_the_speed_in_its_band() {
     let handle = rig.rt.start().unwrap();
     let motor = pmsm_core::MotorParams::PAPER_TABLE1;
     let mut switched = Vec::new();
-    for (i, kind) in [
-        ControllerKind::Pi,
-        ControllerKind::PEso,
-        ControllerKind::FtcFtdoPlus,
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        wait_for_period(&handle, 10_000 + 2000 * i as u64);
+    let mut from = ControllerKind::FtcFtdo;
+    for (i, kind) in SWITCH_TOUR.into_iter().enumerate() {
+        wait_for_period(&handle, first + spacing * i as u64);
         let next = SpeedGains::default()
             .build(
                 kind,
@@ -308,22 +334,20 @@ fn a_controller_switch_at_steady_state_keeps_the_speed_in_its_band() {
             .unwrap();
         let ack = ack_of(&handle, id);
         assert_eq!(ack.outcome, Outcome::Applied);
-        switched.push((kind, ack.period as usize));
+        switched.push((from, kind, ack.period as usize));
+        from = kind;
     }
-    wait_for_period(&handle, 18_000);
-    assert_eq!(handle.status().controller, ControllerKind::FtcFtdoPlus);
+    wait_for_period(&handle, end);
+    assert_eq!(handle.status().controller, ControllerKind::FtcFtdo);
     handle.commander().stop().unwrap();
     let stats = handle.join().unwrap();
     let _ = rig.emu.finish();
     let t: Vec<_> = telemetry.try_iter().collect();
-    for (kind, k) in switched {
+    for (from, kind, k) in switched {
         let before = t[k - 1].torque_ref_nm().unwrap();
         let after = t[k].torque_ref_nm().unwrap();
-        // Bumpless: the switch moves Te* by less than the DTC's own torque
-        // ripple (+-0.5 N m at one sample of delay, docs/experiments.md), so
-        // the drive cannot tell. FTC+FTDO+ takes over from P+ESO with steps
-        // of 0.17-0.36 N m (its reference shaper and lead restart), where
-        // P+ESO itself moved Te* by 0.015 N m a sample: printed below.
+        // Printed for comparison: the largest step the outgoing
+        // controller itself made in the 200 samples before.
         let own_step = t[k - 200..k]
             .windows(2)
             .map(|w| (w[1].torque_ref_nm().unwrap() - w[0].torque_ref_nm().unwrap()).abs())
@@ -332,17 +356,25 @@ fn a_controller_switch_at_steady_state_keeps_the_speed_in_its_band() {
             .iter()
             .map(|x| (speed_rpm(x) - 1000.0).abs())
             .fold(0.0, f64::max);
+        let worst_before = t[k - 1500..k]
+            .iter()
+            .map(|x| (speed_rpm(x) - 1000.0).abs())
+            .fold(0.0, f64::max);
+        let at = speed_rpm(&t[k]) - 1000.0;
         println!(
-            "switch to {kind} at period {k}: Te* {before:.3} -> {after:.3} N m (largest step \
-             of the 200 samples before: {own_step:.3}), worst speed deviation over 75 ms \
-             {worst:.1} rpm"
+            "switch {from} -> {kind} at period {k}: Te* {before:.3} -> {after:.3} N m (largest \
+             step of the 200 samples before: {own_step:.3}), speed error at the switch \
+             {at:.1} rpm, worst deviation over 75 ms {worst:.1} rpm (75 ms before: \
+             {worst_before:.1} rpm)"
         );
         assert!(
-            (after - before).abs() < 0.5,
-            "{kind}: Te* jumped {before} -> {after} (the largest step of the 200 samples \
-             before: {own_step})"
+            (after - before).abs() < SWITCH_TORQUE_STEP_NM,
+            "{from} -> {kind}: Te* jumped {before} -> {after}"
         );
-        assert!(worst < 30.0, "{kind}: {worst} rpm off");
+        assert!(
+            worst < SWITCH_SPEED_BAND_RPM,
+            "{from} -> {kind}: {worst} rpm off"
+        );
     }
     assert_eq!(stats.lost_feedback, 0);
 }

@@ -12,6 +12,38 @@ use std::time::Instant;
 /// Band around the set-point the speed must stay in, rpm.
 const BAND_RPM: f64 = 20.0;
 
+/// How far a controller switch at steady state may move the speed, rpm.
+const SWITCH_BAND_RPM: f64 = 20.0;
+
+/// The lowest and highest Te* of `windows`, N m.
+fn te_ref_range_nm(windows: &[pmsm_api::TelemetryWindow]) -> (f64, f64) {
+    windows
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), w| {
+            let t = w.values[&Field::TeRefNm];
+            (lo.min(t.min), hi.max(t.max))
+        })
+}
+
+/// From FTC+FTDO, every ordered pair of the four controllers exactly once.
+const SWITCH_TOUR: [ControllerKind; 12] = {
+    use ControllerKind::*;
+    [
+        Pi,
+        PEso,
+        FtcFtdo,
+        FtcFtdoPlus,
+        Pi,
+        FtcFtdo,
+        PEso,
+        FtcFtdoPlus,
+        PEso,
+        Pi,
+        FtcFtdoPlus,
+        FtcFtdo,
+    ]
+};
+
 #[test]
 fn enable_speed_load_status_subscribe_quick_stop_disable() {
     let dir = tempfile::tempdir().unwrap();
@@ -80,18 +112,20 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
     assert!((st.load_nm - 2.0).abs() < 0.1, "{st:?}");
     assert!((st.speed_rpm - 1000.0).abs() < BAND_RPM, "{st:?}");
 
-    // A controller switch at steady state: the speed stays in its band.
-    // Between the FTDO-based controllers (a switch to PI, which has no
-    // disturbance observer to hand over, moved the speed by up to 57 rpm in
-    // one run: not yet bumpless enough to assert a band for).
-    for (name, band) in [
-        (ControllerKind::FtcFtdoPlus, BAND_RPM),
-        (ControllerKind::FtcFtdo, BAND_RPM),
-    ] {
+    // A controller switch at steady state is bumpless: every ordered pair
+    // of controllers once (a tour from FTC+FTDO, the daemon's default),
+    // each switch keeping the speed within SWITCH_BAND_RPM of its
+    // set-point in every 1 ms window of the 100 ms after it.
+    let mut from = ControllerKind::FtcFtdo;
+    assert_eq!(c.status().unwrap().controller, from.to_string());
+    let mut before = seen.clone();
+    for name in SWITCH_TOUR {
+        let (lo_nm, hi_nm) = te_ref_range_nm(&before[before.len().saturating_sub(100)..]);
         c.request(Action::Controller { name }).unwrap();
         assert_eq!(c.status().unwrap().controller, name.to_string());
-        let (_, after) = wait_until(&mut sub, 200, 100, |w| in_band(w, 1000.0, band))
-            .expect("the speed stays in its band through the switch");
+        let after: Vec<_> = (0..100)
+            .map(|_| sub.next_window().expect("a telemetry window"))
+            .collect();
         let worst = after
             .iter()
             .map(|w| {
@@ -99,14 +133,27 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
                 (s.min - 1000.0).abs().max((s.max - 1000.0).abs())
             })
             .fold(0.0, f64::max);
-        println!("switch to {name}: worst deviation {worst:.1} rpm");
-        assert_eq!(
-            after.len(),
-            100,
-            "{name}: every window after the switch is within {band} rpm (worst {worst:.1} rpm)"
+        let (lo_after_nm, hi_after_nm) = te_ref_range_nm(&after);
+        println!(
+            "switch {from} -> {name}: worst deviation {worst:.1} rpm over 100 ms; Te* \
+             {lo_nm:.2}..{hi_nm:.2} N m before, {lo_after_nm:.2}..{hi_after_nm:.2} after"
+        );
+        assert!(
+            worst <= SWITCH_BAND_RPM,
+            "{from} -> {name}: the speed left 1000 +- {SWITCH_BAND_RPM} rpm (worst {worst:.1} rpm)"
+        );
+        // Te* within the limit; its step at the switch itself is asserted
+        // per sample by pmsm-rt's service_api test (a 1 ms window here
+        // mixes the step with the incoming law's own ripple: FTC+FTDO
+        // spans 1.6..3.2 N m in steady state, P+ESO 1.9..2.4).
+        assert!(
+            hi_after_nm <= 4.0 && lo_after_nm >= -4.0,
+            "{from} -> {name}"
         );
         // Settle again before the next switch.
-        wait_until(&mut sub, 5000, 100, |w| in_band(w, 1000.0, BAND_RPM)).expect("settles");
+        (_, before) =
+            wait_until(&mut sub, 5000, 100, |w| in_band(w, 1000.0, BAND_RPM)).expect("settles");
+        from = name;
     }
 
     // A ramp: the reference moves at the asked rate.

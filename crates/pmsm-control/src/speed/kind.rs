@@ -210,6 +210,7 @@ mod tests {
             omega_meas_rad_s: 100.0,
             omega_ref_rad_s: 100.0,
             torque_ref_nm: te,
+            steady_torque_ref_nm: te,
             disturbance_rad_s2: -te / m.j_kg_m2,
         };
         let input = SpeedLoopInput {

@@ -64,6 +64,11 @@ pub struct Handover {
     pub omega_ref_rad_s: f64,
     /// The torque reference the drive is acting on, N m.
     pub torque_ref_nm: f64,
+    /// The torque reference low-passed over a few ms, N m
+    /// ([`crate::drive::STEADY_TORQUE_TIME_S`]): what holds the load at
+    /// steady state, without the sample-to-sample ripple of the outgoing
+    /// law.
+    pub steady_torque_ref_nm: f64,
     /// The disturbance `d` in `dw/dt = Te*/J + d`, rad/s^2: the old
     /// controller's estimate, or `-Te*/J` (steady state) if it had none.
     pub disturbance_rad_s2: f64,
