@@ -99,6 +99,11 @@ pub struct RtConfig {
     pub max_acceleration_rpm_s: Option<f64>,
     /// Deceleration of a quick stop, rpm/s.
     pub quick_stop_decel_rpm_s: f64,
+    /// A quick stop ends (Disabled) once its reference is zero and the
+    /// speed estimate has stayed below this, rpm, ...
+    pub standstill_rpm: f64,
+    /// ... for this many periods in a row (>= 1).
+    pub standstill_periods: u32,
     /// Capacity of the ack channel (full => ack dropped, counted).
     pub ack_capacity: usize,
     /// Publish the status snapshot every n-th period (>= 1).
@@ -110,6 +115,13 @@ pub struct RtConfig {
     /// send) that are a fault (`BusErrors`).
     pub max_bus_error_periods: u32,
 }
+
+/// Default standstill threshold, rpm: above the speed estimate's ripple at
+/// rest under load (a few rpm), far below any speed worth braking.
+pub const STANDSTILL_RPM: f64 = 10.0;
+
+/// Default periods at standstill before a quick stop ends: 10 ms.
+pub const STANDSTILL_PERIODS: u32 = 200;
 
 impl Default for RtConfig {
     fn default() -> Self {
@@ -143,6 +155,8 @@ impl Default for RtConfig {
             pace: None,
             max_acceleration_rpm_s: None,
             quick_stop_decel_rpm_s: 2000.0,
+            standstill_rpm: STANDSTILL_RPM,
+            standstill_periods: STANDSTILL_PERIODS,
             ack_capacity: 256,
             status_every_periods: 200,
             drive_heartbeat_timeout: Duration::from_secs(1),
@@ -219,6 +233,12 @@ impl RtConfig {
         }
         if !(self.quick_stop_decel_rpm_s.is_finite() && self.quick_stop_decel_rpm_s > 0.0) {
             return bad("quick_stop_decel_rpm_s must be finite and positive");
+        }
+        if !(self.standstill_rpm.is_finite() && self.standstill_rpm > 0.0) {
+            return bad("standstill_rpm must be finite and positive");
+        }
+        if self.standstill_periods == 0 {
+            return bad("standstill_periods must be at least 1");
         }
         if self.ack_capacity == 0 {
             return bad("channel capacities must be at least 1");

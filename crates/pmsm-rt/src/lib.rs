@@ -98,6 +98,7 @@ mod period;
 pub mod policy;
 mod run;
 mod sched;
+mod standstill;
 mod state;
 mod stats;
 mod status;

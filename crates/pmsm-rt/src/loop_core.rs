@@ -7,6 +7,7 @@ use crate::command::{Ack, CommandId, Envelope, Outcome, RtCommand, MAX_COMMANDS_
 use crate::config::RtConfig;
 use crate::histogram::PercentileScan;
 use crate::policy::{Event, PolicyLimits, Recovery};
+use crate::standstill::Standstill;
 use crate::state::{on_command, on_trip, DriveCommand, FaultCode, LoopState, Refusal};
 use crate::stats::{LoopStats, StopReason};
 use crate::status::StatusBoard;
@@ -77,6 +78,8 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) state: LoopState,
     pub(crate) recovery: Recovery,
     pub(crate) reference: Reference,
+    /// Ends a quick stop once the motor has stopped.
+    pub(crate) standstill: Standstill,
     /// What the next Command carries while running.
     pub(crate) next_vector: VoltageVector,
     /// The period running.
@@ -132,6 +135,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             stats: LoopStats::default(),
             state: LoopState::Disabled,
             reference: Reference::default(),
+            standstill: Standstill::new(config.standstill_rpm, config.standstill_periods),
             next_vector: VoltageVector::V0,
             period: 0,
             health: Health::default(),
@@ -276,6 +280,7 @@ impl<'m, B: CanBus> Core<'m, B> {
         if next == LoopState::QuickStop && self.state != LoopState::QuickStop {
             self.reference.setpoint_rpm = 0.0;
             self.reference.rate_rpm_s = Some(self.config.quick_stop_decel_rpm_s);
+            self.standstill.restart();
         }
         self.set_state(next);
         Ok(())

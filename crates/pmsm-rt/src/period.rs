@@ -179,8 +179,8 @@ impl<B: CanBus> Core<'_, B> {
     }
 
     /// Moves the speed reference towards its set-point at its rate (a step
-    /// without one) while the gates are on, and ends a quick stop once it
-    /// is at zero.
+    /// without one) while the gates are on, and ends a quick stop once its
+    /// reference is at zero and the motor at standstill.
     fn move_reference(&mut self) {
         if !self.state.gates_on() {
             self.reference.slope_rpm_s = 0.0;
@@ -205,7 +205,10 @@ impl<B: CanBus> Core<'_, B> {
         }
         if self.state == LoopState::QuickStop && self.reference.now_rpm == 0.0 {
             self.reference.slope_rpm_s = 0.0;
-            self.set_state(on_quick_stop_done(self.state));
+            let omega_rad_s = self.controller.last_output().omega_est_rad_s;
+            if self.standstill.observe(omega_rad_s) {
+                self.set_state(on_quick_stop_done(self.state));
+            }
         }
     }
 

@@ -15,7 +15,9 @@
 //! - `disable` turns the gates off: Running and QuickStop go to Ready,
 //!   Ready to Disabled; in Fault it changes nothing.
 //! - `quick-stop` ramps the speed reference to zero at the configured
-//!   deceleration (the loop's job), then the drive goes to Disabled.
+//!   deceleration (the loop's job), then, once the motor is at standstill
+//!   (`RtConfig::standstill_rpm` for `standstill_periods`), the drive goes
+//!   to Disabled.
 //! - A trip (docs/faults.md) puts any state but Fault into Fault with its
 //!   code; the first fault is kept until cleared.
 
@@ -33,8 +35,8 @@ pub enum LoopState {
     Ready,
     /// Operation enabled: the drive follows the controller.
     Running,
-    /// Quick stop active: the controller ramps the speed to zero, then the
-    /// drive goes to Disabled.
+    /// Quick stop active: the controller ramps the speed to zero and holds
+    /// it there; at standstill the drive goes to Disabled.
     QuickStop,
     /// Fault: gates off, latched until `clear-faults` (with
     /// `auto_reenable`, a lost-feedback fault clears itself on the next
@@ -250,7 +252,7 @@ pub fn on_trip(state: LoopState, code: FaultCode) -> LoopState {
     }
 }
 
-/// The state once a quick stop's reference has reached zero.
+/// The state once a quick stop has brought the motor to standstill.
 pub fn on_quick_stop_done(state: LoopState) -> LoopState {
     match state {
         LoopState::QuickStop => LoopState::Disabled,

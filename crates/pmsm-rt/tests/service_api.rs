@@ -115,13 +115,14 @@ fn a_ramp_moves_the_reference_at_its_rate_and_feeds_it_forward() {
 }
 
 #[test]
-fn a_quick_stop_ramps_to_zero_then_disables_and_refuses_enable_meanwhile() {
+fn a_quick_stop_ramps_to_zero_then_disables_at_standstill_and_refuses_enable_meanwhile() {
     let rt = RtConfig {
         max_periods: Some(12_000),
         quick_stop_decel_rpm_s: 10_000.0,
         telemetry_capacity: 32_768,
         ..RtConfig::lockstep()
     };
+    let (standstill_rpm, standstill_periods) = (rt.standstill_rpm, rt.standstill_periods as usize);
     let rig = common::rig(rt, common::lockstep_emu(), EmuLimits::default());
     let c = rig.rt.commander();
     let telemetry = rig.rt.telemetry();
@@ -142,18 +143,85 @@ fn a_quick_stop_ramps_to_zero_then_disables_and_refuses_enable_meanwhile() {
     assert_eq!(t[k].state, LoopState::QuickStop);
     // 10 000 rpm/s = 0.5 rpm a period, from 1000 rpm: 2000 periods.
     assert!((t[k + 1000].speed_ref_rpm - (1000.0 - 0.5 * 1001.0)).abs() < 1e-6);
+    let ref_zero = t
+        .iter()
+        .position(|x| x.speed_ref_rpm == 0.0 && x.period > k as u64)
+        .expect("the reference reaches zero");
+    assert!(
+        (ref_zero as i64 - (k as i64 + 2000)).abs() <= 1,
+        "reference at zero at {ref_zero}"
+    );
     let done = t
         .iter()
         .position(|x| x.state == LoopState::Disabled && x.period > k as u64)
         .expect("the quick stop ends");
+    // Quick stop active until the motor stands still: through the ramp and
+    // after the reference is zero, until the speed has stayed below the
+    // threshold for the periods needed; only then Disabled.
+    assert!(t[k..done].iter().all(|x| x.state == LoopState::QuickStop));
+    let still = |x: &Telemetry| speed_rpm(x).abs() < standstill_rpm;
     assert!(
-        (done as i64 - (k as i64 + 2000)).abs() <= 1,
-        "ended at {done}"
+        t[done - standstill_periods..done].iter().all(still),
+        "at standstill for the {standstill_periods} periods before {done}"
+    );
+    // Period p looks at the speed of step p - 1; counting starts in the
+    // period the reference reaches zero, so it cannot end sooner.
+    assert!(
+        done + 1 >= ref_zero + standstill_periods,
+        "{ref_zero} {done}"
+    );
+    println!(
+        "quick stop from period {k}: reference at zero at {ref_zero} ({:.1} rpm), disabled \
+         at {done} ({:.1} rpm)",
+        speed_rpm(&t[ref_zero]),
+        speed_rpm(&t[done - 1])
     );
     assert!(t[done..].iter().all(|x| x.output.is_none()));
     assert!(refused.period < done as u64);
     assert_eq!(refused.outcome, Outcome::Refused(Refusal::QuickStopActive));
     assert_eq!(stats.fault_trips, 0);
+}
+
+#[test]
+fn a_quick_stop_stays_active_while_the_motor_is_not_at_standstill() {
+    // Quick stop with 2 N m on the shaft: the reference reaches zero in
+    // 0.1 s and the controller then holds the motor near rest against the
+    // load. The standstill threshold is set far below the speed estimate's
+    // ripple at rest (a few hundredths of an rpm), so the motor never
+    // counts as stopped: the drive stays in QuickStop with its gates on to
+    // the end, where before it disabled as soon as the reference was zero.
+    let rt = RtConfig {
+        max_periods: Some(12_000),
+        quick_stop_decel_rpm_s: 10_000.0,
+        standstill_rpm: 1e-6,
+        telemetry_capacity: 32_768,
+        ..RtConfig::lockstep()
+    };
+    let rig = common::rig(rt, common::lockstep_emu(), EmuLimits::default());
+    let c = rig.rt.commander();
+    let telemetry = rig.rt.telemetry();
+    c.set_speed(1000.0).unwrap();
+    c.enable().unwrap();
+    c.load_step_at(2.0, 0.0, Some(2000)).unwrap();
+    let handle = rig.rt.start().unwrap();
+    wait_for_period(&handle, 4000);
+    handle.commander().send(10, Request::QuickStop).unwrap();
+    let stop_at = ack_of(&handle, 10);
+    let _ = handle.join().unwrap();
+    let _ = rig.emu.finish();
+    let t: Vec<_> = telemetry.try_iter().collect();
+    let k = stop_at.period as usize;
+    assert!(t[k + 2100].speed_ref_rpm == 0.0);
+    assert!(
+        t[k..].iter().all(|x| x.state == LoopState::QuickStop),
+        "quick stop active to the end"
+    );
+    let end = t.last().unwrap();
+    println!(
+        "quick stop under 2 N m: {:.2} rpm at the end",
+        speed_rpm(end)
+    );
+    assert!(speed_rpm(end).abs() < 20.0, "held near rest");
 }
 
 #[test]

@@ -183,10 +183,12 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
     c.request(Action::QuickStop).unwrap();
     let st = c.status().unwrap();
     assert_eq!(st.state, "disabled");
-    // The loop disables the drive once its reference reached zero; the
-    // motor coasts the rest of the way.
+    // The loop disables the drive only once the motor is at standstill
+    // (below 10 rpm for 10 ms, pmsm-rt's defaults), not when its reference
+    // reached zero.
     assert_eq!(st.speed_ref_rpm, 0.0, "{st:?}");
-    println!("quick stop: gates off at {:.0} rpm", st.speed_rpm);
+    println!("quick stop: gates off at {:.1} rpm", st.speed_rpm);
+    assert!(st.speed_rpm.abs() < 10.0, "{st:?}");
     c.request(Action::Disable).unwrap();
     assert_eq!(c.status().unwrap().state, "disabled");
     // The loop's counters: nothing missed, nothing lost.
