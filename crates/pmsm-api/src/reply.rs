@@ -174,7 +174,9 @@ pub struct FaultInfo {
     pub period: u64,
 }
 
-/// Wake-up latency percentiles, us.
+/// Wake-up latency percentiles, us. The histogram resolves latencies up
+/// to `range_us`; a percentile beyond it is reported as `range_us` (a lower
+/// bound) with its `*_beyond_range` flag set.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct LatencyUs {
     /// Median.
@@ -183,8 +185,38 @@ pub struct LatencyUs {
     pub p99: f64,
     /// 99.9th percentile.
     pub p999: f64,
-    /// Largest.
+    /// Largest (exact, also beyond the range).
     pub max: f64,
+    /// The range the percentiles resolve, us (20 000).
+    #[serde(default)]
+    pub range_us: f64,
+    /// Wake-ups at or beyond `range_us`.
+    #[serde(default)]
+    pub beyond_range: u64,
+    /// `p50` lies beyond the range: it is at least `range_us`.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub p50_beyond_range: bool,
+    /// `p99` lies beyond the range.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub p99_beyond_range: bool,
+    /// `p999` lies beyond the range.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub p999_beyond_range: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+impl LatencyUs {
+    /// A percentile for people: `">= 20000.0"` when beyond the range.
+    pub fn show(value_us: f64, beyond_range: bool) -> String {
+        if beyond_range {
+            format!(">= {value_us:.1}")
+        } else {
+            format!("{value_us:.1}")
+        }
+    }
 }
 
 /// The loop's counters (`pmsm_rt` `LoopStats`).

@@ -18,15 +18,29 @@ use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, Emulator};
 use pmsm_rt::{controller_filters, Percentiles, RtConfig, RtMode};
 use std::time::Duration;
 
+/// ">=" before a percentile that lies beyond the histogram's range.
+fn at_least(p: &Percentiles, q: f64) -> &'static str {
+    if p.beyond_range(q) {
+        ">="
+    } else {
+        ""
+    }
+}
+
 fn line(name: &str, p: &Percentiles) {
     let us = |ns: u64| ns as f64 / 1e3;
     println!(
-        "{name} count {} p50 {:.1} p99 {:.1} p999 {:.1} max {:.1}",
+        "{name} count {} p50 {}{:.1} p99 {}{:.1} p999 {}{:.1} max {:.1} beyond {:.0}: {}",
         p.count,
+        at_least(p, 0.5),
         us(p.p50_ns),
+        at_least(p, 0.99),
         us(p.p99_ns),
+        at_least(p, 0.999),
         us(p.p999_ns),
-        us(p.max_ns)
+        us(p.max_ns),
+        us(Percentiles::RANGE_NS),
+        p.overflow
     );
 }
 

@@ -5,7 +5,6 @@
 use crate::clock::MonoClock;
 use crate::command::{Ack, CommandId, Envelope, Outcome, RtCommand, MAX_COMMANDS_PER_PERIOD};
 use crate::config::RtConfig;
-use crate::histogram::PercentileScan;
 use crate::policy::{Event, PolicyLimits, Recovery};
 use crate::standstill::Standstill;
 use crate::state::{on_command, on_trip, DriveCommand, FaultCode, LoopState, Refusal};
@@ -87,7 +86,6 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) health: Health,
     pub(crate) last_applied_id: CommandId,
     pub(crate) last_refused: Option<(CommandId, Refusal)>,
-    pub(crate) latency_scan: PercentileScan,
     /// Paced lockstep: how far behind its grid this period started, ns.
     pub(crate) lag_ns: u64,
     pub(crate) dc_bus_v: f64,
@@ -141,7 +139,6 @@ impl<'m, B: CanBus> Core<'m, B> {
             health: Health::default(),
             last_applied_id: 0,
             last_refused: None,
-            latency_scan: PercentileScan::default(),
             lag_ns: 0,
             load_measured_nm: 0.0,
             pending_load: None,

@@ -29,11 +29,6 @@ struct Grid {
     due: Option<Due>,
 }
 
-/// Bins of the wake-up latency histogram scanned per period for the
-/// status's percentiles: a full pass of its 200 000 bins takes at most 391
-/// periods (20 ms), less when the tail is short.
-const LATENCY_BINS_PER_PERIOD: usize = 512;
-
 /// How period k began.
 struct Wake {
     /// t_k, ns on the loop's clock (after skipping missed periods).
@@ -413,18 +408,17 @@ impl<B: CanBus> Core<'_, B> {
             }
         }
         self.board.store_periods(self.stats.periods);
-        self.latency_scan
-            .advance(&self.stats.wake_latency, LATENCY_BINS_PER_PERIOD);
         if k.is_multiple_of(u64::from(self.config.status_every_periods)) {
             self.publish_status();
         }
     }
 
     /// The status snapshot for readers on other threads (a seqlock: no
-    /// lock, no allocation), with the latency percentiles of the last
-    /// finished pass.
+    /// lock, no allocation), with the latency percentiles of every wake-up
+    /// so far (one bounded pass over the histogram's groups, here between
+    /// two records, so never a mix of two moments).
     pub(crate) fn publish_status(&mut self) {
-        let wake_latency = self.latency_scan.last();
+        let wake_latency = self.stats.wake_latency.percentiles();
         let last = self.controller.last_output();
         let s = &self.stats;
         let status = LoopStatus {

@@ -173,6 +173,7 @@ impl LoopStatus {
             self.bus.frames_received,
             self.bus.rx_queue_full_drops,
             self.bus.tx_queue_full,
+            p.overflow,
         ]
     }
 
@@ -209,6 +210,7 @@ impl LoopStatus {
                 p99_ns: w[27],
                 p999_ns: w[28],
                 max_ns: w[29],
+                overflow: w[36],
             },
             lag_ns: w[30],
             max_lag_ns: w[31],
@@ -222,7 +224,7 @@ impl LoopStatus {
     }
 }
 
-const WORDS: usize = 36;
+const WORDS: usize = 37;
 
 /// The state as one word: the state's index, the fault code above it.
 pub(crate) fn state_word(s: LoopState) -> u64 {
@@ -393,6 +395,7 @@ mod tests {
                 p99_ns: 200,
                 p999_ns: 300,
                 max_ns: 400,
+                overflow: 1,
             },
             max_lag_ns: 5,
             bus: BusCounters {

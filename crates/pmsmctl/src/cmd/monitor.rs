@@ -245,8 +245,14 @@ impl View {
         if let Some(s) = &self.status {
             let l = &s.loop_status;
             header.push(format!(
-                "loop {} periods, {} overruns, feedback {} lost / {} late, wake-up p99 {:.1} us; telemetry lost {} here, {} in the loop",
-                l.periods, l.overruns, l.lost_feedback, l.late_feedback, l.wake_latency_us.p99, self.lost, self.loop_dropped
+                "loop {} periods, {} overruns, feedback {} lost / {} late, wake-up p99 {} us; telemetry lost {} here, {} in the loop",
+                l.periods,
+                l.overruns,
+                l.lost_feedback,
+                l.late_feedback,
+                pmsm_api::LatencyUs::show(l.wake_latency_us.p99, l.wake_latency_us.p99_beyond_range),
+                self.lost,
+                self.loop_dropped
             ));
         }
         let t_to = w.t_s;

@@ -1,7 +1,7 @@
 //! `pmsmctl status [--json]`: the daemon's status.
 
 use anyhow::{Context, Result};
-use pmsm_api::Status;
+use pmsm_api::{LatencyUs, Status};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -64,8 +64,15 @@ pub fn summary(s: &Status) -> String {
     let w = &l.wake_latency_us;
     let _ = writeln!(
         out,
-        "            wake-up latency p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us; behind schedule {:.2} ms (at most {:.2} ms)",
-        w.p50, w.p99, w.p999, w.max, l.lag_ms, l.max_lag_ms
+        "            wake-up latency p50 {} us, p99 {} us, p99.9 {} us, max {:.1} us ({} beyond {:.0} us); behind schedule {:.2} ms (at most {:.2} ms)",
+        LatencyUs::show(w.p50, w.p50_beyond_range),
+        LatencyUs::show(w.p99, w.p99_beyond_range),
+        LatencyUs::show(w.p999, w.p999_beyond_range),
+        w.max,
+        w.beyond_range,
+        w.range_us,
+        l.lag_ms,
+        l.max_lag_ms
     );
     let load = b
         .load_percent

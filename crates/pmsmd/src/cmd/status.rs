@@ -23,6 +23,11 @@ fn latency_us(p: Percentiles) -> LatencyUs {
         p99: us(p.p99_ns),
         p999: us(p.p999_ns),
         max: us(p.max_ns),
+        range_us: us(Percentiles::RANGE_NS),
+        beyond_range: p.overflow,
+        p50_beyond_range: p.beyond_range(0.5),
+        p99_beyond_range: p.beyond_range(0.99),
+        p999_beyond_range: p.beyond_range(0.999),
     }
 }
 
@@ -90,5 +95,32 @@ pub fn build(shared: &Shared) -> Status {
         }
         .to_string(),
         uptime_s: shared.started.elapsed().as_secs_f64(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pmsm_rt::LatencyHistogram;
+
+    #[test]
+    fn a_percentile_beyond_the_histogram_is_flagged_not_made_up() {
+        // 2 % of the wake-ups 30 ms late: p99 and p99.9 are only known to
+        // be at least 20 ms; the max is exact.
+        let mut h = LatencyHistogram::new();
+        (0..980).for_each(|_| h.record(15_000));
+        (0..20).for_each(|_| h.record(30_000_000));
+        let l = latency_us(h.percentiles());
+        assert_eq!((l.p50, l.p50_beyond_range), (15.1, false));
+        assert_eq!((l.p99, l.p99_beyond_range), (20_000.0, true));
+        assert_eq!((l.p999, l.p999_beyond_range), (20_000.0, true));
+        assert_eq!(
+            (l.max, l.beyond_range, l.range_us),
+            (30_000.0, 20, 20_000.0)
+        );
+        assert_eq!(LatencyUs::show(l.p99, l.p99_beyond_range), ">= 20000.0");
+        let json = serde_json::to_string(&l).unwrap();
+        assert!(json.contains(r#""p99_beyond_range":true"#), "{json}");
+        assert!(!json.contains("p50_beyond_range"), "{json}");
     }
 }
