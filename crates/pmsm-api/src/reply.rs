@@ -234,6 +234,10 @@ pub struct LoopStatus {
     pub late_feedback: u64,
     /// Frames that failed to decode.
     pub bad_frames: u64,
+    /// Periods whose Feedback came while the gates were off (disabled,
+    /// ready, fault): the controller held, nothing to step.
+    #[serde(default)]
+    pub held_with_gates_off: u64,
     /// Wake-up latency against the absolute deadline.
     pub wake_latency_us: LatencyUs,
     /// Paced simulation: how far behind its schedule the loop is now, ms.

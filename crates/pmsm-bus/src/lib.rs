@@ -105,11 +105,18 @@ pub(crate) fn validate_frame(frame: &RawFrame) -> Result<(), BusError> {
     Ok(())
 }
 
+/// How long a warm-up receive blocks. crossbeam only parks (and so makes
+/// its lazy allocations) after a spin-and-yield backoff, and gives up
+/// without parking if the deadline has passed by then: the deadline must
+/// outlast the backoff even when a loaded host delays its yields.
+pub(crate) const WARM_UP_WAIT: std::time::Duration = std::time::Duration::from_millis(20);
+
 /// Makes, on the calling thread, the one-time lazy allocation that the
 /// in-process bus's first blocking receive would otherwise make there
-/// (crossbeam's per-thread waker context). A real-time thread calls it at
-/// start-up, so its periodic body allocates nothing from the first period.
+/// (crossbeam's per-thread waker context): it blocks once, for
+/// [`WARM_UP_WAIT`]. A real-time thread calls it at start-up, so its
+/// periodic body allocates nothing from the first period.
 pub fn prepare_thread_for_realtime() {
     let (_keep, rx) = crossbeam_channel::bounded::<()>(1);
-    let _ = rx.recv_timeout(std::time::Duration::from_micros(1));
+    let _ = rx.recv_timeout(WARM_UP_WAIT);
 }

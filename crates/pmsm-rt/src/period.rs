@@ -346,6 +346,10 @@ impl<B: CanBus> Core<'_, B> {
             Some(Wait::Feedback(fb)) => {
                 let sample = fb.to_sample(self.dc_bus_v);
                 let output = self.handle_event(Event::Feedback(sample), sent.vector);
+                // Only a Hold (gates off) gives no output on a Feedback.
+                if output.is_none() {
+                    self.stats.held_with_gates_off += 1;
+                }
                 Decided {
                     sample: Some(sample),
                     output,
@@ -437,6 +441,9 @@ impl<B: CanBus> Core<'_, B> {
             coasted_unpowered_periods: s.coasted_unpowered_periods,
             controller_resyncs: s.controller_resyncs,
             fault_trips: s.fault_trips,
+            controller_steps: s.controller_steps,
+            no_feedback_due: s.no_feedback_due,
+            held_with_gates_off: s.held_with_gates_off,
             state: self.state,
             last_applied_id: self.last_applied_id,
             last_refused_id: self.last_refused.map_or(0, |(id, _)| id),

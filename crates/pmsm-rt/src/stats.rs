@@ -41,9 +41,14 @@ pub struct LoopStats {
     pub controller_steps: u64,
     /// Periods in which no Feedback was due: with two samples of actuation
     /// delay, period 0 (it steps on the Feedback of the Command before);
-    /// never with one. While running, every period is stepped, lost or
-    /// this: `periods = controller_steps + lost_feedback + no_feedback_due`.
+    /// never with one.
     pub no_feedback_due: u64,
+    /// Periods whose Feedback arrived while the gates were off (Disabled,
+    /// Ready, or Fault without a re-enable): the controller held, there was
+    /// nothing to step. Every period but one that found the bus closed is
+    /// stepped, lost, had none due or this: `periods = controller_steps +
+    /// lost_feedback + no_feedback_due + held_with_gates_off`.
+    pub held_with_gates_off: u64,
     /// Longest run of consecutive lost feedbacks.
     pub max_consecutive_lost: u32,
     /// Times the loop entered Fault (any code; docs/faults.md).

@@ -68,6 +68,13 @@ pub struct LoopStatus {
     pub controller_resyncs: u64,
     /// Entries into Fault.
     pub fault_trips: u64,
+    /// Controller steps run.
+    pub controller_steps: u64,
+    /// Periods with no Feedback due (two samples of delay: period 0).
+    pub no_feedback_due: u64,
+    /// Periods whose Feedback came while the gates were off (the
+    /// controller held; `LoopStats::held_with_gates_off`).
+    pub held_with_gates_off: u64,
     /// The drive state.
     pub state: LoopState,
     /// Id of the last command the loop applied (0: none yet).
@@ -116,6 +123,9 @@ impl LoopStatus {
             steps_on_model: 0,
             coasted_unpowered_periods: 0,
             controller_resyncs: 0,
+            controller_steps: 0,
+            no_feedback_due: 0,
+            held_with_gates_off: 0,
             fault_trips: 0,
             state: LoopState::Disabled,
             last_applied_id: 0,
@@ -174,6 +184,9 @@ impl LoopStatus {
             self.bus.rx_queue_full_drops,
             self.bus.tx_queue_full,
             p.overflow,
+            self.controller_steps,
+            self.no_feedback_due,
+            self.held_with_gates_off,
         ]
     }
 
@@ -193,6 +206,9 @@ impl LoopStatus {
             steps_on_model: w[11],
             coasted_unpowered_periods: w[12],
             controller_resyncs: w[13],
+            controller_steps: w[37],
+            no_feedback_due: w[38],
+            held_with_gates_off: w[39],
             fault_trips: w[14],
             state: state_of_word(w[15]),
             last_applied_id: w[16],
@@ -224,7 +240,7 @@ impl LoopStatus {
     }
 }
 
-const WORDS: usize = 37;
+const WORDS: usize = 40;
 
 /// The state as one word: the state's index, the fault code above it.
 pub(crate) fn state_word(s: LoopState) -> u64 {
@@ -398,6 +414,7 @@ mod tests {
                 overflow: 1,
             },
             max_lag_ns: 5,
+            held_with_gates_off: 12,
             bus: BusCounters {
                 frames_sent: 11,
                 ..BusCounters::default()

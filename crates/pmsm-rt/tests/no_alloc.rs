@@ -4,7 +4,8 @@
 //! and sees no allocation at all, with one and with two samples of
 //! actuation delay, free-running, in lockstep and in paced lockstep. In the
 //! window: a load step, a ramped set-point and a controller switch with
-//! ids (acks), status snapshots published and read.
+//! ids (acks), status snapshots published and read. An allocation in the
+//! window is reported with its thread and backtrace.
 
 mod common;
 
@@ -12,25 +13,61 @@ use pmsm_control::{ActuationDelay, ControllerKind, SpeedGains, TorqueLimit};
 use pmsm_emu::{EmuConfig, EmuLimits, EmuMode};
 use pmsm_rt::{Request, RtConfig, RtMode};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::backtrace::Backtrace;
+use std::cell::Cell;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Mutex;
 use std::time::Duration;
 
 struct Counting;
 
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+/// Inside the window: each allocation is also reported.
+static ARMED: AtomicBool = AtomicBool::new(false);
+/// What allocated in the window: thread, size, backtrace.
+static SEEN: Mutex<Vec<String>> = Mutex::new(Vec::new());
+
+thread_local! {
+    /// This thread is describing an allocation: what that allocates is
+    /// the report's own, not counted.
+    static REPORTING: Cell<bool> = const { Cell::new(false) };
+}
+
+/// Counts one allocation (unless it is a report's own) and, in the window,
+/// says which thread made it and where.
+fn count(size: usize) {
+    if REPORTING.with(|r| r.get()) {
+        return;
+    }
+    ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    if ARMED.load(Ordering::Relaxed) {
+        REPORTING.with(|r| r.set(true));
+        let t = std::thread::current();
+        let report = format!(
+            "thread {:?} ({:?}), {size} bytes, at\n{}",
+            t.name().unwrap_or("unnamed"),
+            t.id(),
+            Backtrace::force_capture()
+        );
+        if let Ok(mut seen) = SEEN.lock() {
+            seen.push(report);
+        }
+        REPORTING.with(|r| r.set(false));
+    }
+}
 
 // SAFETY: forwards to the system allocator; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count(layout.size());
         unsafe { System.alloc(layout) }
     }
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count(layout.size());
         unsafe { System.alloc_zeroed(layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count(new_size);
         unsafe { System.realloc(ptr, layout, new_size) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -38,18 +75,25 @@ unsafe impl GlobalAlloc for Counting {
     }
 }
 
+/// The reports of the window, one string.
+fn reports() -> String {
+    SEEN.lock()
+        .map(|mut seen| seen.drain(..).collect::<Vec<_>>().join("\n"))
+        .unwrap_or_default()
+}
+
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
 /// Allocations seen between period `from` and period `to` of a loop run
-/// with `rt` against an emulator in `mode`.
+/// with `rt` against an emulator in `mode`, with the report of each.
 fn allocations_between(
     rt: RtConfig,
     mode: EmuMode,
     delay: ActuationDelay,
     from: u64,
     to: u64,
-) -> (u64, pmsm_rt::LoopStats) {
+) -> (u64, String, pmsm_rt::LoopStats) {
     let rig = common::rig_with(
         RtConfig {
             max_periods: Some(to + 1000),
@@ -90,6 +134,7 @@ fn allocations_between(
         .unwrap();
     let reader = handle.status_reader().clone();
     common::wait_for_period(&handle, from);
+    ARMED.store(true, Ordering::SeqCst);
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     let c = handle.commander();
     c.send(
@@ -116,6 +161,8 @@ fn allocations_between(
         std::thread::sleep(Duration::from_millis(1));
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
+    ARMED.store(false, Ordering::SeqCst);
+    let report = reports();
     assert!(seen > from, "status snapshots were read in the window");
     common::wait_for_period(&handle, to + 400);
     assert_eq!(reader.status().controller, ControllerKind::FtcFtdoPlus);
@@ -131,7 +178,21 @@ fn allocations_between(
         pmsm_rt::StopReason::PeriodLimit,
         "{mode:?} {delay:?}: the loop ended early; emulator: {emu}"
     );
-    (after - before, stats)
+    // The status snapshot published at the end carries the same counts.
+    let last = reader.status();
+    assert_eq!(
+        (
+            last.controller_steps,
+            last.no_feedback_due,
+            last.held_with_gates_off
+        ),
+        (
+            stats.controller_steps,
+            stats.no_feedback_due,
+            stats.held_with_gates_off
+        )
+    );
+    (after - before, report, stats)
 }
 
 /// One test in this file: the counter is process-wide, and the test
@@ -150,33 +211,40 @@ fn paced() {
         pace: Some(4.0),
         ..RtConfig::lockstep()
     };
-    let (allocations, stats) = allocations_between(
+    let (allocations, report, stats) = allocations_between(
         rt,
         EmuMode::Lockstep,
         ActuationDelay::TwoSample,
         2_000,
         8_000,
     );
-    assert_eq!(allocations, 0, "allocations in 6 000 paced periods");
+    assert_eq!(
+        allocations, 0,
+        "allocations in 6 000 paced periods:\n{report}"
+    );
     assert_eq!(stats.missed_periods, 0);
     assert_eq!(stats.wake_latency.count(), stats.periods + 1);
 }
 
 fn lockstep(delay: ActuationDelay) {
-    let (allocations, stats) = allocations_between(
+    let (allocations, report, stats) = allocations_between(
         RtConfig::lockstep(),
         EmuMode::Lockstep,
         delay,
         2_000,
         22_000,
     );
-    assert_eq!(allocations, 0, "{delay:?}: allocations in 20 000 periods");
+    assert_eq!(
+        allocations, 0,
+        "{delay:?}: allocations in 20 000 periods:\n{report}"
+    );
     assert!(stats.acks_dropped > 0, "the full-ack-channel path ran");
     assert_eq!(stats.lost_feedback, 0);
     assert!(stats.telemetry_dropped > 0, "the full-channel path ran");
     assert!(stats.controller_steps >= 22_000);
     // Period 0 has nothing to step with two samples of delay.
     assert_eq!(stats.no_feedback_due, delay.periods() as u64 - 1);
+    assert_eq!(stats.held_with_gates_off, 0);
     assert_eq!(
         stats.periods,
         stats.controller_steps + stats.no_feedback_due
@@ -191,36 +259,41 @@ fn free_running(delay: ActuationDelay) {
         ..RtConfig::default()
     };
     assert_eq!(rt.mode, RtMode::FreeRunning);
-    let (allocations, stats) = allocations_between(rt, EmuMode::FreeRunning, delay, 2_000, 8_000);
+    let (allocations, report, stats) =
+        allocations_between(rt, EmuMode::FreeRunning, delay, 2_000, 8_000);
     assert_eq!(
         allocations, 0,
-        "{delay:?}: allocations in 6 000 free-running periods"
+        "{delay:?}: allocations in 6 000 free-running periods:\n{report}"
     );
     // Whatever the host's timing, every period is accounted for: one wake
-    // per period sent plus the one that found the limit. While the loop
-    // runs, each period sent stepped the controller, counted a lost
-    // feedback or (period 0 with two samples of delay) had none due; in
-    // CI runs with thousands of overruns up to 2 672 of 9 000 periods were
-    // none of these (the loop was not running then: what put it there is
-    // not counted yet), so this test, which is about allocation, bounds
-    // them and prints them.
+    // per period sent plus the one that found the limit, and each period
+    // sent stepped the controller, counted a lost feedback, had none due
+    // (period 0 with two samples of delay) or held with the gates off (its
+    // Feedback came while the drive was disabled or in Fault: on a loaded
+    // host, overruns trip the drive's watchdog and so the loop's Fault).
     assert_eq!(stats.wake_latency.count(), stats.periods + 1);
-    let accounted = stats.controller_steps + stats.lost_feedback + stats.no_feedback_due;
-    assert!(
-        accounted <= stats.periods,
-        "{accounted} periods accounted for in {}",
-        stats.periods
-    );
-    eprintln!(
-        "free-running ({delay:?}): {} of {} periods neither stepped nor lost, {} fault trips",
-        stats.periods - accounted,
-        stats.periods,
-        stats.fault_trips
-    );
-    assert_eq!(stats.no_feedback_due, delay.periods() as u64 - 1);
     assert_eq!(stats.periods, 9_000);
+    assert_eq!(stats.no_feedback_due, delay.periods() as u64 - 1);
+    assert_eq!(
+        stats.periods,
+        stats.controller_steps
+            + stats.lost_feedback
+            + stats.no_feedback_due
+            + stats.held_with_gates_off,
+        "{stats:?}"
+    );
+    if stats.fault_trips == 0 {
+        assert_eq!(stats.held_with_gates_off, 0, "gates on throughout");
+    }
     eprintln!(
-        "free-running ({delay:?}) on this host: {} missed periods in {} overruns, {} lost, {} late",
-        stats.missed_periods, stats.overruns, stats.lost_feedback, stats.late_feedback
+        "free-running ({delay:?}) on this host: {} stepped, {} lost, {} held with the gates \
+         off ({} fault trips); {} missed periods in {} overruns, {} late",
+        stats.controller_steps,
+        stats.lost_feedback,
+        stats.held_with_gates_off,
+        stats.fault_trips,
+        stats.missed_periods,
+        stats.overruns,
+        stats.late_feedback
     );
 }

@@ -45,11 +45,10 @@ pub fn rig_with(rt: RtConfig, emu: EmuConfig, limits: EmuLimits, delay: Actuatio
     let emu = emulator
         .spawn(emu_endpoint, limits)
         .expect("emulator thread");
-    // Let the emulator block once on its queue before the loop starts:
-    // crossbeam builds a thread's wait context and a receiver's waiter list
-    // the first time it parks, and that one-time allocation belongs to the
-    // set-up, not to a period.
-    std::thread::sleep(std::time::Duration::from_millis(50));
+    // No wait for the emulator to park once: crossbeam's one-time
+    // allocations of a first park (a thread's wait context, a receiver's
+    // waiter list) are made by pmsm-bus at set-up (endpoint creation and
+    // `prepare_thread_for_realtime`), and the no_alloc test shows it.
     let rt = RtLoop::new(rt, loop_endpoint, drive_controller_with(delay)).expect("loop");
     Rig { bus, emu, rt }
 }

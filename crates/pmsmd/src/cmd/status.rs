@@ -73,6 +73,7 @@ pub fn build(shared: &Shared) -> Status {
             lost_feedback: rt.lost_feedback,
             late_feedback: rt.late_feedback,
             bad_frames: rt.bad_frames,
+            held_with_gates_off: rt.held_with_gates_off,
             wake_latency_us: latency_us(rt.wake_latency),
             lag_ms: rt.lag_ns as f64 * 1e-6,
             max_lag_ms: rt.max_lag_ns as f64 * 1e-6,
