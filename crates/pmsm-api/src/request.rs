@@ -159,27 +159,20 @@ impl Action {
     /// Numbers that no configuration allows: NaN, infinite, negative times
     /// and rates. Limits that depend on the configuration are the daemon's.
     fn check_numbers(&self) -> Result<(), RequestError> {
-        let finite = |name: &str, v: f64| {
-            if v.is_finite() {
-                Ok(())
+        // One shape for every number: finite, and within what `ok` allows.
+        let check = |name: &str, v: f64, ok: fn(f64) -> bool, must: &str| {
+            if !v.is_finite() {
+                Err(format!("{name} must be a finite number, got {v}"))
+            } else if !ok(v) {
+                Err(format!("{name} must be {must}, got {v}"))
             } else {
-                Err(RequestError::new(
-                    ErrorCode::OutOfRange,
-                    format!("{name} must be a finite number, got {v}"),
-                ))
-            }
-        };
-        let positive = |name: &str, v: f64| {
-            finite(name, v)?;
-            if v > 0.0 {
                 Ok(())
-            } else {
-                Err(RequestError::new(
-                    ErrorCode::OutOfRange,
-                    format!("{name} must be positive, got {v}"),
-                ))
             }
+            .map_err(|reason| RequestError::new(ErrorCode::OutOfRange, reason))
         };
+        let finite = |name: &str, v: f64| check(name, v, |_| true, "");
+        let positive = |name: &str, v: f64| check(name, v, |v| v > 0.0, "positive");
+        let non_negative = |name: &str, v: f64| check(name, v, |v| v >= 0.0, "0 or more");
         match self {
             Action::Speed { rpm, ramp_rpm_s } => {
                 finite("rpm", *rpm)?;
@@ -190,13 +183,7 @@ impl Action {
             Action::Load { nm, rise_s } => {
                 finite("nm", *nm)?;
                 if let Some(r) = rise_s {
-                    finite("rise_s", *r)?;
-                    if *r < 0.0 {
-                        return Err(RequestError::new(
-                            ErrorCode::OutOfRange,
-                            format!("rise_s must be 0 or more, got {r}"),
-                        ));
-                    }
+                    non_negative("rise_s", *r)?;
                 }
             }
             Action::Subscribe { rate_hz, .. } => positive("rate_hz", *rate_hz)?,
@@ -221,6 +208,24 @@ mod tests {
 
     fn code(line: &[u8]) -> ErrorCode {
         parse_request(line).unwrap_err().code
+    }
+
+    #[test]
+    fn each_number_check_names_its_field_and_rule() {
+        let reason = |line: &[u8]| parse_request(line).unwrap_err().reason;
+        assert_eq!(
+            reason(br#"{"cmd":"load","nm":1,"rise_s":-0.5}"#),
+            "rise_s must be 0 or more, got -0.5"
+        );
+        assert_eq!(
+            reason(br#"{"cmd":"speed","rpm":100,"ramp_rpm_s":0}"#),
+            "ramp_rpm_s must be positive, got 0"
+        );
+        assert_eq!(
+            reason(br#"{"cmd":"record","path":"x.csv","seconds":-1}"#),
+            "seconds must be positive, got -1"
+        );
+        assert!(parse_request(br#"{"cmd":"load","nm":1,"rise_s":0}"#).is_ok());
     }
 
     #[test]

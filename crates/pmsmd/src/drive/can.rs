@@ -1,11 +1,11 @@
 //! `--can IFACE`: a drive on SocketCAN, free-running. The interface's bit
-//! rate is read over netlink; a loop whose traffic the bus cannot carry is
-//! refused (with the budget in the message) unless `allow_overload`. vcan
-//! has no bit rate: allowed.
+//! rate is the one the opened bus read over netlink (`CanBus::medium`); a
+//! loop whose traffic the bus cannot carry is refused (with the budget in
+//! the message) unless `allow_overload`. vcan has no bit rate: allowed.
 
 use crate::config::Config;
 use crate::error::DaemonError;
-use pmsm_bus::SocketCanBus;
+use pmsm_bus::{BusMedium, CanBus, SocketCanBus};
 use pmsm_protocol::{BusBudget, BusKind, NodeId, TrafficPlan};
 use pmsm_rt::controller_filters;
 
@@ -55,20 +55,19 @@ pub fn check_budget(
     Ok(Some(b.load_percent_worst))
 }
 
-/// The interface's bit rate from netlink (None: it has none, as vcan).
-fn bitrate(interface: &str) -> Result<Option<u32>, DaemonError> {
-    let iface = socketcan::CanInterface::open(interface).map_err(|e| {
-        DaemonError::Drive(format!("{interface}: cannot query it over netlink: {e}"))
-    })?;
-    match iface.bit_rate() {
-        Ok(r) => Ok(r.filter(|&b| b > 0)),
-        Err(e) => Err(DaemonError::Drive(format!(
-            "{interface}: cannot read its bit rate over netlink: {e}"
+/// The bit rate of the opened interface (None: it has none, as vcan); an
+/// interface whose bit rate netlink would not give is refused.
+fn bitrate(interface: &str, medium: BusMedium) -> Result<Option<u32>, DaemonError> {
+    match medium {
+        BusMedium::SocketCanUnreadable => Err(DaemonError::Drive(format!(
+            "{interface}: cannot read its bit rate over netlink"
         ))),
+        m => Ok(m.bitrate_bps().filter(|&b| b > 0)),
     }
 }
 
-/// Opens the configured interface after checking its budget.
+/// Opens the configured interface and checks its budget (the socket is
+/// closed again if the bus cannot carry the loop).
 pub fn open(config: &Config) -> Result<OpenedCan, DaemonError> {
     let interface = config.drive.interface.clone().ok_or_else(|| {
         DaemonError::Config("config key drive.interface: mode \"can\" needs an interface".into())
@@ -79,13 +78,13 @@ pub fn open(config: &Config) -> Result<OpenedCan, DaemonError> {
             config.drive.node
         ))
     })?;
-    let load_percent = check_budget(
-        &interface,
-        bitrate(&interface)?,
-        config.drive.allow_overload,
-    )?;
     let bus = SocketCanBus::open(&interface, &controller_filters(node))
         .map_err(|e| DaemonError::Drive(format!("{interface}: {e}")))?;
+    let load_percent = check_budget(
+        &interface,
+        bitrate(&interface, bus.medium())?,
+        config.drive.allow_overload,
+    )?;
     Ok(OpenedCan {
         bus,
         interface,
@@ -107,5 +106,21 @@ mod tests {
         );
         assert!(check_budget("can0", Some(125_000), true).unwrap().is_some());
         assert_eq!(check_budget("vcan0", None, false).unwrap(), None);
+    }
+
+    #[test]
+    fn the_bit_rate_comes_from_the_medium_and_an_unreadable_one_is_refused() {
+        let can = BusMedium::SocketCan {
+            bitrate_bps: Some(500_000),
+        };
+        assert_eq!(bitrate("can0", can).unwrap(), Some(500_000));
+        let vcan = BusMedium::SocketCan { bitrate_bps: None };
+        assert_eq!(bitrate("vcan0", vcan).unwrap(), None);
+        let zero = BusMedium::SocketCan {
+            bitrate_bps: Some(0),
+        };
+        assert_eq!(bitrate("can0", zero).unwrap(), None);
+        let e = bitrate("can0", BusMedium::SocketCanUnreadable).unwrap_err();
+        assert!(e.to_string().contains("netlink"), "{e}");
     }
 }
