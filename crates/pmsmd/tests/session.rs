@@ -15,6 +15,60 @@ const BAND_RPM: f64 = 20.0;
 /// How far a controller switch at steady state may move the speed, rpm.
 const SWITCH_BAND_RPM: f64 = 20.0;
 
+/// Largest Te* step a switch may make from one sample to the next, N m:
+/// under the DTC's own torque ripple (+-0.5 N m at one sample of delay,
+/// docs/experiments.md), so the drive cannot tell.
+const SWITCH_TORQUE_STEP_NM: f64 = 0.5;
+
+/// A 0.2 s recording of Te* to `file` by its own client, on its own
+/// thread (the reply comes when it ends); returns once it has begun.
+fn start_recording(
+    socket: &std::path::Path,
+    file: &std::path::Path,
+) -> std::thread::JoinHandle<pmsm_api::Reply> {
+    let mut rc = client(socket);
+    let action = Action::Record {
+        path: file.to_str().expect("a UTF-8 path").to_string(),
+        seconds: 0.2,
+        format: Some(pmsm_api::RecordFormat::Csv),
+        fields: Some(vec![Field::TeRefNm]),
+    };
+    let recorder = std::thread::spawn(move || rc.request(action).expect("the recording's reply"));
+    // The daemon creates the file, then subscribes at once (no await in
+    // between); a switch sent after this reaches the loop later.
+    let until = Instant::now() + TIMEOUT;
+    while !file.exists() {
+        assert!(Instant::now() < until, "the recording starts");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    recorder
+}
+
+/// Waits for the recording's end; its (period, Te*) rows. It must have lost
+/// nothing.
+fn finish_recording(
+    recorder: std::thread::JoinHandle<pmsm_api::Reply>,
+    file: &std::path::Path,
+) -> Vec<(u64, f64)> {
+    let reply = recorder.join().expect("the recording thread");
+    assert!(reply.ok, "{reply:?}");
+    let summary = reply.body.recording.expect("a recording summary");
+    assert_eq!(summary.lost, 0, "{summary:?}");
+    std::fs::read_to_string(file)
+        .expect("the recording")
+        .lines()
+        .skip(1)
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let cols: Vec<&str> = l.split(',').collect();
+            (
+                cols[0].parse().expect("a period"),
+                cols[3].parse().expect("Te*"),
+            )
+        })
+        .collect()
+}
+
 /// The lowest and highest Te* of `windows`, N m.
 fn te_ref_range_nm(windows: &[pmsm_api::TelemetryWindow]) -> (f64, f64) {
     windows
@@ -119,9 +173,14 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
     let mut from = ControllerKind::FtcFtdo;
     assert_eq!(c.status().unwrap().controller, from.to_string());
     let mut before = seen.clone();
-    for name in SWITCH_TOUR {
+    for (i, name) in SWITCH_TOUR.into_iter().enumerate() {
         let (lo_nm, hi_nm) = te_ref_range_nm(&before[before.len().saturating_sub(100)..]);
-        c.request(Action::Controller { name }).unwrap();
+        // Every sample's Te* around the switch, from a recording.
+        let recording = dir.path().join(format!("switch-{i}.csv"));
+        let recorder = start_recording(&path, &recording);
+        let reply = c.request(Action::Controller { name }).unwrap();
+        assert!(reply.ok, "{reply:?}");
+        let applied = reply.body.applied_period.expect("the switch's period");
         assert_eq!(c.status().unwrap().controller, name.to_string());
         let after: Vec<_> = (0..100)
             .map(|_| sub.next_window().expect("a telemetry window"))
@@ -142,13 +201,27 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
             worst <= SWITCH_BAND_RPM,
             "{from} -> {name}: the speed left 1000 +- {SWITCH_BAND_RPM} rpm (worst {worst:.1} rpm)"
         );
-        // Te* within the limit; its step at the switch itself is asserted
-        // per sample by pmsm-rt's service_api test (a 1 ms window here
-        // mixes the step with the incoming law's own ripple: FTC+FTDO
-        // spans 1.6..3.2 N m in steady state, P+ESO 1.9..2.4).
         assert!(
             hi_after_nm <= 4.0 && lo_after_nm >= -4.0,
             "{from} -> {name}"
+        );
+        // The Te* step at the switch, sample by sample: the last of the
+        // outgoing controller against the first of the incoming one (a
+        // 1 ms window mixes it with the incoming law's own ripple: FTC+FTDO
+        // spans 1.6..3.2 N m in steady state, P+ESO 1.9..2.4).
+        let te_ref = finish_recording(recorder, &recording);
+        let at = |period: u64| {
+            te_ref
+                .iter()
+                .find(|(p, _)| *p == period)
+                .map(|(_, te)| *te)
+                .unwrap_or_else(|| panic!("period {period} is in the recording"))
+        };
+        let step_nm = (at(applied) - at(applied - 1)).abs();
+        println!("    Te* step at the switch (period {applied}): {step_nm:.3} N m");
+        assert!(
+            step_nm < SWITCH_TORQUE_STEP_NM,
+            "{from} -> {name}: Te* stepped {step_nm:.3} N m at the switch"
         );
         // Settle again before the next switch.
         (_, before) =
