@@ -5,8 +5,8 @@
 use crate::clock::MonoClock;
 use crate::command::{Ack, CommandId, Envelope, Outcome, RtCommand, MAX_COMMANDS_PER_PERIOD};
 use crate::config::RtConfig;
-use crate::histogram::PercentileScan;
 use crate::policy::{Event, PolicyLimits, Recovery};
+use crate::standstill::Standstill;
 use crate::state::{on_command, on_trip, DriveCommand, FaultCode, LoopState, Refusal};
 use crate::stats::{LoopStats, StopReason};
 use crate::status::StatusBoard;
@@ -77,6 +77,8 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) state: LoopState,
     pub(crate) recovery: Recovery,
     pub(crate) reference: Reference,
+    /// Ends a quick stop once the motor has stopped.
+    pub(crate) standstill: Standstill,
     /// What the next Command carries while running.
     pub(crate) next_vector: VoltageVector,
     /// The period running.
@@ -84,7 +86,6 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) health: Health,
     pub(crate) last_applied_id: CommandId,
     pub(crate) last_refused: Option<(CommandId, Refusal)>,
-    pub(crate) latency_scan: PercentileScan,
     /// Paced lockstep: how far behind its grid this period started, ns.
     pub(crate) lag_ns: u64,
     pub(crate) dc_bus_v: f64,
@@ -132,12 +133,12 @@ impl<'m, B: CanBus> Core<'m, B> {
             stats: LoopStats::default(),
             state: LoopState::Disabled,
             reference: Reference::default(),
+            standstill: Standstill::new(config.standstill_rpm, config.standstill_periods),
             next_vector: VoltageVector::V0,
             period: 0,
             health: Health::default(),
             last_applied_id: 0,
             last_refused: None,
-            latency_scan: PercentileScan::default(),
             lag_ns: 0,
             load_measured_nm: 0.0,
             pending_load: None,
@@ -276,6 +277,7 @@ impl<'m, B: CanBus> Core<'m, B> {
         if next == LoopState::QuickStop && self.state != LoopState::QuickStop {
             self.reference.setpoint_rpm = 0.0;
             self.reference.rate_rpm_s = Some(self.config.quick_stop_decel_rpm_s);
+            self.standstill.restart();
         }
         self.set_state(next);
         Ok(())

@@ -29,11 +29,6 @@ struct Grid {
     due: Option<Due>,
 }
 
-/// Bins of the wake-up latency histogram scanned per period for the
-/// status's percentiles: a full pass of its 200 000 bins takes at most 391
-/// periods (20 ms), less when the tail is short.
-const LATENCY_BINS_PER_PERIOD: usize = 512;
-
 /// How period k began.
 struct Wake {
     /// t_k, ns on the loop's clock (after skipping missed periods).
@@ -179,8 +174,8 @@ impl<B: CanBus> Core<'_, B> {
     }
 
     /// Moves the speed reference towards its set-point at its rate (a step
-    /// without one) while the gates are on, and ends a quick stop once it
-    /// is at zero.
+    /// without one) while the gates are on, and ends a quick stop once its
+    /// reference is at zero and the motor at standstill.
     fn move_reference(&mut self) {
         if !self.state.gates_on() {
             self.reference.slope_rpm_s = 0.0;
@@ -205,7 +200,10 @@ impl<B: CanBus> Core<'_, B> {
         }
         if self.state == LoopState::QuickStop && self.reference.now_rpm == 0.0 {
             self.reference.slope_rpm_s = 0.0;
-            self.set_state(on_quick_stop_done(self.state));
+            let omega_rad_s = self.controller.last_output().omega_est_rad_s;
+            if self.standstill.observe(omega_rad_s) {
+                self.set_state(on_quick_stop_done(self.state));
+            }
         }
     }
 
@@ -348,6 +346,10 @@ impl<B: CanBus> Core<'_, B> {
             Some(Wait::Feedback(fb)) => {
                 let sample = fb.to_sample(self.dc_bus_v);
                 let output = self.handle_event(Event::Feedback(sample), sent.vector);
+                // Only a Hold (gates off) gives no output on a Feedback.
+                if output.is_none() {
+                    self.stats.held_with_gates_off += 1;
+                }
                 Decided {
                     sample: Some(sample),
                     output,
@@ -410,18 +412,17 @@ impl<B: CanBus> Core<'_, B> {
             }
         }
         self.board.store_periods(self.stats.periods);
-        self.latency_scan
-            .advance(&self.stats.wake_latency, LATENCY_BINS_PER_PERIOD);
         if k.is_multiple_of(u64::from(self.config.status_every_periods)) {
             self.publish_status();
         }
     }
 
     /// The status snapshot for readers on other threads (a seqlock: no
-    /// lock, no allocation), with the latency percentiles of the last
-    /// finished pass.
+    /// lock, no allocation), with the latency percentiles of every wake-up
+    /// so far (one bounded pass over the histogram's groups, here between
+    /// two records, so never a mix of two moments).
     pub(crate) fn publish_status(&mut self) {
-        let wake_latency = self.latency_scan.last();
+        let wake_latency = self.stats.wake_latency.percentiles();
         let last = self.controller.last_output();
         let s = &self.stats;
         let status = LoopStatus {
@@ -440,6 +441,9 @@ impl<B: CanBus> Core<'_, B> {
             coasted_unpowered_periods: s.coasted_unpowered_periods,
             controller_resyncs: s.controller_resyncs,
             fault_trips: s.fault_trips,
+            controller_steps: s.controller_steps,
+            no_feedback_due: s.no_feedback_due,
+            held_with_gates_off: s.held_with_gates_off,
             state: self.state,
             last_applied_id: self.last_applied_id,
             last_refused_id: self.last_refused.map_or(0, |(id, _)| id),

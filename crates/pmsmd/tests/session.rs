@@ -12,6 +12,92 @@ use std::time::Instant;
 /// Band around the set-point the speed must stay in, rpm.
 const BAND_RPM: f64 = 20.0;
 
+/// How far a controller switch at steady state may move the speed, rpm.
+const SWITCH_BAND_RPM: f64 = 20.0;
+
+/// Largest Te* step a switch may make from one sample to the next, N m:
+/// under the DTC's own torque ripple (+-0.5 N m at one sample of delay,
+/// docs/experiments.md), so the drive cannot tell.
+const SWITCH_TORQUE_STEP_NM: f64 = 0.5;
+
+/// A 0.2 s recording of Te* to `file` by its own client, on its own
+/// thread (the reply comes when it ends); returns once it has begun.
+fn start_recording(
+    socket: &std::path::Path,
+    file: &std::path::Path,
+) -> std::thread::JoinHandle<pmsm_api::Reply> {
+    let mut rc = client(socket);
+    let action = Action::Record {
+        path: file.to_str().expect("a UTF-8 path").to_string(),
+        seconds: 0.2,
+        format: Some(pmsm_api::RecordFormat::Csv),
+        fields: Some(vec![Field::TeRefNm]),
+    };
+    let recorder = std::thread::spawn(move || rc.request(action).expect("the recording's reply"));
+    // The daemon creates the file, then subscribes at once (no await in
+    // between); a switch sent after this reaches the loop later.
+    let until = Instant::now() + TIMEOUT;
+    while !file.exists() {
+        assert!(Instant::now() < until, "the recording starts");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    recorder
+}
+
+/// Waits for the recording's end; its (period, Te*) rows. It must have lost
+/// nothing.
+fn finish_recording(
+    recorder: std::thread::JoinHandle<pmsm_api::Reply>,
+    file: &std::path::Path,
+) -> Vec<(u64, f64)> {
+    let reply = recorder.join().expect("the recording thread");
+    assert!(reply.ok, "{reply:?}");
+    let summary = reply.body.recording.expect("a recording summary");
+    assert_eq!(summary.lost, 0, "{summary:?}");
+    std::fs::read_to_string(file)
+        .expect("the recording")
+        .lines()
+        .skip(1)
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let cols: Vec<&str> = l.split(',').collect();
+            (
+                cols[0].parse().expect("a period"),
+                cols[3].parse().expect("Te*"),
+            )
+        })
+        .collect()
+}
+
+/// The lowest and highest Te* of `windows`, N m.
+fn te_ref_range_nm(windows: &[pmsm_api::TelemetryWindow]) -> (f64, f64) {
+    windows
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), w| {
+            let t = w.values[&Field::TeRefNm];
+            (lo.min(t.min), hi.max(t.max))
+        })
+}
+
+/// From FTC+FTDO, every ordered pair of the four controllers exactly once.
+const SWITCH_TOUR: [ControllerKind; 12] = {
+    use ControllerKind::*;
+    [
+        Pi,
+        PEso,
+        FtcFtdo,
+        FtcFtdoPlus,
+        Pi,
+        FtcFtdo,
+        PEso,
+        FtcFtdoPlus,
+        PEso,
+        Pi,
+        FtcFtdoPlus,
+        FtcFtdo,
+    ]
+};
+
 #[test]
 fn enable_speed_load_status_subscribe_quick_stop_disable() {
     let dir = tempfile::tempdir().unwrap();
@@ -80,18 +166,25 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
     assert!((st.load_nm - 2.0).abs() < 0.1, "{st:?}");
     assert!((st.speed_rpm - 1000.0).abs() < BAND_RPM, "{st:?}");
 
-    // A controller switch at steady state: the speed stays in its band.
-    // Between the FTDO-based controllers (a switch to PI, which has no
-    // disturbance observer to hand over, moved the speed by up to 57 rpm in
-    // one run: not yet bumpless enough to assert a band for).
-    for (name, band) in [
-        (ControllerKind::FtcFtdoPlus, BAND_RPM),
-        (ControllerKind::FtcFtdo, BAND_RPM),
-    ] {
-        c.request(Action::Controller { name }).unwrap();
+    // A controller switch at steady state is bumpless: every ordered pair
+    // of controllers once (a tour from FTC+FTDO, the daemon's default),
+    // each switch keeping the speed within SWITCH_BAND_RPM of its
+    // set-point in every 1 ms window of the 100 ms after it.
+    let mut from = ControllerKind::FtcFtdo;
+    assert_eq!(c.status().unwrap().controller, from.to_string());
+    let mut before = seen.clone();
+    for (i, name) in SWITCH_TOUR.into_iter().enumerate() {
+        let (lo_nm, hi_nm) = te_ref_range_nm(&before[before.len().saturating_sub(100)..]);
+        // Every sample's Te* around the switch, from a recording.
+        let recording = dir.path().join(format!("switch-{i}.csv"));
+        let recorder = start_recording(&path, &recording);
+        let reply = c.request(Action::Controller { name }).unwrap();
+        assert!(reply.ok, "{reply:?}");
+        let applied = reply.body.applied_period.expect("the switch's period");
         assert_eq!(c.status().unwrap().controller, name.to_string());
-        let (_, after) = wait_until(&mut sub, 200, 100, |w| in_band(w, 1000.0, band))
-            .expect("the speed stays in its band through the switch");
+        let after: Vec<_> = (0..100)
+            .map(|_| sub.next_window().expect("a telemetry window"))
+            .collect();
         let worst = after
             .iter()
             .map(|w| {
@@ -99,14 +192,41 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
                 (s.min - 1000.0).abs().max((s.max - 1000.0).abs())
             })
             .fold(0.0, f64::max);
-        println!("switch to {name}: worst deviation {worst:.1} rpm");
-        assert_eq!(
-            after.len(),
-            100,
-            "{name}: every window after the switch is within {band} rpm (worst {worst:.1} rpm)"
+        let (lo_after_nm, hi_after_nm) = te_ref_range_nm(&after);
+        println!(
+            "switch {from} -> {name}: worst deviation {worst:.1} rpm over 100 ms; Te* \
+             {lo_nm:.2}..{hi_nm:.2} N m before, {lo_after_nm:.2}..{hi_after_nm:.2} after"
+        );
+        assert!(
+            worst <= SWITCH_BAND_RPM,
+            "{from} -> {name}: the speed left 1000 +- {SWITCH_BAND_RPM} rpm (worst {worst:.1} rpm)"
+        );
+        assert!(
+            hi_after_nm <= 4.0 && lo_after_nm >= -4.0,
+            "{from} -> {name}"
+        );
+        // The Te* step at the switch, sample by sample: the last of the
+        // outgoing controller against the first of the incoming one (a
+        // 1 ms window mixes it with the incoming law's own ripple: FTC+FTDO
+        // spans 1.6..3.2 N m in steady state, P+ESO 1.9..2.4).
+        let te_ref = finish_recording(recorder, &recording);
+        let at = |period: u64| {
+            te_ref
+                .iter()
+                .find(|(p, _)| *p == period)
+                .map(|(_, te)| *te)
+                .unwrap_or_else(|| panic!("period {period} is in the recording"))
+        };
+        let step_nm = (at(applied) - at(applied - 1)).abs();
+        println!("    Te* step at the switch (period {applied}): {step_nm:.3} N m");
+        assert!(
+            step_nm < SWITCH_TORQUE_STEP_NM,
+            "{from} -> {name}: Te* stepped {step_nm:.3} N m at the switch"
         );
         // Settle again before the next switch.
-        wait_until(&mut sub, 5000, 100, |w| in_band(w, 1000.0, BAND_RPM)).expect("settles");
+        (_, before) =
+            wait_until(&mut sub, 5000, 100, |w| in_band(w, 1000.0, BAND_RPM)).expect("settles");
+        from = name;
     }
 
     // A ramp: the reference moves at the asked rate.
@@ -136,10 +256,12 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
     c.request(Action::QuickStop).unwrap();
     let st = c.status().unwrap();
     assert_eq!(st.state, "disabled");
-    // The loop disables the drive once its reference reached zero; the
-    // motor coasts the rest of the way.
+    // The loop disables the drive only once the motor is at standstill
+    // (below 10 rpm for 10 ms, pmsm-rt's defaults), not when its reference
+    // reached zero.
     assert_eq!(st.speed_ref_rpm, 0.0, "{st:?}");
-    println!("quick stop: gates off at {:.0} rpm", st.speed_rpm);
+    println!("quick stop: gates off at {:.1} rpm", st.speed_rpm);
+    assert!(st.speed_rpm.abs() < 10.0, "{st:?}");
     c.request(Action::Disable).unwrap();
     assert_eq!(c.status().unwrap().state, "disabled");
     // The loop's counters: nothing missed, nothing lost.
