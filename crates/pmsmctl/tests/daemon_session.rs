@@ -185,12 +185,11 @@ fn session(d: &Daemon) -> f64 {
     let summary = d.ok(&["status"]);
     assert!(summary.starts_with("state       running"), "{summary}");
 
-    // monitor, not on a terminal: lines, for one second.
-    let lines = d.ok(&["monitor", "--seconds", "1"]);
+    // monitor, not on a terminal: lines, for 20 windows (a second of loop
+    // time at 20 windows/s, however slowly a loaded host runs it).
+    let lines = d.ok(&["monitor", "--windows", "20"]);
     let rows: Vec<&str> = lines.lines().collect();
-    // 20 windows per second of loop time: at least one in a second, however
-    // slowly a loaded host runs the simulation.
-    assert!(!rows.is_empty(), "{lines}");
+    assert_eq!(rows.len(), 20, "{lines}");
     assert!(
         rows.iter()
             .all(|r| r.starts_with("t=") && r.contains("state=running")),

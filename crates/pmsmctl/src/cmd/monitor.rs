@@ -36,12 +36,16 @@ pub struct Args {
     /// Stop after this many seconds (wall clock) [default: until Ctrl-C].
     #[arg(long, value_name = "S", value_parser = crate::band::positive)]
     pub seconds: Option<f64>,
+    /// Stop after this many telemetry windows (whatever pace the loop runs
+    /// at; with `--seconds`, whichever comes first).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub windows: Option<u64>,
     /// One line per window even on a terminal.
     #[arg(long)]
     pub lines: bool,
 }
 
-/// Follows the telemetry until Ctrl-C or `--seconds`.
+/// Follows the telemetry until Ctrl-C, `--seconds` or `--windows`.
 pub fn run(socket: &Path, args: &Args) -> Result<()> {
     crate::interrupt::catch();
     let mut client = crate::daemon::connect(socket)?;
@@ -55,16 +59,19 @@ pub fn run(socket: &Path, args: &Args) -> Result<()> {
     let until = args.seconds.map(Duration::from_secs_f64);
     let mut last_window = Instant::now();
     let mut last_status = Instant::now();
+    let mut received: u64 = 0;
     let outcome = loop {
         if crate::interrupt::interrupted()
             || view.stdout_closed()
             || until.is_some_and(|u| started.elapsed() >= u)
+            || args.windows.is_some_and(|n| received >= n)
         {
             break Ok(());
         }
         match sub.next_window() {
             Ok(w) => {
                 last_window = Instant::now();
+                received += 1;
                 if let Err(e) = view.push(&w) {
                     break Err(e);
                 }
