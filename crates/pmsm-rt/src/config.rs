@@ -109,6 +109,10 @@ pub struct RtConfig {
     /// Periods in a row with a bus error (a receive error or a refused
     /// send) that are a fault (`BusErrors`).
     pub max_bus_error_periods: u32,
+    /// Periods the flight recorder keeps (its ring is allocated before
+    /// the loop starts: `FLIGHT_SLOT_BYTES` each; 0: no recorder). At most
+    /// `MAX_FLIGHT_RECORDER_PERIODS`.
+    pub flight_recorder_periods: usize,
 }
 
 impl Default for RtConfig {
@@ -147,6 +151,8 @@ impl Default for RtConfig {
             status_every_periods: 200,
             drive_heartbeat_timeout: Duration::from_secs(1),
             max_bus_error_periods: 20,
+            // 2.5 s at 20 kHz: a 2 s window plus time for its reader.
+            flight_recorder_periods: 50_000,
         }
     }
 }
@@ -225,6 +231,9 @@ impl RtConfig {
         }
         if self.status_every_periods == 0 || self.max_bus_error_periods == 0 {
             return bad("status_every_periods and max_bus_error_periods must be at least 1");
+        }
+        if self.flight_recorder_periods > crate::flight::MAX_FLIGHT_RECORDER_PERIODS {
+            return bad("flight_recorder_periods must be at most MAX_FLIGHT_RECORDER_PERIODS");
         }
         if self.drive_heartbeat_timeout < self.period {
             return bad("drive_heartbeat_timeout must be at least one period");

@@ -30,6 +30,10 @@
 //!   snapshot (counters, state and fault, last applied id, latency
 //!   percentiles, lag, bus counters) published without a lock, and
 //!   [`StatusReader::periods_done`], the heartbeat a watchdog checks;
+//! - the [`FlightReader`] ([`RtLoop::flight_recorder`]): the last
+//!   `RtConfig::flight_recorder_periods` periods at full rate, copied out
+//!   while the loop writes (torn or overwritten samples are counted, never
+//!   returned; docs/flight-recorder.md);
 //! - [`RtConfig::pace`] for a simulation paced at a multiple of real time.
 //!
 //! What the loop body may do (checked by `tests/no_alloc.rs`): CAN
@@ -92,6 +96,7 @@ mod clock;
 mod command;
 mod config;
 mod error;
+mod flight;
 mod histogram;
 mod loop_core;
 mod period;
@@ -110,6 +115,10 @@ pub use command::{
 };
 pub use config::{RtConfig, RtMode};
 pub use error::RtError;
+pub use flight::{
+    CopyReport, FlightReader, FlightSample, WindowTooLong, FLIGHT_SLOT_BYTES,
+    MAX_FLIGHT_RECORDER_PERIODS,
+};
 pub use histogram::{LatencyHistogram, Percentiles};
 pub use policy::MAX_SAFE_COAST_PERIODS;
 pub use run::{controller_filters, RtHandle, RtLoop};

@@ -5,6 +5,7 @@
 use crate::clock::MonoClock;
 use crate::command::{Ack, CommandId, Envelope, Outcome, RtCommand, MAX_COMMANDS_PER_PERIOD};
 use crate::config::RtConfig;
+use crate::flight::FlightRing;
 use crate::histogram::PercentileScan;
 use crate::policy::{Event, PolicyLimits, Recovery};
 use crate::state::{on_command, on_trip, DriveCommand, FaultCode, LoopState, Refusal};
@@ -72,6 +73,8 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) telemetry: Sender<Telemetry>,
     pub(crate) acks: Sender<Ack>,
     pub(crate) board: &'m StatusBoard,
+    /// The flight recorder's ring (one sample per period).
+    pub(crate) flight: &'m FlightRing,
     pub(crate) clock: MonoClock,
     pub(crate) stats: LoopStats,
     pub(crate) state: LoopState,
@@ -109,6 +112,7 @@ pub(crate) struct Channels<'m> {
     pub(crate) telemetry: Sender<Telemetry>,
     pub(crate) acks: Sender<Ack>,
     pub(crate) board: &'m StatusBoard,
+    pub(crate) flight: &'m FlightRing,
 }
 
 impl<'m, B: CanBus> Core<'m, B> {
@@ -128,6 +132,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             telemetry: channels.telemetry,
             acks: channels.acks,
             board: channels.board,
+            flight: channels.flight,
             clock: MonoClock::new(),
             stats: LoopStats::default(),
             state: LoopState::Disabled,

@@ -386,6 +386,14 @@ impl<B: CanBus> Core<'_, B> {
         feedback_period: Option<u64>,
         decided: Decided,
     ) {
+        self.record_flight(
+            k,
+            sent.vector,
+            wake.latency_ns,
+            feedback_period,
+            &decided.sample,
+            &decided.output,
+        );
         if k.is_multiple_of(u64::from(self.config.telemetry_decimation)) {
             let t = Telemetry {
                 period: k,

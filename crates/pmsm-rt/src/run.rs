@@ -3,6 +3,7 @@
 use crate::command::{Ack, CommandLimits, Envelope, RtCommander};
 use crate::config::RtConfig;
 use crate::error::RtError;
+use crate::flight::{FlightReader, FlightRing};
 use crate::loop_core::{Channels, Core};
 use crate::sched::RealtimeSetup;
 use crate::state::LoopState;
@@ -37,6 +38,7 @@ pub struct RtLoop<B: CanBus + 'static> {
     acks_tx: Sender<Ack>,
     acks_rx: Receiver<Ack>,
     board: Arc<StatusBoard>,
+    flight: Arc<FlightRing>,
 }
 
 /// A running loop.
@@ -45,6 +47,7 @@ pub struct RtHandle {
     telemetry: Receiver<Telemetry>,
     acks: Receiver<Ack>,
     status: StatusReader,
+    flight: FlightReader,
     thread: JoinHandle<Result<LoopStats, RtError>>,
 }
 
@@ -72,6 +75,11 @@ impl<B: CanBus + 'static> RtLoop<B> {
             acks_tx,
             acks_rx,
             board: Arc::new(StatusBoard::new(&initial)),
+            // Allocated here, before the loop runs (and before mlockall).
+            flight: Arc::new(FlightRing::new(
+                config.flight_recorder_periods,
+                config.period_ns(),
+            )),
         })
     }
 
@@ -102,6 +110,11 @@ impl<B: CanBus + 'static> RtLoop<B> {
         StatusReader::new(Arc::clone(&self.board))
     }
 
+    /// The loop's flight recorder, readable from any thread.
+    pub fn flight_recorder(&self) -> FlightReader {
+        FlightReader::new(Arc::clone(&self.flight))
+    }
+
     /// The bus budget of this loop's traffic at the bit rate of its bus
     /// (`bus.medium()`), or at `bus_bitrate_bps` where the bus has none.
     pub fn bus_budget(&self) -> BusBudget {
@@ -126,6 +139,7 @@ impl<B: CanBus + 'static> RtLoop<B> {
         let telemetry = self.telemetry();
         let acks = self.acks();
         let status = self.status_reader();
+        let flight = self.flight_recorder();
         let thread = std::thread::Builder::new()
             .name("pmsm-rt".into())
             .spawn(move || self.run())
@@ -135,6 +149,7 @@ impl<B: CanBus + 'static> RtLoop<B> {
             telemetry,
             acks,
             status,
+            flight,
             thread,
         })
     }
@@ -189,6 +204,7 @@ impl<B: CanBus + 'static> RtLoop<B> {
             telemetry_tx,
             acks_tx,
             board,
+            flight,
             ..
         } = self;
         // Dropping our own sender lets the loop see when every commander is gone.
@@ -198,6 +214,7 @@ impl<B: CanBus + 'static> RtLoop<B> {
             telemetry: telemetry_tx,
             acks: acks_tx,
             board: &board,
+            flight: &flight,
         };
         let mut core = Core::new(config, bus, controller, channels);
         core.stats.realtime = realtime;
@@ -231,6 +248,11 @@ impl RtHandle {
     /// The loop's live status and heartbeat (clone it for other threads).
     pub fn status_reader(&self) -> &StatusReader {
         &self.status
+    }
+
+    /// The loop's flight recorder (clone it for other threads).
+    pub fn flight_recorder(&self) -> &FlightReader {
+        &self.flight
     }
 
     /// The last status snapshot.
