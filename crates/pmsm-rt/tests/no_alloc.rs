@@ -4,7 +4,8 @@
 //! and sees no allocation at all, with one and with two samples of
 //! actuation delay, free-running, in lockstep and in paced lockstep. In the
 //! window: a load step, a ramped set-point and a controller switch with
-//! ids (acks), status snapshots published and read.
+//! ids (acks), status snapshots published and read, the flight recorder
+//! written every period and copied out by a reader meanwhile.
 
 mod common;
 
@@ -89,6 +90,10 @@ fn allocations_between(
         )
         .unwrap();
     let reader = handle.status_reader().clone();
+    let flight = handle.flight_recorder().clone();
+    // The reader's buffer, allocated before the window.
+    let mut window = Vec::with_capacity(2_000);
+    let mut flight_copied = 0;
     common::wait_for_period(&handle, from);
     let before = ALLOCATIONS.load(Ordering::Relaxed);
     let c = handle.commander();
@@ -113,10 +118,20 @@ fn allocations_between(
     let mut seen = 0;
     while handle.periods_done() < to {
         seen = seen.max(reader.status().periods);
+        let end = flight.written();
+        let copy = flight
+            .copy(end.saturating_sub(2_000), end, &mut window)
+            .unwrap();
+        flight_copied += copy.copied;
         std::thread::sleep(Duration::from_millis(1));
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     assert!(seen > from, "status snapshots were read in the window");
+    assert!(flight_copied > 0, "the flight recorder was read in the window");
+    assert!(
+        window.windows(2).all(|p| p[0].index + 1 == p[1].index),
+        "a copy holds consecutive samples"
+    );
     common::wait_for_period(&handle, to + 400);
     assert_eq!(reader.status().controller, ControllerKind::FtcFtdoPlus);
     let stats = handle.join().unwrap();
