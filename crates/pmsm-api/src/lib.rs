@@ -18,6 +18,7 @@
 #![deny(missing_docs)]
 
 mod client;
+mod dump;
 mod error;
 mod reply;
 mod request;
@@ -25,6 +26,7 @@ mod socket_path;
 mod telemetry;
 
 pub use client::{Client, ClientError, Subscription};
+pub use dump::{DumpSummary, DumpTrigger, FlightRecorderStatus, DUMP_HEADER_PREFIX};
 pub use error::{ErrorCode, RequestError};
 pub use reply::{
     BusStatus, FaultInfo, FaultStatus, LatencyUs, LoopStatus, RecordingSummary, Reply, ReplyBody,

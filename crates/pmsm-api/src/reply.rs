@@ -1,5 +1,6 @@
 //! What the daemon sends: replies, and telemetry on subscribed connections.
 
+use crate::dump::{DumpSummary, FlightRecorderStatus};
 use crate::error::{ErrorCode, RequestError};
 use crate::telemetry::TelemetryWindow;
 use serde::{Deserialize, Serialize};
@@ -52,6 +53,9 @@ pub struct ReplyBody {
     /// The reply to `record`, when the recording has ended.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recording: Option<RecordingSummary>,
+    /// The reply to `dump`, once the file is written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dump: Option<DumpSummary>,
 }
 
 impl Reply {
@@ -148,6 +152,9 @@ pub struct Status {
     pub mode: String,
     /// Seconds since the daemon started.
     pub uptime_s: f64,
+    /// The flight recorder: its ring, its fault dumps, the newest dump.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flight_recorder: Option<FlightRecorderStatus>,
 }
 
 /// Latched faults.

@@ -87,6 +87,16 @@ pub enum Action {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         fields: Option<Vec<Field>>,
     },
+    /// Write the flight recorder's newest samples (full loop rate) to a
+    /// file. The reply comes once it is written.
+    Dump {
+        /// File to write, on the daemon's machine (CSV with a header line).
+        path: String,
+        /// How far back, s of loop time; absent: the configured fault
+        /// window (`before_s + after_s`). Refused beyond the ring.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        seconds: Option<f64>,
+    },
 }
 
 /// File format of a recording.
@@ -209,6 +219,17 @@ impl Action {
                     ));
                 }
             }
+            Action::Dump { seconds, path } => {
+                if let Some(s) = seconds {
+                    positive("seconds", *s)?;
+                }
+                if path.is_empty() {
+                    return Err(RequestError::new(
+                        ErrorCode::InvalidRequest,
+                        "path is empty",
+                    ));
+                }
+            }
             _ => {}
         }
         Ok(())
@@ -238,6 +259,8 @@ mod tests {
             r#"{"cmd":"subscribe","rate_hz":100.0,"fields":["speed_rpm","te_nm"]}"#,
             r#"{"cmd":"unsubscribe"}"#,
             r#"{"cmd":"record","path":"/tmp/r.csv","seconds":2.0,"format":"csv"}"#,
+            r#"{"cmd":"dump","path":"/tmp/d.csv"}"#,
+            r#"{"id":3,"cmd":"dump","path":"/tmp/d.csv","seconds":0.5}"#,
         ];
         for line in lines {
             let r = parse_request(line.as_bytes()).unwrap_or_else(|e| panic!("{line}: {e}"));
@@ -295,6 +318,15 @@ mod tests {
         assert_eq!(code(deep.as_bytes()), ErrorCode::LineTooLong);
         let deep = format!("{}{}", "[".repeat(5_000), "]".repeat(5_000));
         assert_eq!(code(deep.as_bytes()), ErrorCode::Malformed);
+        assert_eq!(
+            code(br#"{"cmd":"dump","path":"/tmp/d.csv","seconds":0}"#),
+            ErrorCode::OutOfRange
+        );
+        assert_eq!(
+            code(br#"{"cmd":"dump","path":""}"#),
+            ErrorCode::InvalidRequest
+        );
+        assert_eq!(code(br#"{"cmd":"dump"}"#), ErrorCode::InvalidRequest);
         let long = vec![b' '; MAX_LINE_BYTES + 1];
         assert_eq!(code(&long), ErrorCode::LineTooLong);
     }

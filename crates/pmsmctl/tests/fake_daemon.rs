@@ -46,6 +46,7 @@ fn status() -> Status {
         },
         mode: "sim".into(),
         uptime_s: 1.0,
+        flight_recorder: None,
     }
 }
 
