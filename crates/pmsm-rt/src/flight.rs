@@ -396,7 +396,7 @@ mod tests {
             } else {
                 LoopState::Running
             },
-            feedback_lost: n % 3 == 0,
+            feedback_lost: n.is_multiple_of(3),
         }
     }
 

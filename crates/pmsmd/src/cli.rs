@@ -75,6 +75,10 @@ pub struct Cli {
     /// Highest telemetry subscription rate, Hz.
     #[arg(long, value_name = "HZ")]
     pub telemetry_max_rate_hz: Option<f64>,
+    /// Write a flight-recorder dump into DIR whenever the loop enters
+    /// Fault (`flight_recorder.fault_dump_dir`).
+    #[arg(long, value_name = "DIR")]
+    pub fault_dump_dir: Option<PathBuf>,
     /// Any configuration key, e.g. `--set gains.pi.kp=40` (TOML value).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -130,6 +134,9 @@ impl Cli {
         }
         if let Some(p) = &self.socket {
             c.socket.path = Some(p.clone());
+        }
+        if let Some(d) = &self.fault_dump_dir {
+            c.flight_recorder.fault_dump_dir = Some(d.clone());
         }
         if let Some(k) = self.controller {
             c.controller.name = k;

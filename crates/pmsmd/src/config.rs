@@ -29,6 +29,8 @@ pub struct Config {
     pub realtime: RealtimeSection,
     /// Telemetry on the socket.
     pub telemetry: TelemetrySection,
+    /// The loop's flight recorder and its dumps.
+    pub flight_recorder: FlightRecorderSection,
 }
 
 /// `sim` (embedded emulated drive, in-process bus) or `can` (SocketCAN).
@@ -405,6 +407,82 @@ impl Default for TelemetrySection {
     }
 }
 
+/// `[flight_recorder]`: the loop keeps its last `ring_s` of samples at
+/// full rate; on a fault, with `fault_dump_dir` set, the window
+/// `before_s .. after_s` around it goes to a file there.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FlightRecorderSection {
+    /// Loop time the ring holds, s (memory: `ring_s` x 20 000 x 112
+    /// bytes, allocated at start-up). Longer than `before_s + after_s`
+    /// by the time a dump may take to copy it out.
+    pub ring_s: f64,
+    /// Window of a fault dump before the fault, s.
+    pub before_s: f64,
+    /// Window of a fault dump after the fault, s.
+    pub after_s: f64,
+    /// Directory fault dumps are written to (it must exist); absent: no
+    /// fault dumps (`dump` requests still work).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fault_dump_dir: Option<PathBuf>,
+}
+
+impl Default for FlightRecorderSection {
+    fn default() -> Self {
+        FlightRecorderSection {
+            ring_s: 2.5,
+            before_s: 1.5,
+            after_s: 0.5,
+            fault_dump_dir: None,
+        }
+    }
+}
+
+impl FlightRecorderSection {
+    /// Periods the ring holds.
+    pub fn ring_periods(&self) -> usize {
+        (self.ring_s / pmsm_core::SAMPLE_PERIOD_S).round() as usize
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        let max_s = pmsm_rt::MAX_FLIGHT_RECORDER_PERIODS as f64 * pmsm_core::SAMPLE_PERIOD_S;
+        if !(self.ring_s.is_finite() && self.ring_s > 0.0 && self.ring_s <= max_s) {
+            return Err(bad(
+                "flight_recorder.ring_s",
+                format!("must be 0 < ring_s <= {max_s}, got {}", self.ring_s),
+            ));
+        }
+        for (key, v) in [
+            ("flight_recorder.before_s", self.before_s),
+            ("flight_recorder.after_s", self.after_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(key, format!("must be 0 or more, got {v}")));
+            }
+        }
+        let window_s = self.before_s + self.after_s;
+        if window_s <= 0.0 || window_s > self.ring_s {
+            return Err(bad(
+                "flight_recorder.before_s",
+                format!(
+                    "before_s + after_s = {window_s} s must be positive and fit the ring \
+                     (ring_s = {} s)",
+                    self.ring_s
+                ),
+            ));
+        }
+        if let Some(dir) = &self.fault_dump_dir {
+            if !dir.is_dir() {
+                return Err(bad(
+                    "flight_recorder.fault_dump_dir",
+                    format!("{} is not a directory", dir.display()),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A configuration that cannot run; the message names the key.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{0}")]
@@ -546,6 +624,7 @@ impl Config {
                 format!("must be positive, got {}", t.stalled_client_timeout_s),
             ));
         }
+        self.flight_recorder.validate()?;
         // Every controller must build: a switch at run time cannot fail on
         // its gains.
         let gains = self.gains.speed_gains();
@@ -655,5 +734,25 @@ mod tests {
         let mut c = Config::default();
         c.drive.mode = DriveMode::Can;
         assert!(c.validate().unwrap_err().0.contains("drive.interface"));
+    }
+
+    #[test]
+    fn flight_recorder_windows_must_fit_the_ring() {
+        let c = Config::default();
+        assert_eq!(c.flight_recorder.ring_periods(), 50_000);
+        let mut c = Config::default();
+        c.flight_recorder.after_s = 1.5;
+        let e = c.validate().unwrap_err();
+        assert!(e.0.contains("flight_recorder.before_s"), "{e}");
+        let mut c = Config::default();
+        c.flight_recorder.ring_s = 0.0;
+        assert!(c.validate().unwrap_err().0.contains("flight_recorder.ring_s"));
+        let mut c = Config::default();
+        c.flight_recorder.fault_dump_dir = Some("/nonexistent/pmsmd-dumps".into());
+        let e = c.validate().unwrap_err();
+        assert!(e.0.contains("flight_recorder.fault_dump_dir"), "{e}");
+        let c = Config::from_toml("[flight_recorder]\nring_s = 1.0\nbefore_s = 0.5\n", "t").unwrap();
+        assert_eq!(c.flight_recorder.ring_periods(), 20_000);
+        assert_eq!(c.flight_recorder.after_s, 0.5);
     }
 }

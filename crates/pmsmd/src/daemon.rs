@@ -58,6 +58,12 @@ impl Daemon {
             })
             .inspect_err(|_| remove_socket())?;
         let shared = Arc::new(Shared::new(config, link, fanout, bus));
+        crate::flight::watch::start(&shared)
+            .map_err(|source| DaemonError::Runtime {
+                what: "flight recorder thread",
+                source,
+            })
+            .inspect_err(|_| remove_socket())?;
         let server = {
             let _guard = runtime.enter();
             runtime.spawn(crate::server::run(listener, Arc::clone(&shared)))
@@ -132,6 +138,21 @@ impl DaemonHandle {
         &self.socket_path
     }
 
+    /// Fault injection on the embedded drive (`--sim`), for tests and
+    /// demonstrations: while muted, the drive's heartbeat frames are
+    /// dropped on the in-process bus, so the loop trips `heartbeat-lost`
+    /// once its heartbeat timeout (1 s of loop time) has passed. Returns
+    /// false (and does nothing) without an embedded drive.
+    pub fn mute_sim_heartbeat(&self, muted: bool) -> bool {
+        match &self.sim {
+            Some(sim) => {
+                sim.mute_heartbeat(muted);
+                true
+            }
+            None => false,
+        }
+    }
+
     /// Blocks until SIGINT or SIGTERM, then shuts down (the binary's
     /// main loop).
     pub fn run_until_signal(self) -> Result<(), DaemonError> {
@@ -158,6 +179,7 @@ impl DaemonHandle {
             None => Ok(()),
         };
         let stats = self.shared.link.stop_and_join();
+        crate::flight::watch::stop(&self.shared.flight);
         self.shared.fanout.stop();
         if let Some(mut sim) = self.sim.take() {
             sim.stop();
@@ -185,6 +207,7 @@ impl Drop for DaemonHandle {
             let _ = self.shared.shutdown.send(true);
             rt.shutdown_timeout(std::time::Duration::from_millis(500));
             let _ = self.shared.link.stop_and_join();
+            crate::flight::watch::stop(&self.shared.flight);
             self.shared.fanout.stop();
             if let Some(mut sim) = self.sim.take() {
                 sim.stop();

@@ -28,6 +28,7 @@ mod connection;
 mod daemon;
 pub mod drive;
 mod error;
+mod flight;
 mod line;
 pub mod notify;
 mod recorder;

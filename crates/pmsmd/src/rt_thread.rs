@@ -11,8 +11,8 @@ use pmsm_api::{ErrorCode, RequestError};
 use pmsm_bus::CanBus;
 use pmsm_control::{AnySpeedController, ControllerKind, DriveConfig, DriveController, TorqueLimit};
 use pmsm_rt::{
-    Ack, CommandError, CommandId, LoopStats, Outcome, Request, RtCommander, RtConfig, RtHandle,
-    RtLoop, StatusReader, Telemetry,
+    Ack, CommandError, CommandId, FlightReader, LoopStats, Outcome, Request, RtCommander, RtConfig,
+    RtHandle, RtLoop, StatusReader, Telemetry,
 };
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -38,6 +38,7 @@ pub struct LoopLink {
     handle: Mutex<Option<RtHandle>>,
     commander: RtCommander,
     status: StatusReader,
+    flight: FlightReader,
     telemetry: crossbeam_channel::Receiver<Telemetry>,
     pending: Pending,
     next_internal: AtomicU64,
@@ -112,6 +113,7 @@ pub fn rt_config(config: &Config) -> Result<RtConfig, DaemonError> {
         nominal_dc_bus_v: crate::drive::sim::plant().dc_bus_v,
         telemetry_capacity: TELEMETRY_CAPACITY,
         telemetry_decimation: 1,
+        flight_recorder_periods: config.flight_recorder.ring_periods(),
         ..base
     };
     rt.validate()
@@ -173,6 +175,7 @@ impl LoopLink {
         Ok(LoopLink {
             commander: handle.commander().clone(),
             status: handle.status_reader().clone(),
+            flight: handle.flight_recorder().clone(),
             telemetry: handle.telemetry().clone(),
             handle: Mutex::new(Some(handle)),
             pending,
@@ -185,6 +188,11 @@ impl LoopLink {
     /// The loop's status snapshot (lock-free).
     pub fn status(&self) -> &StatusReader {
         &self.status
+    }
+
+    /// The loop's flight recorder (lock-free).
+    pub fn flight(&self) -> &FlightReader {
+        &self.flight
     }
 
     /// The loop's telemetry channel (every period).

@@ -5,6 +5,7 @@
 
 use crate::config::Config;
 use crate::drive::counting::BusCounters;
+use crate::flight::FlightService;
 use crate::rt_thread::LoopLink;
 use crate::state::DriveState;
 use crate::telemetry::Fanout;
@@ -43,6 +44,8 @@ pub struct Shared {
     pub link: LoopLink,
     /// Its telemetry, fanned out.
     pub fanout: Fanout,
+    /// Its flight recorder and the dumps.
+    pub flight: FlightService,
     /// The bus.
     pub bus: BusInfo,
     /// The speed controller running.
@@ -68,10 +71,12 @@ impl Shared {
     /// Assembles the shared state.
     pub fn new(config: Config, link: LoopLink, fanout: Fanout, bus: BusInfo) -> Shared {
         let controller = config.controller.name;
+        let flight = FlightService::new(link.flight().clone(), config.flight_recorder.clone());
         Shared {
             config,
             link,
             fanout,
+            flight,
             bus,
             controller: Mutex::new(controller),
             setpoints: Mutex::new(Setpoints::default()),

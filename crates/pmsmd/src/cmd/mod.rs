@@ -3,6 +3,7 @@
 mod clear_faults;
 mod controller;
 mod disable;
+mod dump;
 mod enable;
 mod load;
 mod quick_stop;
@@ -51,6 +52,7 @@ pub async fn dispatch(shared: &Arc<Shared>, conn: &mut ConnectionState, request:
             format,
             fields,
         } => record::run(shared, path, seconds, format, fields).await,
+        Action::Dump { path, seconds } => dump::run(shared, path, seconds).await,
     };
     match result {
         Ok(body) => Reply::ok_with(id, body),

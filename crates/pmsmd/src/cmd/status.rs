@@ -90,5 +90,6 @@ pub fn build(shared: &Shared) -> Status {
         }
         .to_string(),
         uptime_s: shared.started.elapsed().as_secs_f64(),
+        flight_recorder: Some(shared.flight.status()),
     }
 }

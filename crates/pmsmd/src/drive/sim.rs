@@ -6,15 +6,20 @@
 
 use crate::config::Config;
 use crate::error::DaemonError;
-use pmsm_bus::{InProcessBus, InProcessConfig, InProcessEndpoint};
+use pmsm_bus::{FaultAction, FaultyBus, InProcessBus, InProcessConfig, InProcessEndpoint};
 use pmsm_emu::{EmuConfig, EmuHandle, EmuLimits, EmuMode, Emulator};
 use pmsm_plant::PlantConfig;
 use pmsm_protocol::NodeId;
+use pmsm_protocol::{can_id, Function, RawFrame};
 use pmsm_rt::controller_filters;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 /// The embedded drive, running.
 pub struct SimDrive {
     bus: InProcessBus,
+    /// While set, the drive's heartbeat frames are dropped.
+    heartbeat_muted: Arc<AtomicBool>,
     emulator: Option<EmuHandle>,
 }
 
@@ -43,7 +48,19 @@ impl SimDrive {
             ..EmuConfig::default()
         })
         .map_err(|e| DaemonError::Drive(format!("embedded drive: {e}")))?;
-        let emu_endpoint = bus.endpoint(&emu.rx_filters());
+        let heartbeat_muted = Arc::new(AtomicBool::new(false));
+        let heartbeat_id = can_id(Function::Heartbeat, node);
+        let muted = Arc::clone(&heartbeat_muted);
+        let emu_endpoint = FaultyBus::new(
+            bus.endpoint(&emu.rx_filters()),
+            move |frame: &mut RawFrame| {
+                if frame.id == heartbeat_id && muted.load(Ordering::Relaxed) {
+                    FaultAction::Drop
+                } else {
+                    FaultAction::Deliver
+                }
+            },
+        );
         let loop_endpoint = bus.endpoint(&controller_filters(node));
         let handle = emu
             .spawn(emu_endpoint, EmuLimits::default())
@@ -52,9 +69,16 @@ impl SimDrive {
             loop_endpoint,
             SimDrive {
                 bus,
+                heartbeat_muted,
                 emulator: Some(handle),
             },
         ))
+    }
+
+    /// Drops (or again delivers) the drive's heartbeat frames: the loop
+    /// trips `heartbeat-lost` after its heartbeat timeout.
+    pub fn mute_heartbeat(&self, muted: bool) {
+        self.heartbeat_muted.store(muted, Ordering::Relaxed);
     }
 
     /// Stops the emulator and closes the bus.
