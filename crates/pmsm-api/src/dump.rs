@@ -70,6 +70,10 @@ pub struct DumpSummary {
     /// Periods inside the window the loop did not run at all (skipped by
     /// an overrun): not samples lost, but no data either.
     pub periods_not_run: u64,
+    /// Periods of the window before the loop's first period (a window
+    /// reaching back beyond the start is cut there).
+    #[serde(default)]
+    pub periods_before_start: u64,
 }
 
 impl DumpSummary {
@@ -93,7 +97,7 @@ impl DumpSummary {
         };
         format!(
             "{trigger} at period {} (t = {:.4} s): {} samples at {} Hz, {} lost \
-             ({} overwritten, {} torn, {} not written), {} periods not run",
+             ({} overwritten, {} torn, {} not written), {} periods not run{}",
             self.trigger_period,
             self.trigger_t_s,
             self.samples,
@@ -102,7 +106,15 @@ impl DumpSummary {
             self.lost_overwritten,
             self.lost_torn,
             self.lost_not_written,
-            self.periods_not_run
+            self.periods_not_run,
+            if self.periods_before_start > 0 {
+                format!(
+                    ", window cut by {} periods at the loop's start",
+                    self.periods_before_start
+                )
+            } else {
+                String::new()
+            }
         )
     }
 }
@@ -156,6 +168,7 @@ mod tests {
             lost_torn: 0,
             lost_not_written: 0,
             periods_not_run: 0,
+            periods_before_start: 0,
         };
         let line = s.header_line();
         assert!(line.starts_with("# flight-recorder {"), "{line}");

@@ -73,7 +73,12 @@ pub enum Command {
     /// Ask the daemon to record every sample to a file.
     #[command(after_help = EXIT_CODES)]
     Record(cmd::record::Args),
-    /// Draw a recording (CSV or JSON lines) as a PNG figure.
+    /// Ask the daemon to write its flight recorder (the last seconds at
+    /// full rate) to a file.
+    #[command(after_help = EXIT_CODES)]
+    Dump(cmd::dump::Args),
+    /// Draw a recording (CSV or JSON lines) or a flight-recorder dump as a
+    /// PNG figure.
     #[command(after_help = EXIT_CODES)]
     Plot(cmd::plot::Args),
     /// A speed or load step against the running daemon, measured from

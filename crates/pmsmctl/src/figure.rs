@@ -72,8 +72,29 @@ impl Span {
     };
 }
 
+/// An instant marked by a vertical line in every panel (a dump's
+/// trigger).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Marker {
+    /// Its time on the recording's `t_s` clock, s.
+    pub t_s: f64,
+    /// Its legend entry.
+    pub label: String,
+}
+
 /// Draws `table` into `png`; `title` heads the figure.
 pub fn draw(table: &Table, png: &Path, title: &str, span: Span) -> Result<()> {
+    draw_marked(table, png, title, span, None)
+}
+
+/// [`draw`], with `marker` drawn as a vertical line.
+pub fn draw_marked(
+    table: &Table,
+    png: &Path,
+    title: &str,
+    span: Span,
+    marker: Option<&Marker>,
+) -> Result<()> {
     let t: Vec<f64> = table
         .column("t_s")
         .or_else(|| table.column("time_s"))
@@ -174,8 +195,9 @@ pub fn draw(table: &Table, png: &Path, title: &str, span: Span) -> Result<()> {
         .titled(title, (FONT_FAMILY, 26))
         .map_err(|e| fail(&e))?;
     let (top, bottom) = root.split_vertically(size.1 / 2 - 20);
+    let mark = marker.map(|m| ((m.t_s - span.zero_s) * scale, m.label.as_str()));
     for (area, panel) in [(&top, &panels[0]), (&bottom, &panels[1])] {
-        draw_panel(area, panel, (t0 * scale, t1 * scale), x_label).map_err(|e| fail(&e))?;
+        draw_panel(area, panel, (t0 * scale, t1 * scale), x_label, mark).map_err(|e| fail(&e))?;
     }
     root.present().map_err(|e| fail(&e))?;
     Ok(())
@@ -186,6 +208,7 @@ fn draw_panel<DB: DrawingBackend>(
     panel: &Panel,
     (x0, x1): (f64, f64),
     x_label: &str,
+    mark: Option<(f64, &str)>,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let values = panel
         .curves
@@ -263,6 +286,21 @@ fn draw_panel<DB: DrawingBackend>(
             PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
         });
     }
+    if let Some((t, label)) = mark {
+        let colour = RGBColor(200, 0, 160);
+        let (y0, y1) = (lo - margin, hi + margin);
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(t, y0), (t, y1)],
+                6,
+                4,
+                colour.stroke_width(2),
+            ))?
+            .label(label.to_string())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+            });
+    }
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::LowerRight)
@@ -278,17 +316,32 @@ pub fn png_beside(recording: &Path) -> std::path::PathBuf {
     recording.with_extension("png")
 }
 
-/// Reads `recording` and draws it whole into `png`.
+/// Reads `recording` and draws it whole into `png`; a flight-recorder
+/// dump with its trigger instant marked and its losses in the title.
 pub fn plot_file(recording: &Path, png: &Path) -> Result<()> {
     let table = Table::read(recording)?;
-    let title = format!(
-        "{}: {} rows",
-        recording.file_name().map_or_else(
-            || recording.display().to_string(),
-            |n| n.to_string_lossy().into_owned()
-        ),
-        table.rows.len()
+    let name = recording.file_name().map_or_else(
+        || recording.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
     );
-    draw(&table, png, &title, Span::ALL)
+    let (title, marker) = match crate::recording::dump_header(recording)? {
+        Some(dump) => {
+            let trigger = match &dump.trigger {
+                pmsm_api::DumpTrigger::Request => "dump request".to_string(),
+                pmsm_api::DumpTrigger::Fault { code, name } => format!("fault {code} ({name})"),
+            };
+            let title = format!(
+                "{name}: {trigger}, {} samples at {} Hz, {} lost",
+                dump.samples, dump.sample_rate_hz, dump.lost
+            );
+            let marker = Marker {
+                t_s: dump.trigger_t_s,
+                label: format!("{trigger} at {:.4} s", dump.trigger_t_s),
+            };
+            (title, Some(marker))
+        }
+        None => (format!("{name}: {} rows", table.rows.len()), None),
+    };
+    draw_marked(&table, png, &title, Span::ALL, marker.as_ref())
         .with_context(|| format!("cannot plot {}", recording.display()))
 }

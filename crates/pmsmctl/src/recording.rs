@@ -109,6 +109,27 @@ impl Table {
     }
 }
 
+/// The flight-recorder header of `path` (its first line), if it is a
+/// dump.
+pub fn dump_header(path: &Path) -> Result<Option<pmsm_api::DumpSummary>> {
+    use std::io::{BufRead, Read};
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut first = String::new();
+    // A first line longer than this is no dump header.
+    std::io::BufReader::new(file.take(64 * 1024))
+        .read_line(&mut first)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let first = first.trim_end();
+    if !first.starts_with(pmsm_api::DUMP_HEADER_PREFIX) {
+        return Ok(None);
+    }
+    match pmsm_api::DumpSummary::from_header_line(first) {
+        Some(d) => Ok(Some(d)),
+        None => bail!("{}: its flight-recorder header does not read", path.display()),
+    }
+}
+
 fn flatten(
     prefix: &str,
     object: &serde_json::Map<String, serde_json::Value>,

@@ -331,6 +331,71 @@ fn the_same_session_at_max_pace() {
 }
 
 #[test]
+fn dump_writes_the_flight_recorder_and_plot_draws_it_with_the_trigger() {
+    // A fault-dump directory that does not exist: pmsmd refuses to start.
+    let out = Command::new(pmsmd_binary())
+        .args(["--sim", "--no-mlock", "--socket", "/tmp/pmsmd-never.sock"])
+        .args(["--fault-dump-dir", "/nonexistent/pmsmd-dumps"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("flight_recorder.fault_dump_dir"),
+        "{}",
+        text(&out.stderr)
+    );
+    let d = Daemon::start("dump", &["--pace", "max"]);
+    d.ok(&["enable"]);
+    d.ok(&["speed", "1000", "--wait"]);
+    // More than the 0.5 s dumped below has run.
+    let started = Instant::now();
+    while d.status()["loop"]["periods"].as_u64().unwrap() < 12_000 {
+        assert!(started.elapsed() < Duration::from_secs(60), "the loop runs");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let file = d.dir.join("flight.csv");
+    let file_s = file.to_str().unwrap();
+    // Bad input: refused, nothing written.
+    let out = d.ctl(&["dump", file_s, "--seconds", "10"]);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains("ring"), "{}", text(&out.stderr));
+    let missing = d.dir.join("no/such/dir/flight.csv");
+    let out = d.ctl(&["dump", missing.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+    let out = d.ctl(&["dump", file_s, "--seconds", "-1"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+    assert!(!file.exists());
+
+    let stdout = d.ok(&["dump", file_s, "--seconds", "0.5"]);
+    assert!(stdout.contains("request at period"), "{stdout}");
+    assert!(stdout.contains("10000 samples at 20000 Hz, 0 lost"), "{stdout}");
+    let text_of_dump = std::fs::read_to_string(&file).unwrap();
+    let mut lines = text_of_dump.lines();
+    let header = pmsm_api::DumpSummary::from_header_line(lines.next().unwrap()).unwrap();
+    assert_eq!(header.samples, 10_000);
+    let periods: Vec<u64> = lines
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(periods.len(), 10_000);
+    assert!(periods.windows(2).all(|p| p[0] + 1 == p[1]), "full rate");
+    assert_eq!(*periods.last().unwrap(), header.trigger_period);
+    let status = d.status();
+    assert_eq!(
+        status["flight_recorder"]["last_dump"]["path"].as_str(),
+        Some(file_s)
+    );
+    assert_eq!(status["flight_recorder"]["ring_periods"], 50_000);
+
+    let png = d.dir.join("flight.png");
+    let stdout = d.ok(&["plot", file_s, "--out", png.to_str().unwrap()]);
+    assert!(stdout.contains("wrote"), "{stdout}");
+    let bytes = std::fs::read(&png).unwrap();
+    assert!(bytes.starts_with(b"\x89PNG"), "a PNG");
+    d.terminate();
+}
+
+#[test]
 fn the_demo_checks_out_at_max_pace() {
     let out_dir = std::env::temp_dir().join(format!("pmsmctl-e2e-demo-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out_dir);

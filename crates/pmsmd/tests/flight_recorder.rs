@@ -145,6 +145,7 @@ fn a_fault_writes_its_window_and_dump_requests_write_the_newest_samples() {
     let (header, rows, notes) = read_dump(&files[0]);
     assert_eq!(header, s);
     assert_eq!(s.lost, 0, "{}", s.describe());
+    assert_eq!(s.periods_before_start, 0);
     assert!(notes.is_empty(), "{notes:?}");
     // 0.5 s before, the fault's period, 0.2 s after: every period.
     let (before, after) = ((0.5 * RATE_HZ) as u64, (0.2 * RATE_HZ) as u64);

@@ -4,6 +4,7 @@ pub mod clear;
 pub mod controller;
 pub mod demo;
 pub mod disable;
+pub mod dump;
 pub mod enable;
 pub mod experiment;
 pub mod load;
@@ -33,6 +34,7 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Status(args) => status::run(&socket, args),
         Command::Monitor(args) => monitor::run(&socket, args),
         Command::Record(args) => record::run(&socket, args),
+        Command::Dump(args) => dump::run(&socket, args),
         Command::Plot(args) => plot::run(args),
         Command::Step(step) => step::run(&socket, step),
         Command::Demo(args) => demo::run(args),
@@ -72,5 +74,6 @@ fn action_name(action: &Action) -> &'static str {
         Action::Subscribe { .. } => "subscribe",
         Action::Unsubscribe => "unsubscribe",
         Action::Record { .. } => "record",
+        Action::Dump { .. } => "dump",
     }
 }

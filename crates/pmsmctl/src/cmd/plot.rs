@@ -1,5 +1,6 @@
 //! `pmsmctl plot FILE [--out PNG]`: a recording (the daemon's `record`
-//! file or a `monitor --csv` file) as a PNG figure.
+//! file, a `monitor --csv` file, or a flight-recorder dump, whose trigger
+//! instant is marked) as a PNG figure.
 
 use anyhow::Result;
 use std::path::PathBuf;

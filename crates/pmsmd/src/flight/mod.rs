@@ -74,6 +74,7 @@ impl Copied {
                 .windows(2)
                 .map(|p| (p[1].period - p[0].period).saturating_sub(p[1].index - p[0].index))
                 .sum(),
+            periods_before_start: w.before_start,
         }
     }
 }
@@ -81,6 +82,8 @@ impl Copied {
 /// A window of sample numbers and its trigger.
 #[derive(Debug, Clone, Copy)]
 struct Window {
+    /// Samples the window reaches back before the loop's first.
+    before_start: u64,
     first: u64,
     end: u64,
     trigger: u64,
@@ -146,6 +149,7 @@ impl FlightService {
             ));
         }
         let window = Window {
+            before_start: n.saturating_sub(end),
             first: end.saturating_sub(n),
             end,
             trigger: end - 1,

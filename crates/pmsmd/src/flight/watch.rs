@@ -84,6 +84,7 @@ fn run(shared: &Shared, dir: &std::path::Path) {
 fn write_fault_dump(shared: &Shared, dir: &std::path::Path, trigger: u64, before: u64, end: u64) {
     let flight = &shared.flight;
     let window = Window {
+        before_start: before.saturating_sub(trigger),
         first: trigger.saturating_sub(before),
         end,
         trigger,
