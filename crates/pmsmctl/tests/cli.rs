@@ -141,3 +141,43 @@ fn unknown_bus_is_refused_with_a_message() {
     let out = pmsmctl(&["experiment", "paper", "--actuation-delay", "3"]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+/// A fault dump as pmsmd writes one: header line, columns, rows, a gap.
+fn fault_dump_text(header_json: &str) -> String {
+    let mut text = format!("# flight-recorder {header_json}\n");
+    text.push_str(
+        "period,t_s,state,fault_code,speed_rpm,speed_ref_rpm,te_nm,te_ref_nm,psi_wb,\
+         disturbance_rad_s2,i_a_a,i_b_a,vector,dc_bus_v,load_nm,wake_latency_us,feedback_lost\n",
+    );
+    for k in 1000u64..1400 {
+        if k == 1100 {
+            text.push_str("# lost 3 samples here\n");
+        }
+        let (state, code) = if k >= 1300 { ("fault", 4) } else { ("running", 0) };
+        let speed = 1000.0 - (k as f64 - 1000.0) * 0.1;
+        text.push_str(&format!(
+            "{k},{},{state},{code},{speed},1000,1.5,1.6,0.3,12.5,3.2,-1.1,3,311,1.5,4.2,0\n",
+            k as f64 * 50e-6
+        ));
+    }
+    text
+}
+
+#[test]
+fn a_fault_dump_plots_with_its_trigger_and_a_broken_header_is_an_error() {
+    let dir = scratch("dumpplot");
+    let dump = dir.join("flight.csv");
+    let header = r#"{"path":"flight.csv","trigger":{"kind":"fault","code":4,"name":"heartbeat-lost"},"sample_rate_hz":20000.0,"trigger_period":1300,"trigger_t_s":0.065,"before_s":0.015,"after_s":0.005,"first_period":1000,"last_period":1399,"samples":397,"lost":3,"lost_overwritten":3,"lost_torn":0,"lost_not_written":0,"periods_not_run":0,"periods_before_start":0}"#;
+    std::fs::write(&dump, fault_dump_text(header)).unwrap();
+    let out = pmsmctl(&["plot", dump.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(is_png(&dir.join("flight.png")));
+
+    let broken = dir.join("broken.csv");
+    std::fs::write(&broken, fault_dump_text(r#"{"path":"flight.csv","#)).unwrap();
+    let out = pmsmctl(&["plot", broken.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr(&out);
+    assert!(err.contains("flight-recorder header") && !err.contains("panicked"), "{err}");
+    assert!(!dir.join("broken.png").exists());
+}
