@@ -65,6 +65,11 @@ fn action() -> impl Strategy<Value = Action> {
                 format,
                 fields
             }),
+        (
+            "[a-z/._-]{1,40}",
+            proptest::option::of(positive())
+        )
+            .prop_map(|(path, seconds)| Action::Dump { path, seconds }),
     ]
 }
 
@@ -92,6 +97,7 @@ fn request_like_line() -> impl Strategy<Value = String> {
         "\"nm\"",
         "\"rise_s\"",
         "\"record\"",
+        "\"dump\"",
         "\"path\"",
         "\"seconds\"",
         "\"format\"",

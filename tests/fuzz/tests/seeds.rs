@@ -5,7 +5,8 @@
 //! corpus input also passes its target's check here, without libFuzzer.
 
 use pmsm_api::{
-    Action, BusStatus, ControllerKind, ErrorCode, FaultInfo, FaultStatus, Field, FieldStat,
+    Action, BusStatus, ControllerKind, DumpSummary, DumpTrigger, ErrorCode, FaultInfo,
+    FaultStatus, Field, FieldStat, FlightRecorderStatus,
     LatencyUs, LoopStatus, RecordFormat, RecordingSummary, Reply, ReplyBody, Request, RequestError,
     ServerMessage, Status, TelemetryWindow,
 };
@@ -172,6 +173,13 @@ fn request_seeds() -> Vec<(String, Vec<u8>)> {
                 fields: None,
             },
         ),
+        (
+            "dump",
+            Action::Dump {
+                path: "flight.csv".into(),
+                seconds: Some(0.5),
+            },
+        ),
     ];
     actions
         .into_iter()
@@ -232,6 +240,40 @@ fn status() -> Status {
         },
         mode: "can".into(),
         uptime_s: 12.5,
+        flight_recorder: Some(FlightRecorderStatus {
+            ring_periods: 50_000,
+            ring_s: 2.5,
+            ring_bytes: 5_600_000,
+            fault_dump_dir: Some("dumps".into()),
+            dumps_written: 1,
+            dump_failures: 0,
+            last_dump: Some(dump_summary()),
+            last_error: None,
+        }),
+    }
+}
+
+fn dump_summary() -> DumpSummary {
+    DumpSummary {
+        path: "dumps/flight-1766000000-p30512-heartbeat-lost.csv".into(),
+        trigger: DumpTrigger::Fault {
+            code: 4,
+            name: "heartbeat-lost".into(),
+        },
+        sample_rate_hz: 20_000.0,
+        trigger_period: 30_512,
+        trigger_t_s: 1.5256,
+        before_s: 1.5,
+        after_s: 0.5,
+        first_period: Some(512),
+        last_period: Some(40_512),
+        samples: 39_990,
+        lost: 11,
+        lost_overwritten: 10,
+        lost_torn: 1,
+        lost_not_written: 0,
+        periods_not_run: 0,
+        periods_before_start: 0,
     }
 }
 
@@ -286,6 +328,19 @@ fn server_message_seeds() -> Vec<(String, Vec<u8>)> {
                         lost: 0,
                         seconds: 2.0,
                         complete: true,
+                    }),
+                    ..ReplyBody::default()
+                },
+            )),
+        ),
+        (
+            "reply-dump",
+            ServerMessage::Reply(Reply::ok_with(
+                Some(6),
+                ReplyBody {
+                    dump: Some(DumpSummary {
+                        trigger: DumpTrigger::Request,
+                        ..dump_summary()
                     }),
                     ..ReplyBody::default()
                 },
