@@ -76,6 +76,26 @@ pub fn summary(s: &Status) -> String {
         "bus         {}: {} frames sent, {} received, {} errors{load}",
         b.interface, b.frames_sent, b.frames_received, b.errors
     );
+    if let Some(f) = &s.flight_recorder {
+        let dir = f
+            .fault_dump_dir
+            .as_deref()
+            .map_or_else(|| "fault dumps off".to_string(), |d| format!("fault dumps to {d}"));
+        let _ = writeln!(
+            out,
+            "recorder    {:.2} s ring ({:.1} MB), {dir}; {} dumps written, {} failed",
+            f.ring_s,
+            f.ring_bytes as f64 * 1e-6,
+            f.dumps_written,
+            f.dump_failures
+        );
+        if let Some(d) = &f.last_dump {
+            let _ = writeln!(out, "            last dump {}: {}", d.path, d.describe());
+        }
+        if let Some(e) = &f.last_error {
+            let _ = writeln!(out, "            last failure: {e}");
+        }
+    }
     if let Some(id) = s.last_command_id {
         let _ = writeln!(out, "last command id {id}");
     }

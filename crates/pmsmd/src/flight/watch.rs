@@ -20,6 +20,14 @@ pub fn start(shared: &Arc<Shared>) -> std::io::Result<()> {
     let Some(dir) = shared.flight.config.fault_dump_dir.clone() else {
         return Ok(());
     };
+    let c = &shared.flight.config;
+    tracing::info!(
+        "flight recorder: {} s ring; fault dumps to {} ({} s before .. {} s after)",
+        c.ring_s,
+        dir.display(),
+        c.before_s,
+        c.after_s
+    );
     let me = Arc::clone(shared);
     let cpu = shared.config.realtime.cpu;
     let thread = std::thread::Builder::new()
