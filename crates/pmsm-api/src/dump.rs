@@ -172,10 +172,15 @@ mod tests {
         };
         let line = s.header_line();
         assert!(line.starts_with("# flight-recorder {"), "{line}");
-        assert!(line.contains(r#""trigger":{"kind":"fault","code":4"#), "{line}");
+        assert!(
+            line.contains(r#""trigger":{"kind":"fault","code":4"#),
+            "{line}"
+        );
         assert_eq!(DumpSummary::from_header_line(&line), Some(s.clone()));
         assert_eq!(DumpSummary::from_header_line("# lost 3 samples here"), None);
         assert_eq!(DumpSummary::from_header_line("# flight-recorder {"), None);
-        assert!(s.describe().contains("fault 4 (heartbeat-lost) at period 30000"));
+        assert!(s
+            .describe()
+            .contains("fault 4 (heartbeat-lost) at period 30000"));
     }
 }

@@ -65,10 +65,7 @@ fn action() -> impl Strategy<Value = Action> {
                 format,
                 fields
             }),
-        (
-            "[a-z/._-]{1,40}",
-            proptest::option::of(positive())
-        )
+        ("[a-z/._-]{1,40}", proptest::option::of(positive()))
             .prop_map(|(path, seconds)| Action::Dump { path, seconds }),
     ]
 }

@@ -401,10 +401,7 @@ mod tests {
     }
 
     fn is_whole(s: &FlightSample) -> bool {
-        FlightSample {
-            index: 0,
-            ..*s
-        } == sample_of(s.index)
+        FlightSample { index: 0, ..*s } == sample_of(s.index)
     }
 
     #[test]

@@ -50,7 +50,10 @@ fn the_ring_holds_the_last_periods_as_the_telemetry_saw_them_and_finds_the_fault
         t[first_fault as usize].state,
         LoopState::Fault(FaultCode::LostFeedback)
     );
-    assert_ne!(t[first_fault as usize - 1].state, t[first_fault as usize].state);
+    assert_ne!(
+        t[first_fault as usize - 1].state,
+        t[first_fault as usize].state
+    );
 
     // The ring (64) holds the last 64 of 110: the first 46 are gone.
     let mut out = Vec::new();

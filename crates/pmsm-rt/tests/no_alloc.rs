@@ -127,7 +127,10 @@ fn allocations_between(
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     assert!(seen > from, "status snapshots were read in the window");
-    assert!(flight_copied > 0, "the flight recorder was read in the window");
+    assert!(
+        flight_copied > 0,
+        "the flight recorder was read in the window"
+    );
     assert!(
         window.windows(2).all(|p| p[0].index + 1 == p[1].index),
         "a copy holds consecutive samples"

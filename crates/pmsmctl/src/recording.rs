@@ -126,7 +126,10 @@ pub fn dump_header(path: &Path) -> Result<Option<pmsm_api::DumpSummary>> {
     }
     match pmsm_api::DumpSummary::from_header_line(first) {
         Some(d) => Ok(Some(d)),
-        None => bail!("{}: its flight-recorder header does not read", path.display()),
+        None => bail!(
+            "{}: its flight-recorder header does not read",
+            path.display()
+        ),
     }
 }
 

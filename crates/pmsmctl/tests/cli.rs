@@ -153,7 +153,11 @@ fn fault_dump_text(header_json: &str) -> String {
         if k == 1100 {
             text.push_str("# lost 3 samples here\n");
         }
-        let (state, code) = if k >= 1300 { ("fault", 4) } else { ("running", 0) };
+        let (state, code) = if k >= 1300 {
+            ("fault", 4)
+        } else {
+            ("running", 0)
+        };
         let speed = 1000.0 - (k as f64 - 1000.0) * 0.1;
         text.push_str(&format!(
             "{k},{},{state},{code},{speed},1000,1.5,1.6,0.3,12.5,3.2,-1.1,3,311,1.5,4.2,0\n",
@@ -178,6 +182,9 @@ fn a_fault_dump_plots_with_its_trigger_and_a_broken_header_is_an_error() {
     let out = pmsmctl(&["plot", broken.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(1));
     let err = stderr(&out);
-    assert!(err.contains("flight-recorder header") && !err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("flight-recorder header") && !err.contains("panicked"),
+        "{err}"
+    );
     assert!(!dir.join("broken.png").exists());
 }

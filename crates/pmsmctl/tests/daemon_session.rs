@@ -368,7 +368,10 @@ fn dump_writes_the_flight_recorder_and_plot_draws_it_with_the_trigger() {
 
     let stdout = d.ok(&["dump", file_s, "--seconds", "0.5"]);
     assert!(stdout.contains("request at period"), "{stdout}");
-    assert!(stdout.contains("10000 samples at 20000 Hz, 0 lost"), "{stdout}");
+    assert!(
+        stdout.contains("10000 samples at 20000 Hz, 0 lost"),
+        "{stdout}"
+    );
     let text_of_dump = std::fs::read_to_string(&file).unwrap();
     let mut lines = text_of_dump.lines();
     let header = pmsm_api::DumpSummary::from_header_line(lines.next().unwrap()).unwrap();

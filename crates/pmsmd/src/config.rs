@@ -746,12 +746,17 @@ mod tests {
         assert!(e.0.contains("flight_recorder.before_s"), "{e}");
         let mut c = Config::default();
         c.flight_recorder.ring_s = 0.0;
-        assert!(c.validate().unwrap_err().0.contains("flight_recorder.ring_s"));
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .0
+            .contains("flight_recorder.ring_s"));
         let mut c = Config::default();
         c.flight_recorder.fault_dump_dir = Some("/nonexistent/pmsmd-dumps".into());
         let e = c.validate().unwrap_err();
         assert!(e.0.contains("flight_recorder.fault_dump_dir"), "{e}");
-        let c = Config::from_toml("[flight_recorder]\nring_s = 1.0\nbefore_s = 0.5\n", "t").unwrap();
+        let c =
+            Config::from_toml("[flight_recorder]\nring_s = 1.0\nbefore_s = 0.5\n", "t").unwrap();
         assert_eq!(c.flight_recorder.ring_periods(), 20_000);
         assert_eq!(c.flight_recorder.after_s, 0.5);
     }

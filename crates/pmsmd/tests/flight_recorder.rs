@@ -22,7 +22,10 @@ fn read_dump(path: &Path) -> (DumpSummary, Vec<(u64, f64, String)>, Vec<String>)
     let mut lines = text.lines();
     let header = DumpSummary::from_header_line(lines.next().unwrap()).expect("a header line");
     let columns = lines.next().unwrap();
-    assert!(columns.starts_with("period,t_s,state,fault_code,speed_rpm,"), "{columns}");
+    assert!(
+        columns.starts_with("period,t_s,state,fault_code,speed_rpm,"),
+        "{columns}"
+    );
     let (mut rows, mut notes) = (Vec::new(), Vec::new());
     for l in lines {
         if l.starts_with('#') {
@@ -90,7 +93,10 @@ fn a_fault_writes_its_window_and_dump_requests_write_the_newest_samples() {
             seconds: None,
         })
         .unwrap_err();
-    assert!(matches!(&e, pmsm_api::ClientError::Refused(r) if r.code == ErrorCode::Io), "{e}");
+    assert!(
+        matches!(&e, pmsm_api::ClientError::Refused(r) if r.code == ErrorCode::Io),
+        "{e}"
+    );
     assert_eq!(std::fs::read_dir(&dumps).unwrap().count(), 0);
     let st = c.status().unwrap().flight_recorder.unwrap();
     assert_eq!((st.dumps_written, st.dump_failures), (0, 1));
@@ -156,7 +162,11 @@ fn a_fault_writes_its_window_and_dump_requests_write_the_newest_samples() {
     assert_eq!(rows.last().unwrap().0, s.trigger_period + after);
     let at = rows.iter().position(|r| r.0 == s.trigger_period).unwrap();
     assert_eq!(rows[at].2, "fault");
-    assert_eq!(rows[at - 1].2, "running", "the fault instant is its first period");
+    assert_eq!(
+        rows[at - 1].2,
+        "running",
+        "the fault instant is its first period"
+    );
     assert!((rows[at].1 - s.trigger_t_s).abs() < 1e-9);
     assert!(rows[..at].iter().all(|r| r.2 == "running"));
     assert!(rows[at..].iter().all(|r| r.2 == "fault"));

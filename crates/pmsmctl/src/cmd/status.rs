@@ -77,10 +77,10 @@ pub fn summary(s: &Status) -> String {
         b.interface, b.frames_sent, b.frames_received, b.errors
     );
     if let Some(f) = &s.flight_recorder {
-        let dir = f
-            .fault_dump_dir
-            .as_deref()
-            .map_or_else(|| "fault dumps off".to_string(), |d| format!("fault dumps to {d}"));
+        let dir = f.fault_dump_dir.as_deref().map_or_else(
+            || "fault dumps off".to_string(),
+            |d| format!("fault dumps to {d}"),
+        );
         let _ = writeln!(
             out,
             "recorder    {:.2} s ring ({:.1} MB), {dir}; {} dumps written, {} failed",

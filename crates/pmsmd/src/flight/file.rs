@@ -21,7 +21,12 @@ pub fn write(
     period_s: f64,
 ) -> std::io::Result<()> {
     let file = File::create(path)?;
-    let result = write_into(BufWriter::with_capacity(1 << 16, file), summary, samples, period_s);
+    let result = write_into(
+        BufWriter::with_capacity(1 << 16, file),
+        summary,
+        samples,
+        period_s,
+    );
     if result.is_err() {
         let _ = std::fs::remove_file(path);
     }

@@ -112,11 +112,7 @@ fn write_fault_dump(shared: &Shared, dir: &std::path::Path, trigger: u64, before
         name: name.to_string(),
     };
     match flight.write(&path, &copied, trigger) {
-        Ok(s) => tracing::warn!(
-            "flight recorder: dump {} written: {}",
-            s.path,
-            s.describe()
-        ),
+        Ok(s) => tracing::warn!("flight recorder: dump {} written: {}", s.path, s.describe()),
         Err(e) => tracing::error!("flight recorder: fault dump failed: {e}"),
     }
 }
