@@ -447,6 +447,12 @@ mod tests {
     }
 
     #[test]
+    fn a_slot_takes_what_the_memory_figure_says() {
+        assert_eq!(core::mem::size_of::<Slot>(), FLIGHT_SLOT_BYTES);
+        assert_eq!(FLIGHT_SLOT_BYTES, 112);
+    }
+
+    #[test]
     fn an_empty_ring_records_nothing() {
         let ring = Arc::new(FlightRing::new(0, 50_000));
         ring.record(&sample_of(1));
@@ -460,23 +466,29 @@ mod tests {
     #[test]
     fn a_reader_overtaken_by_the_writer_never_returns_a_torn_or_repeated_sample() {
         // A small ring and a writer that never pauses: the reader, copying
-        // the whole ring each time, is lapped over and over.
+        // the whole ring each time, is lapped over and over. The writer
+        // runs until the reader has copied a million samples and has been
+        // overtaken (or 30 s have passed, which fails the test).
         const CAP: u64 = 64;
-        const TOTAL: u64 = 2_000_000;
         let ring = Arc::new(FlightRing::new(CAP as usize, 50_000));
         let reader = FlightReader::new(Arc::clone(&ring));
+        let stop = Arc::new(AtomicBool::new(false));
         let writer = {
-            let ring = Arc::clone(&ring);
+            let (ring, stop) = (Arc::clone(&ring), Arc::clone(&stop));
             std::thread::spawn(move || {
-                for n in 0..TOTAL {
+                let mut n = 0;
+                while !stop.load(Ordering::Relaxed) {
                     ring.record(&sample_of(n));
+                    n += 1;
                 }
             })
         };
         let mut out = Vec::with_capacity(CAP as usize);
-        let (mut copies, mut lost, mut copied) = (0u64, 0u64, 0u64);
-        let mut torn = 0u64;
-        while reader.written() < TOTAL {
+        let (mut copies, mut copied, mut overwritten, mut torn) = (0u64, 0u64, 0u64, 0u64);
+        let started = std::time::Instant::now();
+        while (overwritten + torn == 0 || copied < 1_000_000)
+            && started.elapsed() < std::time::Duration::from_secs(30)
+        {
             let end = reader.written();
             let first = end.saturating_sub(CAP);
             let r = reader.copy(first, end, &mut out).unwrap();
@@ -492,12 +504,16 @@ mod tests {
                 assert!((first..end).contains(&s.index));
             }
             copies += 1;
-            lost += r.lost();
-            torn += r.torn;
             copied += r.copied;
+            overwritten += r.overwritten;
+            torn += r.torn;
         }
+        stop.store(true, Ordering::Relaxed);
         writer.join().unwrap();
-        println!("{copies} copies: {copied} samples copied, {lost} lost ({torn} torn)");
+        println!(
+            "{copies} copies: {copied} samples copied, {overwritten} overwritten, {torn} torn"
+        );
+        assert!(overwritten + torn > 0, "the writer overtook the reader");
         assert!(copied > 0);
     }
 }
