@@ -6,9 +6,13 @@
 //!   spinning, loaded plant (default configuration);
 //! - `offline_period`: one period of the offline runner (sample, control,
 //!   state, trace point, advance) over the paper's FTC+FTDO run;
-//! - `lockstep_period`: one period of the HIL runner on the in-process bus
-//!   (Command and Feedback frames through the real-time loop and the
-//!   emulated drive, lockstep), the same run.
+//! - `lockstep_period`: one period of the HIL runner with the emulated
+//!   drive served inline on the loop's thread (`HilBus::Sim`: Command and
+//!   Feedback frames through the real-time loop and the emulated drive,
+//!   lockstep, no thread hand-off), the same run;
+//! - `lockstep_threaded_period`: the same over the in-process bus with the
+//!   drive on a thread of its own (`HilBus::SimThreaded`: a Command and a
+//!   Feedback handed between two threads every period).
 //!
 //! The two runners report the time of a whole run of `iters` periods
 //! divided by `iters` (setup included, amortised over the run).
@@ -134,6 +138,11 @@ fn periods(c: &mut Criterion) {
     let mut hil = HilRunner::new(HilConfig::paper(HilBus::Sim { emu_trace: None }));
     group.bench_function("lockstep_period", |b| {
         b.iter_custom(|iters| run_periods(&mut hil, iters))
+    });
+
+    let mut threaded = HilRunner::new(HilConfig::paper(HilBus::SimThreaded { emu_trace: None }));
+    group.bench_function("lockstep_threaded_period", |b| {
+        b.iter_custom(|iters| run_periods(&mut threaded, iters))
     });
     group.finish();
 }

@@ -1,12 +1,22 @@
 //! The closed loop through the whole HIL path: the real-time loop of
-//! `pmsm-rt` (lockstep) against the emulated drive of `pmsm-emu`, over the
-//! in-process bus (`sim`) or a SocketCAN interface where a separate
+//! `pmsm-rt` (lockstep) against the emulated drive of `pmsm-emu`, in this
+//! process (`sim`: the drive served inline on the loop's own thread, or on
+//! a thread of its own) or over a SocketCAN interface where a separate
 //! `pmsm-emu --mode lockstep` process serves.
 //!
 //! The emulator owns the plant, so the true signals of the trace come from
 //! it; the torque reference comes from the loop's telemetry. Same frames,
-//! same arithmetic as [`crate::offline`]: on the in-process bus the trace is
-//! bit for bit the offline one.
+//! same arithmetic as [`crate::offline`]: in this process the trace is bit
+//! for bit the offline one, whichever thread serves the drive.
+//!
+//! With the drive served inline ([`pmsm_emu::InlineBus`]) the loop's Command
+//! is handed to the emulator inside the loop's `send` and its Feedback
+//! queued for the loop's next receive: no thread waits for another, so a
+//! period costs about what an offline period does (docs/performance.md).
+//! The loop then runs to its end on its thread and its telemetry (a channel
+//! that holds the whole run) is read afterwards: progress is reported per
+//! run. A drive on its own thread or process answers across a thread
+//! hand-off per period; there the telemetry is read while the loop runs.
 //!
 //! Actuation delay: the loop follows the drive controller's
 //! (`ClosedLoopConfig::drive`). With two samples it steps on Feedback k in
@@ -25,18 +35,27 @@ use crate::trace::{Trace, TracePoint};
 use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
 use pmsm_control::DriveController;
 use pmsm_core::scaling::{torque_from_raw, torque_to_raw};
-use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, EmuRun, Emulator};
-use pmsm_rt::{controller_filters, LoopStats, RtConfig, RtLoop};
+use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, EmuRun, Emulator, InlineBus};
+use pmsm_rt::{controller_filters, LoopStats, RtConfig, RtHandle, RtLoop};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// Where the drive is.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum HilBus {
-    /// An in-process bus with an emulator thread of this process; with
-    /// `emu_trace`, the emulator's true-state trace of every run so far is
-    /// written there after each run, in the format of `pmsm-emu --trace`.
+    /// The emulated drive of this process served inline on the loop's
+    /// thread ([`pmsm_emu::InlineBus`]); with `emu_trace`, the emulator's
+    /// true-state trace of every run so far is written there after each
+    /// run, in the format of `pmsm-emu --trace`.
     Sim {
+        /// Where to write the emulator's trace, if anywhere.
+        emu_trace: Option<PathBuf>,
+    },
+    /// The same drive on a thread of its own, across an in-process bus
+    /// ([`pmsm_bus::InProcessBus`]): a Command and a Feedback handed
+    /// between two threads every period, as to a drive elsewhere. Same
+    /// trace as `Sim`, a thread hand-off per period slower.
+    SimThreaded {
         /// Where to write the emulator's trace, if anywhere.
         emu_trace: Option<PathBuf>,
     },
@@ -196,20 +215,34 @@ impl ClosedLoopRunner for HilRunner {
         };
         let node = rt.node;
 
+        let emu_config = EmuConfig {
+            node,
+            mode: EmuMode::Lockstep,
+            plant: cfg.closed_loop.plant,
+            trace_capacity: periods,
+            ..EmuConfig::default()
+        };
         let (stats, runs, torque_ref) = match &cfg.bus {
             HilBus::Sim { .. } => {
+                let emu = Emulator::new(emu_config).map_err(|e| RunError::setup(controller, e))?;
+                let (bus, emulated) = InlineBus::new(emu, &controller_filters(node))
+                    .map_err(|e| RunError::setup(controller, e))?;
+                let result = start_loop(rt, bus, drive, scenario, load_at)
+                    .and_then(|handle| join_loop(handle, samples, periods as u64));
+                // The loop owned the bus: it is dropped, the report left.
+                let report = emulated
+                    .take_report()
+                    .ok_or_else(|| RunError::transport_failed("the emulated drive left no report"))?
+                    .map_err(|e| RunError::transport("the emulated drive", e))?;
+                let (stats, torque_ref) = result?;
+                (stats, report.runs, torque_ref)
+            }
+            HilBus::SimThreaded { .. } => {
                 let bus = InProcessBus::new(InProcessConfig {
                     queue_capacity: 4096,
                     ..InProcessConfig::default()
                 });
-                let emu = Emulator::new(EmuConfig {
-                    node,
-                    mode: EmuMode::Lockstep,
-                    plant: cfg.closed_loop.plant,
-                    trace_capacity: periods,
-                    ..EmuConfig::default()
-                })
-                .map_err(|e| RunError::setup(controller, e))?;
+                let emu = Emulator::new(emu_config).map_err(|e| RunError::setup(controller, e))?;
                 let emu_endpoint = bus.endpoint(&emu.rx_filters());
                 let loop_endpoint = bus.endpoint(&controller_filters(node));
                 let emu = emu
@@ -221,7 +254,8 @@ impl ClosedLoopRunner for HilRunner {
                         },
                     )
                     .map_err(|e| RunError::transport("starting the emulator thread", e))?;
-                let result = run_loop(rt, loop_endpoint, drive, scenario, load_at, progress);
+                let result = start_loop(rt, loop_endpoint, drive, scenario, load_at)
+                    .and_then(|handle| follow_loop(handle, samples, periods as u64, progress));
                 bus.close();
                 let report = emu
                     .finish()
@@ -232,7 +266,8 @@ impl ClosedLoopRunner for HilRunner {
             HilBus::SocketCan { ifname, emu_trace } => {
                 let socket = SocketCanBus::open(ifname, &controller_filters(node))
                     .map_err(|e| RunError::transport(format!("opening {ifname}"), e))?;
-                let (stats, torque_ref) = run_loop(rt, socket, drive, scenario, load_at, progress)?;
+                let (stats, torque_ref) = start_loop(rt, socket, drive, scenario, load_at)
+                    .and_then(|handle| follow_loop(handle, samples, periods as u64, progress))?;
                 if !stats.drive_acknowledged_stop {
                     return Err(RunError::transport_failed(
                         "the drive did not acknowledge the end of the run, so its trace file \
@@ -253,6 +288,9 @@ impl ClosedLoopRunner for HilRunner {
             .ok_or_else(|| RunError::transport_failed("the emulator recorded no run"))?;
         let trace = merge(run, &torque_ref, samples, periods, controller)?;
         if let HilBus::Sim {
+            emu_trace: Some(path),
+        }
+        | HilBus::SimThreaded {
             emu_trace: Some(path),
         } = &self.config.bus
         {
@@ -283,19 +321,15 @@ impl ClosedLoopRunner for HilRunner {
     }
 }
 
-/// Runs the loop to `max_periods`, collecting the torque reference of
-/// each of the scenario's samples from the telemetry (filed under the
-/// period of the Feedback it was computed from).
-fn run_loop<B: CanBus + 'static>(
+/// The loop on its thread, with the run's set-point, enable and load step
+/// queued for period 0.
+fn start_loop<B: CanBus + 'static>(
     rt: RtConfig,
     bus: B,
     drive: DriveController,
     scenario: &Scenario,
     load_at: u64,
-    progress: &dyn Fn(f64),
-) -> Result<(LoopStats, Vec<f64>), RunError> {
-    let samples = scenario.sample_count();
-    let periods = rt.max_periods.unwrap_or(samples as u64);
+) -> Result<RtHandle, RunError> {
     let rt_loop =
         RtLoop::new(rt, bus, drive).map_err(|e| RunError::transport("building the loop", e))?;
     let commander = rt_loop.commander();
@@ -304,9 +338,40 @@ fn run_loop<B: CanBus + 'static>(
         .and_then(|()| commander.enable())
         .and_then(|()| commander.load_step_at(scenario.load_torque_nm, 0.0, Some(load_at)));
     queued.map_err(|e| RunError::transport("queueing the run's commands", e))?;
-    let handle = rt_loop
+    rt_loop
         .start()
-        .map_err(|e| RunError::transport("starting the loop", e))?;
+        .map_err(|e| RunError::transport("starting the loop", e))
+}
+
+/// Waits for a loop whose drive needs nothing from this thread, then
+/// files the torque reference from its telemetry (the channel holds the
+/// whole run, so nothing was dropped; nobody waits on it while the loop
+/// runs, so its sends wake no one).
+fn join_loop(
+    handle: RtHandle,
+    samples: usize,
+    periods: u64,
+) -> Result<(LoopStats, Vec<f64>), RunError> {
+    let telemetry = handle.telemetry().clone();
+    let stats = handle
+        .join()
+        .map_err(|e| RunError::transport("the loop thread", e))?;
+    let mut torque_ref = vec![f64::NAN; samples];
+    for t in telemetry.try_iter() {
+        file_torque_ref(&mut torque_ref, &t);
+    }
+    check_complete(stats, periods, torque_ref)
+}
+
+/// Follows a loop to its end, filing the torque reference of each of the
+/// scenario's samples from the telemetry as it comes (filed under the
+/// period of the Feedback it was computed from) and reporting progress.
+fn follow_loop(
+    handle: RtHandle,
+    samples: usize,
+    periods: u64,
+    progress: &dyn Fn(f64),
+) -> Result<(LoopStats, Vec<f64>), RunError> {
     let mut torque_ref = vec![f64::NAN; samples];
     let stride = progress_stride(samples) as u64;
     let mut last_seen = Instant::now();
@@ -336,6 +401,16 @@ fn run_loop<B: CanBus + 'static>(
     let stats = handle
         .join()
         .map_err(|e| RunError::transport("the loop thread", e))?;
+    check_complete(stats, periods, torque_ref)
+}
+
+/// A lockstep run counts only if every period ran, was answered and was
+/// published.
+fn check_complete(
+    stats: LoopStats,
+    periods: u64,
+    torque_ref: Vec<f64>,
+) -> Result<(LoopStats, Vec<f64>), RunError> {
     if stats.lost_feedback > 0 || stats.periods != periods || stats.telemetry_dropped > 0 {
         return Err(RunError::transport_failed(format!(
             "lockstep run incomplete: {} of {periods} periods, {} lost feedbacks, {} telemetry \

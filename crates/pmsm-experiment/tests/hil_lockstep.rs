@@ -1,25 +1,45 @@
-//! The whole HIL path on the in-process bus, lockstep — real-time loop,
+//! The whole HIL path in this process, lockstep — real-time loop,
 //! protocol frames, emulated drive — reproduces the offline experiment bit
-//! for bit: same frames, same arithmetic.
+//! for bit: same frames, same arithmetic, whether the drive is served
+//! inline on the loop's thread (`HilBus::Sim`, the default) or on a thread
+//! of its own across the in-process bus (`HilBus::SimThreaded`).
 
 use pmsm_control::ActuationDelay;
 use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
 use pmsm_experiment::offline::{ClosedLoopConfig, OfflineRunner};
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, RunError, Scenario};
 
+fn inline() -> HilBus {
+    HilBus::Sim { emu_trace: None }
+}
+
+fn threaded() -> HilBus {
+    HilBus::SimThreaded { emu_trace: None }
+}
+
 #[test]
 fn lockstep_hil_trace_equals_offline_trace_sample_for_sample() {
-    assert_hil_equals_offline(ActuationDelay::OneSample);
+    assert_hil_equals_offline(ActuationDelay::OneSample, inline());
 }
 
 /// The two-sample schedule (the loop steps on Feedback k-1 in period k)
 /// against the offline runner's one-element FIFO: the same, bit for bit.
 #[test]
 fn two_sample_lockstep_hil_trace_equals_the_two_sample_offline_trace() {
-    assert_hil_equals_offline(ActuationDelay::TwoSample);
+    assert_hil_equals_offline(ActuationDelay::TwoSample, inline());
 }
 
-fn assert_hil_equals_offline(delay: ActuationDelay) {
+#[test]
+fn threaded_lockstep_hil_trace_equals_offline_trace_sample_for_sample() {
+    assert_hil_equals_offline(ActuationDelay::OneSample, threaded());
+}
+
+#[test]
+fn two_sample_threaded_lockstep_hil_trace_equals_the_two_sample_offline_trace() {
+    assert_hil_equals_offline(ActuationDelay::TwoSample, threaded());
+}
+
+fn assert_hil_equals_offline(delay: ActuationDelay, bus: HilBus) {
     let scenario = Scenario::paper();
     let config = ClosedLoopConfig::paper_with_delay(delay);
     for kind in ControllerKind::ALL {
@@ -28,7 +48,7 @@ fn assert_hil_equals_offline(delay: ActuationDelay) {
             .expect("offline run");
         let mut hil = HilRunner::new(HilConfig {
             closed_loop: config,
-            ..HilConfig::paper(HilBus::Sim { emu_trace: None })
+            ..HilConfig::paper(bus.clone())
         });
         let over_bus = hil.run(&scenario, kind, &|_| {}).expect("HIL run");
         assert_eq!(over_bus.len(), scenario.sample_count(), "{kind:?}");
@@ -76,11 +96,48 @@ fn assert_hil_equals_offline(delay: ActuationDelay) {
 #[test]
 fn sub_period_load_instants_are_refused_with_a_reason() {
     let scenario = Scenario::paper().with_load_step_at(0.3 + 0.37 * 50e-6);
-    let mut hil = HilRunner::new(HilConfig::paper(HilBus::Sim { emu_trace: None }));
-    match hil.run(&scenario, ControllerKind::Pi, &|_| {}) {
-        Err(RunError::Setup { reason, .. }) => assert!(reason.contains("period boundaries")),
-        other => panic!("expected a setup error, got {other:?}"),
+    for bus in [inline(), threaded()] {
+        let mut hil = HilRunner::new(HilConfig::paper(bus));
+        match hil.run(&scenario, ControllerKind::Pi, &|_| {}) {
+            Err(RunError::Setup { reason, .. }) => assert!(reason.contains("period boundaries")),
+            other => panic!("expected a setup error, got {other:?}"),
+        }
     }
+}
+
+/// Both in-process drives write the same emulator trace file, run after
+/// run, numbered as one emulator process numbers them.
+#[test]
+fn both_in_process_drives_write_the_same_emulator_trace() {
+    let dir = std::env::temp_dir().join(format!("pmsm-hil-emu-trace-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scenario = Scenario {
+        duration_s: 0.01,
+        load_step_at_s: 0.005,
+        ripple_window_start_s: 0.0,
+        ..Scenario::paper()
+    };
+    let mut files = Vec::new();
+    for (name, bus) in [
+        ("inline.csv", HilBus::Sim {
+            emu_trace: Some(dir.join("inline.csv")),
+        }),
+        ("threaded.csv", HilBus::SimThreaded {
+            emu_trace: Some(dir.join("threaded.csv")),
+        }),
+    ] {
+        let mut hil = HilRunner::new(HilConfig::paper(bus));
+        for kind in [ControllerKind::Pi, ControllerKind::FtcFtdo] {
+            hil.run(&scenario, kind, &|_| {}).expect("HIL run");
+        }
+        files.push(std::fs::read_to_string(dir.join(name)).unwrap());
+    }
+    let runs = pmsm_emu::trace::read_runs_csv(&dir.join("inline.csv")).unwrap();
+    assert_eq!(runs.len(), 2);
+    assert_eq!(runs[1].index, 1);
+    assert_eq!(runs[0].points.len(), scenario.sample_count());
+    assert_eq!(files[0], files[1]);
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

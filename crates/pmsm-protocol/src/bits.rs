@@ -19,47 +19,80 @@ fn data_len(frame: &RawFrame) -> u8 {
     frame.len.min(8)
 }
 
-/// Walks the bits of SOF..DATA, most significant bit first, without
-/// building a buffer.
-fn for_each_unstuffed_bit(frame: &RawFrame, mut visit: impl FnMut(bool)) {
-    let mut field = |value: u32, width: u32| {
-        for i in (0..width).rev() {
-            visit(value >> i & 1 != 0);
-        }
-    };
-    field(0, 1); // SOF, dominant
-    field(u32::from(frame.id & 0x7FF), 11);
-    field(0, 3); // RTR (data frame), IDE (base format), r0
-    let len = data_len(frame);
-    field(u32::from(len), 4);
-    for &byte in &frame.data[..usize::from(len)] {
-        field(u32::from(byte), 8);
-    }
+/// SOF, id, RTR, IDE, r0 and DLC as the 19 most significant bits are sent.
+fn header(frame: &RawFrame) -> u32 {
+    // SOF (bit 18), RTR, IDE and r0 are dominant (0).
+    u32::from(frame.id & 0x7FF) << 7 | u32::from(data_len(frame))
 }
 
-/// The CRC-15 the frame carries, over its unstuffed SOF..DATA bits.
-pub fn crc15(frame: &RawFrame) -> u16 {
-    let mut crc: u16 = 0;
-    for_each_unstuffed_bit(frame, |bit| {
-        let feedback = bit ^ (crc >> 14 & 1 != 0);
+/// The CRC-15 register after one more byte, per value of the register's
+/// top byte xor the input byte: eight steps of the bit-serial register
+/// below at once.
+const CRC15_TABLE: [u16; 256] = crc15_table();
+
+const fn crc15_table() -> [u16; 256] {
+    let mut table = [0u16; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut crc = (i as u16) << 7;
+        let mut b = 0;
+        while b < 8 {
+            let top = crc >> 14 & 1 != 0;
+            crc = (crc << 1) & 0x7FFF;
+            if top {
+                crc ^= CRC15_POLY;
+            }
+            b += 1;
+        }
+        table[i] = crc;
+        i += 1;
+    }
+    table
+}
+
+/// The bit-serial CRC-15 register after the `width` low bits of `value`,
+/// most significant first.
+fn crc15_bits(mut crc: u16, value: u32, width: u32) -> u16 {
+    for i in (0..width).rev() {
+        let feedback = (value >> i & 1 != 0) ^ (crc >> 14 & 1 != 0);
         crc = (crc << 1) & 0x7FFF;
         if feedback {
             crc ^= CRC15_POLY;
         }
-    });
+    }
     crc
 }
 
-/// Counts stuff bits as a transmitter inserts them.
+fn crc15_byte(crc: u16, byte: u8) -> u16 {
+    ((crc << 8) & 0x7FFF) ^ CRC15_TABLE[usize::from((crc >> 7) as u8 ^ byte)]
+}
+
+/// The CRC-15 the frame carries, over its unstuffed SOF..DATA bits.
+pub fn crc15(frame: &RawFrame) -> u16 {
+    let h = header(frame);
+    // 19 header bits: three bit by bit, then two whole bytes.
+    let mut crc = crc15_bits(0, h >> 16, 3);
+    crc = crc15_byte(crc, (h >> 8) as u8);
+    crc = crc15_byte(crc, h as u8);
+    for &byte in &frame.data[..usize::from(data_len(frame))] {
+        crc = crc15_byte(crc, byte);
+    }
+    crc
+}
+
+/// A transmitter's stuffing state after at least one bit: the last bit on
+/// the wire and how many equal bits end there (1..=4; the fifth is
+/// followed by a stuff bit, which starts a run of one).
+#[derive(Clone, Copy)]
 struct Stuffer {
     last: bool,
     run: u32,
-    stuffed: u32,
 }
 
 impl Stuffer {
-    fn push(&mut self, bit: bool) {
-        if self.run > 0 && bit == self.last {
+    /// Sends `bit`; returns whether a stuff bit follows it.
+    const fn push(&mut self, bit: bool) -> bool {
+        if bit == self.last {
             self.run += 1;
         } else {
             self.last = bit;
@@ -67,26 +100,93 @@ impl Stuffer {
         }
         if self.run == 5 {
             // The stuff bit is the complement and starts a new run.
-            self.stuffed += 1;
             self.last = !bit;
             self.run = 1;
+            return true;
+        }
+        false
+    }
+
+    /// 0..8: `last` and `run` in one index.
+    const fn index(self) -> usize {
+        (self.last as usize) << 2 | (self.run as usize - 1)
+    }
+
+    const fn of_index(i: usize) -> Stuffer {
+        Stuffer {
+            last: i >> 2 != 0,
+            run: (i & 3) as u32 + 1,
         }
     }
 }
 
+/// Per stuffing state and byte sent (most significant bit first): the stuff
+/// bits inserted, and the state after, as `stuffed << 4 | state`.
+const STUFF_TABLE: [[u8; 256]; 8] = stuff_table();
+
+const fn stuff_table() -> [[u8; 256]; 8] {
+    let mut table = [[0u8; 256]; 8];
+    let mut state = 0;
+    while state < 8 {
+        let mut byte = 0;
+        while byte < 256 {
+            let mut s = Stuffer::of_index(state);
+            let mut stuffed = 0u8;
+            let mut i = 8;
+            while i > 0 {
+                i -= 1;
+                if s.push(byte >> i & 1 != 0) {
+                    stuffed += 1;
+                }
+            }
+            table[state][byte] = stuffed << 4 | s.index() as u8;
+            byte += 1;
+        }
+        state += 1;
+    }
+    table
+}
+
+/// Sends the `width` top bits of `bits` through the stuffing state
+/// `state`, a byte at a time; returns the stuff bits and the state after.
+fn stuff_word(mut state: usize, mut bits: u128, width: u32) -> (u32, usize) {
+    let mut stuffed = 0;
+    for _ in 0..width / 8 {
+        let entry = STUFF_TABLE[state][(bits >> 120) as usize];
+        stuffed += u32::from(entry >> 4);
+        state = usize::from(entry & 0xF);
+        bits <<= 8;
+    }
+    let mut s = Stuffer::of_index(state);
+    for _ in 0..width % 8 {
+        stuffed += u32::from(s.push(bits >> 127 != 0));
+        bits <<= 1;
+    }
+    (stuffed, s.index())
+}
+
 /// Stuff bits the transmitter inserts into SOF..CRC of this frame.
 pub fn stuff_bits(frame: &RawFrame) -> u32 {
-    let mut stuffer = Stuffer {
-        last: false,
-        run: 0,
-        stuffed: 0,
-    };
-    for_each_unstuffed_bit(frame, |bit| stuffer.push(bit));
-    let crc = crc15(frame);
-    for i in (0..CRC_BITS).rev() {
-        stuffer.push(crc >> i & 1 != 0);
+    let len = data_len(frame);
+    let mut message = u128::from(header(frame));
+    for &byte in &frame.data[..usize::from(len)] {
+        message = message << 8 | u128::from(byte);
     }
-    stuffer.stuffed
+    // After the dominant SOF: 18 header bits and the data, from the top of
+    // the word. Their stuffing does not wait for the CRC, which the CPU
+    // computes alongside.
+    let message_bits = HEADER_BITS - 1 + 8 * u32::from(len);
+    let sof = Stuffer {
+        last: false,
+        run: 1,
+    };
+    let (head, state) = stuff_word(sof.index(), message << (128 - message_bits), message_bits);
+    let (tail, _) = stuff_word(
+        state,
+        u128::from(crc15(frame)) << (128 - CRC_BITS),
+        CRC_BITS,
+    );
+    head + tail
 }
 
 /// Bits of a frame with `len` data bytes before stuffing, IFS included.
@@ -112,6 +212,95 @@ pub const fn worst_case_frame_bits(len: u8) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The unstuffed SOF..DATA bits, one at a time: the definition the
+    /// table-driven code above must equal.
+    fn for_each_unstuffed_bit(frame: &RawFrame, mut visit: impl FnMut(bool)) {
+        let mut field = |value: u32, width: u32| {
+            for i in (0..width).rev() {
+                visit(value >> i & 1 != 0);
+            }
+        };
+        field(0, 1); // SOF, dominant
+        field(u32::from(frame.id & 0x7FF), 11);
+        field(0, 3); // RTR (data frame), IDE (base format), r0
+        let len = data_len(frame);
+        field(u32::from(len), 4);
+        for &byte in &frame.data[..usize::from(len)] {
+            field(u32::from(byte), 8);
+        }
+    }
+
+    fn crc15_bit_serial(frame: &RawFrame) -> u16 {
+        let mut crc: u16 = 0;
+        for_each_unstuffed_bit(frame, |bit| crc = crc15_bits(crc, u32::from(bit), 1));
+        crc
+    }
+
+    /// Stuffing bit by bit, from the state before SOF (no bit yet).
+    fn stuff_bits_bit_serial(frame: &RawFrame) -> u32 {
+        let mut last = false;
+        let mut run = 0;
+        let mut stuffed = 0;
+        let mut push = |bit: bool| {
+            if run > 0 && bit == last {
+                run += 1;
+            } else {
+                last = bit;
+                run = 1;
+            }
+            if run == 5 {
+                stuffed += 1;
+                last = !bit;
+                run = 1;
+            }
+        };
+        for_each_unstuffed_bit(frame, &mut push);
+        let crc = crc15_bit_serial(frame);
+        for i in (0..CRC_BITS).rev() {
+            push(crc >> i & 1 != 0);
+        }
+        stuffed
+    }
+
+    #[test]
+    fn the_tables_equal_the_bit_serial_definitions() {
+        let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        let mut frames = Vec::new();
+        for id in 0..=0x7FFu16 {
+            for len in [0u8, 1, 8] {
+                frames.push(RawFrame {
+                    id,
+                    len,
+                    data: next().to_le_bytes(),
+                });
+            }
+        }
+        for _ in 0..20_000 {
+            let r = next();
+            // Long runs of equal bits too: all-zero and all-one payloads.
+            let data = match r % 4 {
+                0 => [0; 8],
+                1 => [0xFF; 8],
+                _ => next().to_le_bytes(),
+            };
+            frames.push(RawFrame {
+                id: (r >> 8) as u16 & 0x7FF,
+                len: (r >> 20) as u8 % 10, // a corrupt len above 8 sends 8
+                data,
+            });
+        }
+        for f in &frames {
+            assert_eq!(crc15(f), crc15_bit_serial(f), "{f:?}");
+            assert_eq!(stuff_bits(f), stuff_bits_bit_serial(f), "{f:?}");
+        }
+    }
 
     #[test]
     fn all_dominant_frame_by_hand() {

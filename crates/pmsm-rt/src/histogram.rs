@@ -123,6 +123,13 @@ impl PercentileScan {
     /// Scans the next `bins_per_call` bins of `h`; returns the percentiles
     /// of the last finished pass. No allocation.
     pub(crate) fn advance(&mut self, h: &LatencyHistogram, bins_per_call: usize) -> Percentiles {
+        if self.next_bin == 0 && h.count == 0 {
+            // Nothing recorded (lockstep without a pace): no bin to scan.
+            self.count = 0;
+            self.max_ns = h.max_ns;
+            self.finish();
+            return self.last;
+        }
         if self.next_bin == 0 {
             self.count = h.count;
             self.max_ns = h.max_ns;

@@ -9,8 +9,10 @@
 //! short circuit V0), counts and ignores malformed
 //! frames, and records the true state (which only it knows) per run.
 //!
-//! Use it in process ([`Emulator::spawn`] on an in-process bus endpoint)
-//! or through the `pmsm-emu` binary on a SocketCAN interface.
+//! Use it in process, on its own thread ([`Emulator::spawn`] on an
+//! in-process bus endpoint) or served inline on the caller's thread
+//! ([`InlineBus`], lockstep: no thread hand-off per period), or through
+//! the `pmsm-emu` binary on a SocketCAN interface.
 //! The per-frame path allocates nothing (the trace is reserved per run).
 //!
 //! Frame by frame, without a bus: a lockstep drive answers each Command
@@ -59,6 +61,7 @@
 mod config;
 mod drive;
 mod error;
+mod inline;
 mod run;
 pub mod trace;
 
@@ -67,5 +70,6 @@ pub use drive::{
     EmuStats, Emulator, Event, SendFrame, VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS,
 };
 pub use error::EmuError;
+pub use inline::{InlineBus, InlineDrive, INLINE_QUEUE_CAPACITY};
 pub use run::{EmuHandle, EmuLimits, EmuReport};
 pub use trace::{EmuRun, TruePoint};
