@@ -210,7 +210,8 @@ pub struct ScenarioReport {
     pub ripple_window_s: [f64; 2],
     /// Offsets of the load instants of the sweep from the nominal one, s.
     pub load_sweep_offsets_s: Vec<f64>,
-    /// Which closed loop ran: "offline", "hil-sim" or "hil-socketcan".
+    /// Which closed loop ran: "offline", "hil-sim", "hil-sim-threaded" or
+    /// "hil-socketcan".
     pub runner: String,
 }
 

@@ -68,6 +68,7 @@ fn crc15_byte(crc: u16, byte: u8) -> u16 {
 }
 
 /// The CRC-15 the frame carries, over its unstuffed SOF..DATA bits.
+#[inline]
 pub fn crc15(frame: &RawFrame) -> u16 {
     let h = header(frame);
     // 19 header bits: three bit by bit, then two whole bytes.
@@ -147,46 +148,40 @@ const fn stuff_table() -> [[u8; 256]; 8] {
     table
 }
 
-/// Sends the `width` top bits of `bits` through the stuffing state
-/// `state`, a byte at a time; returns the stuff bits and the state after.
-fn stuff_word(mut state: usize, mut bits: u128, width: u32) -> (u32, usize) {
-    let mut stuffed = 0;
-    for _ in 0..width / 8 {
-        let entry = STUFF_TABLE[state][(bits >> 120) as usize];
-        stuffed += u32::from(entry >> 4);
-        state = usize::from(entry & 0xF);
-        bits <<= 8;
-    }
-    let mut s = Stuffer::of_index(state);
-    for _ in 0..width % 8 {
-        stuffed += u32::from(s.push(bits >> 127 != 0));
-        bits <<= 1;
-    }
-    (stuffed, s.index())
+/// One byte through the stuffing state `state` by the table; returns the
+/// stuff bits it took.
+#[inline]
+fn stuff_byte(state: &mut usize, byte: u8) -> u32 {
+    let entry = STUFF_TABLE[*state][usize::from(byte)];
+    *state = usize::from(entry & 0xF);
+    u32::from(entry >> 4)
 }
 
 /// Stuff bits the transmitter inserts into SOF..CRC of this frame.
 pub fn stuff_bits(frame: &RawFrame) -> u32 {
-    let len = data_len(frame);
-    let mut message = u128::from(header(frame));
-    for &byte in &frame.data[..usize::from(len)] {
-        message = message << 8 | u128::from(byte);
-    }
-    // After the dominant SOF: 18 header bits and the data, from the top of
-    // the word. Their stuffing does not wait for the CRC, which the CPU
-    // computes alongside.
-    let message_bits = HEADER_BITS - 1 + 8 * u32::from(len);
-    let sof = Stuffer {
+    let h = header(frame);
+    // After the dominant SOF: two header bits alone, then everything up to
+    // the CRC is whole bytes: two of the header, the data. Their stuffing
+    // does not wait for the CRC, which the CPU computes alongside.
+    let mut s = Stuffer {
         last: false,
         run: 1,
     };
-    let (head, state) = stuff_word(sof.index(), message << (128 - message_bits), message_bits);
-    let (tail, _) = stuff_word(
-        state,
-        u128::from(crc15(frame)) << (128 - CRC_BITS),
-        CRC_BITS,
-    );
-    head + tail
+    let mut stuffed = u32::from(s.push(h >> 17 & 1 != 0)) + u32::from(s.push(h >> 16 & 1 != 0));
+    let mut state = s.index();
+    stuffed += stuff_byte(&mut state, (h >> 8) as u8);
+    stuffed += stuff_byte(&mut state, h as u8);
+    for &byte in &frame.data[..usize::from(data_len(frame))] {
+        stuffed += stuff_byte(&mut state, byte);
+    }
+    // The 15 CRC bits: a byte, then seven alone.
+    let crc = crc15(frame);
+    stuffed += stuff_byte(&mut state, (crc >> 7) as u8);
+    let mut s = Stuffer::of_index(state);
+    for i in (0..7).rev() {
+        stuffed += u32::from(s.push(crc >> i & 1 != 0));
+    }
+    stuffed
 }
 
 /// Bits of a frame with `len` data bytes before stuffing, IFS included.

@@ -15,6 +15,9 @@ pub fn hil_bus(args: &PaperArgs) -> Result<Option<HilBus>> {
         BusSpec::Sim => Some(HilBus::Sim {
             emu_trace: args.emu_trace.clone(),
         }),
+        BusSpec::SimThreaded => Some(HilBus::SimThreaded {
+            emu_trace: args.emu_trace.clone(),
+        }),
         BusSpec::Interface(ifname) => match &args.emu_trace {
             Some(path) => Some(HilBus::SocketCan {
                 ifname: ifname.clone(),

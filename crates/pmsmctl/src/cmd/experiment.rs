@@ -42,7 +42,10 @@ pub struct PaperArgs {
     #[arg(long, value_name = "DIR")]
     pub plots: Option<PathBuf>,
     /// Where the closed loop runs: `sim` = the real-time loop against the
-    /// emulated drive over an in-process bus, lockstep (the whole HIL path);
+    /// emulated drive served inline on the loop's thread, lockstep (the
+    /// whole HIL path, no thread hand-off per period); `sim-threaded` = the
+    /// same with the drive on a thread of its own across the in-process bus
+    /// (same trace, a thread hand-off per period slower);
     /// `none` = plant and controller in this process (offline); a SocketCAN
     /// interface such as `vcan0` = the loop against a separate
     /// `pmsm-emu --mode lockstep --bus vcan0 --trace PATH` (pass the same
@@ -70,8 +73,10 @@ pub struct PaperArgs {
 pub enum BusSpec {
     /// No bus: the plant and the controllers run in this process.
     None,
-    /// The HIL path on an in-process bus.
+    /// The HIL path in this process, the drive served inline.
     Sim,
+    /// The HIL path in this process, the drive on a thread of its own.
+    SimThreaded,
     /// The HIL path on a SocketCAN interface.
     Interface(String),
 }
@@ -82,6 +87,7 @@ impl BusSpec {
         match self {
             BusSpec::None => "offline",
             BusSpec::Sim => "hil-sim",
+            BusSpec::SimThreaded => "hil-sim-threaded",
             BusSpec::Interface(_) => "hil-socketcan",
         }
     }
@@ -94,10 +100,11 @@ impl FromStr for BusSpec {
         match s {
             "none" => Ok(BusSpec::None),
             "sim" => Ok(BusSpec::Sim),
+            "sim-threaded" => Ok(BusSpec::SimThreaded),
             name => match pmsm_bus::check_interface_name(name) {
                 Ok(()) => Ok(BusSpec::Interface(name.to_string())),
                 Err(e) => Err(format!(
-                    "unsupported bus '{name}': {e}; use none, sim or a CAN interface name \
+                    "unsupported bus '{name}': {e}; use none, sim, sim-threaded or a CAN interface name \
                      such as vcan0"
                 )),
             },
