@@ -119,12 +119,18 @@ fn both_in_process_drives_write_the_same_emulator_trace() {
     };
     let mut files = Vec::new();
     for (name, bus) in [
-        ("inline.csv", HilBus::Sim {
-            emu_trace: Some(dir.join("inline.csv")),
-        }),
-        ("threaded.csv", HilBus::SimThreaded {
-            emu_trace: Some(dir.join("threaded.csv")),
-        }),
+        (
+            "inline.csv",
+            HilBus::Sim {
+                emu_trace: Some(dir.join("inline.csv")),
+            },
+        ),
+        (
+            "threaded.csv",
+            HilBus::SimThreaded {
+                emu_trace: Some(dir.join("threaded.csv")),
+            },
+        ),
     ] {
         let mut hil = HilRunner::new(HilConfig::paper(bus));
         for kind in [ControllerKind::Pi, ControllerKind::FtcFtdo] {

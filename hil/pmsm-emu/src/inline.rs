@@ -267,7 +267,9 @@ mod tests {
         let (mut bus, drive) = InlineBus::new(emu, &controller_filters(node)).unwrap();
         bus.send(&heartbeat(NodeState::BootUp, 0)).unwrap();
         let boot = decode_all(&mut bus);
-        assert!(matches!(boot[..], [Frame::DriveStatus(_), Frame::Heartbeat(h)] if h.state == NodeState::BootUp));
+        assert!(
+            matches!(boot[..], [Frame::DriveStatus(_), Frame::Heartbeat(h)] if h.state == NodeState::BootUp)
+        );
         let mut received = boot.len();
         for k in 0..3u8 {
             let c = Frame::Command(Command::new(VoltageVector::V2, true, k)).encode(node);
@@ -287,7 +289,9 @@ mod tests {
         assert!(t0.elapsed() >= Duration::from_millis(5));
         // "stopped": the run ends and is acknowledged at once.
         bus.send(&heartbeat(NodeState::Stopped, 1)).unwrap();
-        assert!(matches!(decode_all(&mut bus)[..], [Frame::Heartbeat(h)] if h.state == NodeState::Stopped));
+        assert!(
+            matches!(decode_all(&mut bus)[..], [Frame::Heartbeat(h)] if h.state == NodeState::Stopped)
+        );
         let stats = bus.stats();
         assert_eq!(stats.frames_sent, 5);
         assert_eq!(stats.frames_received, received as u64 + 1);
@@ -374,9 +378,6 @@ mod tests {
             ..EmuConfig::default()
         })
         .unwrap();
-        assert!(matches!(
-            InlineBus::new(emu, &[]),
-            Err(EmuError::Config(_))
-        ));
+        assert!(matches!(InlineBus::new(emu, &[]), Err(EmuError::Config(_))));
     }
 }
