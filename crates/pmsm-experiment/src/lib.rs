@@ -25,7 +25,7 @@
 //! assert!(m.drop_rpm > 0.0 && m.recovery_ms.is_some());
 //!
 //! // The same run through the real-time loop (lockstep) and the emulated
-//! // drive, over the in-process bus: the same trace, bit for bit.
+//! // drive served inline on the loop's thread: the same trace, bit for bit.
 //! use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
 //! let mut hil = HilRunner::new(HilConfig::paper(HilBus::Sim { emu_trace: None }));
 //! assert_eq!(hil.run(&scenario, ControllerKind::PEso, &|_fraction| {})?, trace);

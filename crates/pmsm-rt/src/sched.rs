@@ -3,7 +3,7 @@
 //! loop thread before the first period; each refusal is reported once
 //! (tracing `warn`), or, with `require_realtime`, ends the start.
 
-use crate::config::RtConfig;
+use crate::config::{RtConfig, RtMode};
 use crate::error::RtError;
 pub use pmsm_sched::{RealtimeOutcome, RealtimeSetup};
 use pmsm_sched::{RealtimePolicy, RealtimeRequest};
@@ -12,8 +12,12 @@ impl RealtimePolicy for RtConfig {
     type Error = RtError;
 
     fn request(&self) -> RealtimeRequest {
+        // A lockstep loop without a pace keeps no deadline and never
+        // sleeps: as SCHED_FIFO it would hold a core against every other
+        // thread at a lower priority (the daemon's, the emulator's).
+        let unpaced = self.mode == RtMode::Lockstep && self.pace.is_none();
         RealtimeRequest {
-            fifo_priority: Some(self.priority),
+            fifo_priority: (!unpaced).then_some(self.priority),
             cpu: self.cpu,
             lock_memory: self.lock_memory,
         }
@@ -77,5 +81,17 @@ mod tests {
                 ..
             })
         ));
+    }
+
+    #[test]
+    fn an_unpaced_lockstep_loop_asks_for_no_fifo_priority() {
+        let unpaced = RtConfig::lockstep();
+        assert_eq!(unpaced.request().fifo_priority, None);
+        let paced = RtConfig {
+            pace: Some(1.0),
+            ..RtConfig::lockstep()
+        };
+        assert_eq!(paced.request().fifo_priority, Some(paced.priority));
+        assert_eq!(RtConfig::default().request().fifo_priority, Some(80));
     }
 }

@@ -2,15 +2,17 @@
 //! whole process (loop thread, emulator thread, bus, the test's own
 //! commands and status reads) over thousands of periods after the warm-up,
 //! and sees no allocation at all, with one and with two samples of
-//! actuation delay, free-running, in lockstep and in paced lockstep. In the
-//! window: a load step, a ramped set-point and a controller switch with
-//! ids (acks), status snapshots published and read.
+//! actuation delay, free-running, in lockstep and in paced lockstep, with
+//! the emulator on its own thread and (lockstep) served inline on the
+//! loop's thread. In the window: a load step, a ramped set-point and a
+//! controller switch with ids (acks), status snapshots published and read.
 
 mod common;
 
+use pmsm_bus::CanBus;
 use pmsm_control::{ActuationDelay, ControllerKind, SpeedGains, TorqueLimit};
-use pmsm_emu::{EmuConfig, EmuLimits, EmuMode};
-use pmsm_rt::{Request, RtConfig, RtMode};
+use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, Emulator, InlineBus};
+use pmsm_rt::{controller_filters, Request, RtConfig, RtLoop, RtMode};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -41,8 +43,22 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// The loop's settings for a window ending at period `to`.
+fn window_config(rt: RtConfig, to: u64) -> RtConfig {
+    RtConfig {
+        max_periods: Some(to + 1000),
+        // Nobody reads the telemetry: the channel fills and the loop
+        // drops (and counts) samples, which must not allocate either.
+        telemetry_capacity: 16,
+        // Nor the acks: a full ack channel drops (and counts) them.
+        ack_capacity: 1,
+        max_acceleration_rpm_s: Some(50_000.0),
+        ..rt
+    }
+}
+
 /// Allocations seen between period `from` and period `to` of a loop run
-/// with `rt` against an emulator in `mode`.
+/// with `rt` against an emulator on its own thread in `mode`.
 fn allocations_between(
     rt: RtConfig,
     mode: EmuMode,
@@ -51,16 +67,7 @@ fn allocations_between(
     to: u64,
 ) -> (u64, pmsm_rt::LoopStats) {
     let rig = common::rig_with(
-        RtConfig {
-            max_periods: Some(to + 1000),
-            // Nobody reads the telemetry: the channel fills and the loop
-            // drops (and counts) samples, which must not allocate either.
-            telemetry_capacity: 16,
-            // Nor the acks: a full ack channel drops (and counts) them.
-            ack_capacity: 1,
-            max_acceleration_rpm_s: Some(50_000.0),
-            ..rt
-        },
+        window_config(rt, to),
         EmuConfig {
             mode,
             ..EmuConfig::default()
@@ -71,14 +78,65 @@ fn allocations_between(
         },
         delay,
     );
-    let commander = rig.rt.commander();
+    let (allocations, stats) = run_window(rig.rt, from, to);
+    rig.bus.close();
+    let emu = match rig.emu.finish() {
+        Ok(report) => format!("{:?}", report.stats),
+        Err(e) => format!("failed: {e}"),
+    };
+    // Say why a run ended early (a failed emulator closes its endpoint).
+    assert_eq!(
+        stats.stop_reason,
+        pmsm_rt::StopReason::PeriodLimit,
+        "{mode:?} {delay:?}: the loop ended early; emulator: {emu}"
+    );
+    (allocations, stats)
+}
+
+/// The same with a lockstep emulator served inline on the loop's thread.
+fn inline_allocations_between(
+    rt: RtConfig,
+    delay: ActuationDelay,
+    from: u64,
+    to: u64,
+) -> (u64, pmsm_rt::LoopStats) {
+    let rt = window_config(rt, to);
+    let emulator = Emulator::new(EmuConfig {
+        node: rt.node,
+        ..common::lockstep_emu()
+    })
+    .unwrap();
+    let (bus, drive) = InlineBus::new(emulator, &controller_filters(rt.node)).unwrap();
+    let rt_loop = RtLoop::new(rt, bus, common::drive_controller_with(delay)).unwrap();
+    let (allocations, stats) = run_window(rt_loop, from, to);
+    let emu = match drive.take_report() {
+        Some(Ok(report)) => format!("{:?}", report.stats),
+        Some(Err(e)) => format!("failed: {e}"),
+        None => "no report".to_string(),
+    };
+    assert_eq!(
+        stats.stop_reason,
+        pmsm_rt::StopReason::PeriodLimit,
+        "inline {delay:?}: the loop ended early; emulator: {emu}"
+    );
+    (allocations, stats)
+}
+
+/// Starts the loop and counts the allocations between period `from` and
+/// period `to`, with the window's commands and status reads.
+fn run_window<B: CanBus + 'static>(
+    rt_loop: RtLoop<B>,
+    from: u64,
+    to: u64,
+) -> (u64, pmsm_rt::LoopStats) {
+    let commander = rt_loop.commander();
     commander.set_speed(1000.0).unwrap();
     commander.enable().unwrap();
     // A load step in the middle of the window: that path runs too.
     commander
         .load_step_at(2.0, 0.0, Some((from + to) / 2))
         .unwrap();
-    let handle = rig.rt.start().unwrap();
+    let handle = rt_loop.start().unwrap();
     // Built before the window (it holds no heap either).
     let next = SpeedGains::default()
         .build(
@@ -120,17 +178,6 @@ fn allocations_between(
     common::wait_for_period(&handle, to + 400);
     assert_eq!(reader.status().controller, ControllerKind::FtcFtdoPlus);
     let stats = handle.join().unwrap();
-    rig.bus.close();
-    let emu = match rig.emu.finish() {
-        Ok(report) => format!("{:?}", report.stats),
-        Err(e) => format!("failed: {e}"),
-    };
-    // Say why a run ended early (a failed emulator closes its endpoint).
-    assert_eq!(
-        stats.stop_reason,
-        pmsm_rt::StopReason::PeriodLimit,
-        "{mode:?} {delay:?}: the loop ended early; emulator: {emu}"
-    );
     (after - before, stats)
 }
 
@@ -140,9 +187,27 @@ fn allocations_between(
 fn loop_and_emulator_allocate_nothing_per_period() {
     for delay in [ActuationDelay::OneSample, ActuationDelay::TwoSample] {
         lockstep(delay);
+        inline_lockstep(delay);
         free_running(delay);
     }
     paced();
+}
+
+fn inline_lockstep(delay: ActuationDelay) {
+    // A longer window: served inline, a period takes a few microseconds,
+    // and the window's commands must still find the loop running.
+    let (allocations, stats) =
+        inline_allocations_between(RtConfig::lockstep(), delay, 2_000, 102_000);
+    assert_eq!(
+        allocations, 0,
+        "inline {delay:?}: allocations in 100 000 periods"
+    );
+    assert_eq!(stats.lost_feedback, 0);
+    assert!(stats.telemetry_dropped > 0, "the full-channel path ran");
+    assert_eq!(
+        stats.periods,
+        stats.controller_steps + stats.no_feedback_due
+    );
 }
 
 fn paced() {

@@ -20,7 +20,7 @@ pub struct Cli {
     /// Print the effective configuration as TOML and exit.
     #[arg(long)]
     pub print_config: bool,
-    /// The embedded emulated drive on an in-process bus (default).
+    /// The embedded emulated drive, served on the loop's thread (default).
     #[arg(long, conflicts_with = "can")]
     pub sim: bool,
     /// A drive on this SocketCAN interface (free-running).

@@ -31,7 +31,8 @@ pub struct Config {
     pub telemetry: TelemetrySection,
 }
 
-/// `sim` (embedded emulated drive, in-process bus) or `can` (SocketCAN).
+/// `sim` (embedded emulated drive, served inline on the loop's thread) or
+/// `can` (SocketCAN).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum DriveMode {
