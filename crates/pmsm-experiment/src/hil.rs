@@ -12,7 +12,8 @@
 //! With the drive served inline ([`pmsm_emu::InlineBus`]) the loop's Command
 //! is handed to the emulator inside the loop's `send` and its Feedback
 //! queued for the loop's next receive: no thread waits for another, so a
-//! period costs about what an offline period does (docs/performance.md).
+//! period costs a small multiple of an offline period, not a thread
+//! hand-off (docs/performance.md).
 //! The loop then runs to its end on its thread and its telemetry (a channel
 //! that holds the whole run) is read afterwards: progress is reported per
 //! run. A drive on its own thread or process answers across a thread
