@@ -33,7 +33,8 @@ pub struct Config {
     pub flight_recorder: FlightRecorderSection,
 }
 
-/// `sim` (embedded emulated drive, in-process bus) or `can` (SocketCAN).
+/// `sim` (embedded emulated drive, served inline on the loop's thread) or
+/// `can` (SocketCAN).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum DriveMode {

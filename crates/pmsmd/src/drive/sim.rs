@@ -1,26 +1,30 @@
-//! `--sim`: the embedded emulated drive (`pmsm_emu::Emulator`) on an
-//! in-process bus, in lockstep: the drive advances exactly one period per
-//! Command, so a session does not depend on the host's load. The loop keeps
-//! the pace (`RtConfig::pace`): period k starts at `t0 + k * period / pace`,
-//! a late one at once (it catches up), and it reports its lag.
+//! `--sim`: the embedded emulated drive (`pmsm_emu::Emulator`), lockstep,
+//! served inline on the loop's own thread (`pmsm_emu::InlineBus`): each
+//! Command the loop sends is handled by the emulator inside that send and
+//! its Feedback is there for the loop's next receive, with the frames and
+//! codec of a real bus and no thread hand-off per period. The drive
+//! advances exactly one period per Command, so a session does not depend on
+//! the host's load. The loop keeps the pace (`RtConfig::pace`): period k
+//! starts at `t0 + k * period / pace` on its absolute grid, a late one at
+//! once (it catches up), and it reports its lag; `--pace max` runs the
+//! periods back to back, as fast as loop and drive compute.
 
 use crate::config::Config;
 use crate::error::DaemonError;
-use pmsm_bus::{FaultAction, FaultyBus, InProcessBus, InProcessConfig, InProcessEndpoint};
-use pmsm_emu::{EmuConfig, EmuHandle, EmuLimits, EmuMode, Emulator};
+use pmsm_bus::{BusError, BusMedium, BusStats, CanBus};
+use pmsm_emu::{EmuConfig, EmuMode, Emulator, InlineBus, InlineDrive};
 use pmsm_plant::PlantConfig;
-use pmsm_protocol::NodeId;
-use pmsm_protocol::{can_id, Function, RawFrame};
+use pmsm_protocol::{can_id, Function, NodeId, RawFrame};
 use pmsm_rt::controller_filters;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::time::Instant;
 
-/// The embedded drive, running.
+/// The embedded drive; its bus belongs to the loop.
 pub struct SimDrive {
-    bus: InProcessBus,
+    drive: InlineDrive,
     /// While set, the drive's heartbeat frames are dropped.
     heartbeat_muted: Arc<AtomicBool>,
-    emulator: Option<EmuHandle>,
 }
 
 /// The plant the embedded drive runs.
@@ -29,18 +33,14 @@ pub fn plant() -> PlantConfig {
 }
 
 impl SimDrive {
-    /// Starts the emulator thread; returns the loop's endpoint.
-    pub fn start(config: &Config) -> Result<(InProcessEndpoint, SimDrive), DaemonError> {
+    /// Builds the emulator; returns the loop's bus, which serves it.
+    pub fn start(config: &Config) -> Result<(SimBus, SimDrive), DaemonError> {
         let node = NodeId::new(config.drive.node).map_err(|_| {
             DaemonError::Config(format!(
                 "config key drive.node: {} is not 1..=15",
                 config.drive.node
             ))
         })?;
-        let bus = InProcessBus::new(InProcessConfig {
-            queue_capacity: 4096,
-            ..InProcessConfig::default()
-        });
         let emu = Emulator::new(EmuConfig {
             node,
             mode: EmuMode::Lockstep,
@@ -48,29 +48,19 @@ impl SimDrive {
             ..EmuConfig::default()
         })
         .map_err(|e| DaemonError::Drive(format!("embedded drive: {e}")))?;
-        let heartbeat_muted = Arc::new(AtomicBool::new(false));
-        let heartbeat_id = can_id(Function::Heartbeat, node);
-        let muted = Arc::clone(&heartbeat_muted);
-        let emu_endpoint = FaultyBus::new(
-            bus.endpoint(&emu.rx_filters()),
-            move |frame: &mut RawFrame| {
-                if frame.id == heartbeat_id && muted.load(Ordering::Relaxed) {
-                    FaultAction::Drop
-                } else {
-                    FaultAction::Deliver
-                }
-            },
-        );
-        let loop_endpoint = bus.endpoint(&controller_filters(node));
-        let handle = emu
-            .spawn(emu_endpoint, EmuLimits::default())
+        let (bus, drive) = InlineBus::new(emu, &controller_filters(node))
             .map_err(|e| DaemonError::Drive(format!("embedded drive: {e}")))?;
+        let heartbeat_muted = Arc::new(AtomicBool::new(false));
+        let bus = SimBus {
+            inner: bus,
+            heartbeat_id: can_id(Function::Heartbeat, node),
+            heartbeat_muted: Arc::clone(&heartbeat_muted),
+        };
         Ok((
-            loop_endpoint,
+            bus,
             SimDrive {
-                bus,
+                drive,
                 heartbeat_muted,
-                emulator: Some(handle),
             },
         ))
     }
@@ -81,19 +71,59 @@ impl SimDrive {
         self.heartbeat_muted.store(muted, Ordering::Relaxed);
     }
 
-    /// Stops the emulator and closes the bus.
+    /// After the loop has ended (and dropped its bus): says how the drive
+    /// ended if it failed.
     pub fn stop(&mut self) {
-        self.bus.close();
-        if let Some(emu) = self.emulator.take() {
-            if let Err(e) = emu.finish() {
-                tracing::warn!("embedded drive ended with an error: {e}");
-            }
+        if let Some(Err(e)) = self.drive.take_report() {
+            tracing::warn!("embedded drive ended with an error: {e}");
         }
     }
 }
 
-impl Drop for SimDrive {
-    fn drop(&mut self) {
-        self.stop();
+/// The loop's side of the embedded drive: the inline bus, whose received
+/// heartbeats can be dropped (a drive that goes silent, for tests and
+/// demonstrations of the fault path).
+pub struct SimBus {
+    inner: InlineBus,
+    heartbeat_id: u16,
+    heartbeat_muted: Arc<AtomicBool>,
+}
+
+impl SimBus {
+    fn keep(&self, frame: &Option<RawFrame>) -> bool {
+        !matches!(frame, Some(f) if f.id == self.heartbeat_id
+            && self.heartbeat_muted.load(Ordering::Relaxed))
+    }
+}
+
+impl CanBus for SimBus {
+    fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
+        self.inner.send(frame)
+    }
+
+    fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
+        loop {
+            let frame = self.inner.try_recv()?;
+            if self.keep(&frame) {
+                return Ok(frame);
+            }
+        }
+    }
+
+    fn recv_deadline(&mut self, deadline: Instant) -> Result<Option<RawFrame>, BusError> {
+        loop {
+            let frame = self.inner.recv_deadline(deadline)?;
+            if self.keep(&frame) {
+                return Ok(frame);
+            }
+        }
+    }
+
+    fn stats(&self) -> BusStats {
+        self.inner.stats()
+    }
+
+    fn medium(&self) -> BusMedium {
+        self.inner.medium()
     }
 }
