@@ -42,8 +42,8 @@ fn count(size: usize) {
     if REPORTING.with(|r| r.get()) {
         return;
     }
-    ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    if ARMED.load(Ordering::Relaxed) {
+    ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    if ARMED.load(Ordering::SeqCst) {
         REPORTING.with(|r| r.set(true));
         let t = std::thread::current();
         let report = format!(
@@ -88,10 +88,22 @@ fn reports() -> String {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Periods the loop runs past the window: enough that it is still running
+/// (and its emulator has not begun to wrap up the run, which allocates)
+/// when a test thread that a loaded host held off the CPU reads the count:
+/// half a second of loop time, and for an unpaced lockstep loop 50 000
+/// periods (50 to 150 ms served inline, longer across threads).
+fn window_margin(rt: &RtConfig) -> u64 {
+    match (rt.mode, rt.pace) {
+        (RtMode::Lockstep, None) => 50_000,
+        (_, pace) => (10_000.0 * pace.unwrap_or(1.0)) as u64,
+    }
+}
+
 /// The loop's settings for a window ending at period `to`.
 fn window_config(rt: RtConfig, to: u64) -> RtConfig {
     RtConfig {
-        max_periods: Some(to + 1000),
+        max_periods: Some(to + window_margin(&rt)),
         // Nobody reads the telemetry: the channel fills and the loop
         // drops (and counts) samples, which must not allocate either.
         telemetry_capacity: 16,
@@ -200,7 +212,7 @@ fn run_window<B: CanBus + 'static>(
     let mut flight_copied = 0;
     common::wait_for_period(&handle, from);
     ARMED.store(true, Ordering::SeqCst);
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
     let c = handle.commander();
     c.send(
         1,
@@ -230,7 +242,10 @@ fn run_window<B: CanBus + 'static>(
         flight_copied += copy.copied;
         std::thread::sleep(Duration::from_millis(1));
     }
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    // An allocation counted just before `after` checks ARMED just after its
+    // count: stay armed a little longer, so that it is reported too.
+    std::thread::sleep(Duration::from_millis(1));
     ARMED.store(false, Ordering::SeqCst);
     let report = reports();
     assert!(seen > from, "status snapshots were read in the window");
@@ -357,7 +372,7 @@ fn free_running(delay: ActuationDelay) {
     // Feedback came while the drive was disabled or in Fault: on a loaded
     // host, overruns trip the drive's watchdog and so the loop's Fault).
     assert_eq!(stats.wake_latency.count(), stats.periods + 1);
-    assert_eq!(stats.periods, 9_000);
+    assert_eq!(stats.periods, 8_000 + window_margin(&rt));
     assert_eq!(stats.no_feedback_due, delay.periods() as u64 - 1);
     assert_eq!(
         stats.periods,
