@@ -27,8 +27,8 @@ mod telemetry;
 pub use client::{Client, ClientError, Subscription};
 pub use error::{ErrorCode, RequestError};
 pub use reply::{
-    BusStatus, FaultInfo, FaultStatus, LatencyUs, LoopStatus, RecordingSummary, Reply, ReplyBody,
-    ReplyError, ServerMessage, Status,
+    BusStatus, FaultInfo, FaultSnapshot, FaultStatus, LatencyUs, LoopStatus, RecordingSummary,
+    Reply, ReplyBody, ReplyError, ServerMessage, Status,
 };
 pub use request::{parse_request, Action, RecordFormat, Request, MAX_LINE_BYTES};
 pub use socket_path::default_socket_path;

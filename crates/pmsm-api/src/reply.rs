@@ -158,6 +158,47 @@ pub struct FaultStatus {
     pub latched: Option<FaultInfo>,
     /// Faults latched since the daemon started.
     pub count: u64,
+    /// The fault conditions present now: bit `code - 1` per code
+    /// (`pmsm_rt::FaultSet`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub active_mask: Option<u32>,
+    /// Every fault tripped since the last clear: bit `code - 1` per code.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latched_mask: Option<u32>,
+    /// The names of the active faults (a clear is refused while any is).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub active: Option<Vec<String>>,
+    /// The limits acting now (non-latching warnings): `torque-limit`,
+    /// `current-limit`, `speed-limit`, `voltage-limit`, `can-error-passive`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warnings: Option<Vec<String>>,
+    /// The signals at the instant the first fault latched.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub snapshot: Option<FaultSnapshot>,
+}
+
+/// The signals when the first fault since the last clear latched
+/// (`pmsm_rt::FaultSnapshot`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct FaultSnapshot {
+    /// Loop period it latched in.
+    pub period: u64,
+    /// Speed estimate, rpm.
+    pub speed_rpm: f64,
+    /// Speed reference, rpm.
+    pub speed_ref_rpm: f64,
+    /// Phase current a, A (null: no Feedback that period).
+    pub i_a_a: Option<f64>,
+    /// Phase current b, A (null: no Feedback that period).
+    pub i_b_a: Option<f64>,
+    /// Torque estimate Te, N m.
+    pub torque_nm: f64,
+    /// Torque reference Te*, N m.
+    pub torque_ref_nm: f64,
+    /// Stator flux estimate |psi_s|, Wb.
+    pub flux_wb: f64,
+    /// DC bus, V.
+    pub dc_bus_v: f64,
 }
 
 /// One fault code (`docs/faults.md`).
@@ -249,5 +290,39 @@ mod tests {
         assert_eq!(back, r);
         let ok = serde_json::to_string(&ServerMessage::Reply(Reply::ok(None))).unwrap();
         assert_eq!(ok, r#"{"type":"reply","ok":true}"#);
+    }
+
+    #[test]
+    fn a_fault_status_without_the_new_fields_reads_and_writes_as_before() {
+        // What a client of the first version sends and expects.
+        let old = r#"{"count":2}"#;
+        let status: FaultStatus = serde_json::from_str(old).unwrap();
+        assert_eq!(
+            status,
+            FaultStatus {
+                count: 2,
+                ..FaultStatus::default()
+            }
+        );
+        assert_eq!(serde_json::to_string(&status).unwrap(), old);
+        let full = FaultStatus {
+            count: 1,
+            active_mask: Some(1 << 7),
+            latched_mask: Some(1 << 2 | 1 << 7),
+            active: Some(vec!["dc-bus-under-voltage".into()]),
+            warnings: Some(vec!["torque-limit".into()]),
+            snapshot: Some(FaultSnapshot {
+                period: 6001,
+                speed_rpm: 498.0,
+                speed_ref_rpm: 500.0,
+                i_a_a: None,
+                i_b_a: Some(1.5),
+                dc_bus_v: 150.0,
+                ..FaultSnapshot::default()
+            }),
+            ..FaultStatus::default()
+        };
+        let json = serde_json::to_string(&full).unwrap();
+        assert_eq!(serde_json::from_str::<FaultStatus>(&json).unwrap(), full);
     }
 }

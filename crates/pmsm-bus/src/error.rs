@@ -69,6 +69,25 @@ pub enum BusError {
     /// The transmit or receive queue is full; the frame was not taken.
     #[error("bus queue full: frame not sent")]
     QueueFull,
+    /// The interface went down or away after the node opened it (ENETDOWN,
+    /// ENXIO, ENODEV): nothing is sent or received until it is back up.
+    /// Carries no name, so that the error allocates nothing on a
+    /// real-time path: the node knows its interface.
+    #[error(
+        "CAN interface down or gone ({}): nothing is sent or received until it is up \
+         again (`ip link set up IFNAME`)",
+        std::io::Error::from_raw_os_error(*errno)
+    )]
+    InterfaceDown {
+        /// What the kernel said (ENETDOWN, ENXIO or ENODEV; ENETDOWN from
+        /// the in-process bus's injector).
+        errno: i32,
+    },
+    /// The interface's transmit queue is full (ENOBUFS): nothing drains it
+    /// (bus-off, no node acknowledging, or more traffic than the bit rate).
+    /// The frame was not sent.
+    #[error("CAN transmit queue overrun (ENOBUFS): frame not sent")]
+    TxOverrun,
     /// The bus was closed; nothing more is carried.
     #[error("bus closed")]
     Closed,
@@ -84,6 +103,16 @@ pub enum BusError {
 }
 
 impl BusError {
+    /// The events this error stands for, for a node that reacts to
+    /// [`BusEvents`](crate::BusEvents) rather than to each error.
+    pub fn events(&self) -> crate::BusEvents {
+        match self {
+            BusError::InterfaceDown { .. } => crate::BusEvents::INTERFACE_DOWN,
+            BusError::TxOverrun => crate::BusEvents::TX_OVERRUN,
+            _ => crate::BusEvents::NONE,
+        }
+    }
+
     pub(crate) fn io(context: &'static str, source: io::Error) -> BusError {
         BusError::Io { context, source }
     }

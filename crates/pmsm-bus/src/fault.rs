@@ -332,6 +332,14 @@ impl<B: CanBus, H: FaultHook> CanBus for FaultyBus<B, H> {
         s += self.faults;
         s
     }
+
+    fn take_events(&mut self) -> crate::BusEvents {
+        self.inner.take_events()
+    }
+
+    fn condition(&self) -> crate::BusCondition {
+        self.inner.condition()
+    }
 }
 
 #[cfg(test)]

@@ -6,8 +6,13 @@
 //! refreshed only when endpoints come or go (a generation counter says so),
 //! with `try_lock`, so a sender never waits on a lock.
 
+use crate::events::HealthTracker;
+use crate::injector::InjectorState;
 use crate::timing::{frame_bits, BitTiming, BusLoadMeter};
-use crate::{validate_frame, BusError, BusMedium, BusStats, CanBus, IdFilter, RawFrame};
+use crate::{
+    validate_frame, BusCondition, BusError, BusEvents, BusFaultInjector, BusMedium, BusStats,
+    CanBus, IdFilter, RawFrame,
+};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TryRecvError, TrySendError};
 use pmsm_protocol::any_accepts;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -87,6 +92,7 @@ struct Slot {
     filters: Arc<[IdFilter]>,
     queue: Sender<Envelope>,
     rx_queue_full: Arc<AtomicU64>,
+    injector: Arc<InjectorState>,
 }
 
 struct Registry {
@@ -196,11 +202,13 @@ impl InProcessBus {
         let _ = rx.recv_timeout(Duration::from_micros(1));
         let endpoint_id = medium.next_endpoint_id.fetch_add(1, Ordering::Relaxed);
         let rx_queue_full = Arc::new(AtomicU64::new(0));
+        let injector = BusFaultInjector::default();
         let slot = Slot {
             endpoint_id,
             filters: filters.into(),
             queue,
             rx_queue_full: Arc::clone(&rx_queue_full),
+            injector: Arc::clone(&injector.state),
         };
         let (snapshot, generation) = {
             let mut reg = medium.lock_registry();
@@ -219,6 +227,10 @@ impl InProcessBus {
             snapshot_generation: generation,
             pending: None,
             stats: BusStats::default(),
+            injector,
+            health: HealthTracker::default(),
+            rx_drops_seen: 0,
+            down_reported: false,
         }
     }
 
@@ -282,6 +294,12 @@ pub struct InProcessEndpoint {
     /// Head of the queue when it is not due yet (AfterTransmission).
     pending: Option<(RawFrame, u32, u64)>,
     stats: BusStats,
+    injector: BusFaultInjector,
+    health: HealthTracker,
+    /// `rx_queue_full` when events were last taken.
+    rx_drops_seen: u64,
+    /// The interface-down error was returned once by a receive.
+    down_reported: bool,
 }
 
 impl InProcessEndpoint {
@@ -303,6 +321,7 @@ impl InProcessEndpoint {
     fn deliver(&mut self, frame: RawFrame, bits: u32) -> RawFrame {
         self.stats.frames_received += 1;
         self.stats.bits_received += u64::from(bits);
+        self.health.traffic_ok();
         frame
     }
 
@@ -339,6 +358,57 @@ impl InProcessEndpoint {
     pub fn queued(&self) -> usize {
         self.rx.len() + usize::from(self.pending.is_some())
     }
+
+    /// The handle that injects bus conditions (bus-off, interface down,
+    /// ENOBUFS, error-passive, ...) into this endpoint.
+    pub fn fault_injector(&self) -> BusFaultInjector {
+        self.injector.clone()
+    }
+
+    /// Raises what the injector queued since the last call.
+    fn poll_injector(&mut self) {
+        let events = self.injector.state.take_pending();
+        self.health.raise(events, &mut self.stats);
+    }
+
+    /// The error an injected condition makes of a send, counted.
+    fn injected_send_error(&mut self) -> Option<BusError> {
+        let state = &self.injector.state;
+        if state.interface_down() {
+            self.stats.io_errors += 1;
+            self.stats.interface_down_errors += 1;
+            self.health
+                .raise(BusEvents::INTERFACE_DOWN, &mut self.stats);
+            return Some(BusError::InterfaceDown {
+                errno: libc::ENETDOWN,
+            });
+        }
+        if state.bus_off() || state.tx_overrun() {
+            self.stats.io_errors += 1;
+            self.stats.tx_overruns += 1;
+            self.health.raise(BusEvents::TX_OVERRUN, &mut self.stats);
+            return Some(BusError::TxOverrun);
+        }
+        None
+    }
+
+    /// A receive on a down interface fails once (as a socket's pending
+    /// ENETDOWN), then finds nothing.
+    fn injected_receive_error(&mut self) -> Option<BusError> {
+        if !self.injector.state.interface_down() {
+            self.down_reported = false;
+            return None;
+        }
+        if self.down_reported {
+            return None;
+        }
+        self.down_reported = true;
+        self.stats.io_errors += 1;
+        self.stats.interface_down_errors += 1;
+        Some(BusError::InterfaceDown {
+            errno: libc::ENETDOWN,
+        })
+    }
 }
 
 impl CanBus for InProcessEndpoint {
@@ -353,6 +423,11 @@ impl CanBus for InProcessEndpoint {
         if self.medium.closed.load(Ordering::Acquire) {
             return Err(BusError::Closed);
         }
+        self.poll_injector();
+        if let Some(e) = self.injected_send_error() {
+            return Err(e);
+        }
+        self.health.traffic_ok();
         self.refresh_snapshot();
         let bits = frame_bits(frame);
         let config = &self.medium.config;
@@ -363,7 +438,10 @@ impl CanBus for InProcessEndpoint {
             _ => 0,
         };
         for slot in self.snapshot.iter() {
-            if slot.endpoint_id == self.endpoint_id || !any_accepts(&slot.filters, frame.id) {
+            if slot.endpoint_id == self.endpoint_id
+                || !any_accepts(&slot.filters, frame.id)
+                || slot.injector.deaf()
+            {
                 continue;
             }
             let envelope = Envelope::Frame {
@@ -388,6 +466,10 @@ impl CanBus for InProcessEndpoint {
     }
 
     fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
+        self.poll_injector();
+        if let Some(e) = self.injected_receive_error() {
+            return Err(e);
+        }
         if self.pending.is_some() {
             return Ok(self.take_pending_if_due());
         }
@@ -433,6 +515,21 @@ impl CanBus for InProcessEndpoint {
             rx_queue_full_drops: self.rx_queue_full.load(Ordering::Relaxed),
             ..self.stats
         }
+    }
+
+    fn take_events(&mut self) -> BusEvents {
+        self.poll_injector();
+        let drops = self.rx_queue_full.load(Ordering::Relaxed);
+        if drops != self.rx_drops_seen {
+            self.rx_drops_seen = drops;
+            self.health
+                .raise(BusEvents::RX_QUEUE_OVERFLOW, &mut self.stats);
+        }
+        self.health.take()
+    }
+
+    fn condition(&self) -> BusCondition {
+        self.health.condition()
     }
 }
 

@@ -6,7 +6,12 @@
 //!   CAN), bounded queues, optional bit-timing model.
 //!
 //! [`FaultyBus`] wraps either one with a deterministic [`FaultHook`] (drop,
-//! corrupt, delay) for reliability tests. Per-frame paths allocate nothing
+//! corrupt, delay) for reliability tests. Beyond frames, every node
+//! reports typed bus conditions ([`BusEvents`], [`BusCondition`]):
+//! SocketCAN from CAN error frames (bus-off, error-passive, restarts),
+//! send and receive errors (interface down, ENOBUFS) and the socket's
+//! `SO_RXQ_OVFL` drop counter; the in-process bus from a
+//! [`BusFaultInjector`]. Per-frame paths allocate nothing
 //! and take no lock.
 //!
 //! ```
@@ -39,8 +44,10 @@
 #![deny(missing_docs)]
 
 mod error;
+mod events;
 mod fault;
 mod ifname;
+mod injector;
 mod inprocess;
 mod medium;
 mod socketcan_bus;
@@ -48,8 +55,10 @@ mod stats;
 mod timing;
 
 pub use error::BusError;
+pub use events::{decode_error_frame, BusCondition, BusEvents};
 pub use fault::{FaultAction, FaultConfig, FaultHook, FaultyBus, SeededFaults, XorShift64};
 pub use ifname::{check_interface_name, MAX_IFNAME_LEN};
+pub use injector::BusFaultInjector;
 pub use inprocess::{Delivery, InProcessBus, InProcessConfig, InProcessEndpoint};
 pub use medium::BusMedium;
 pub use pmsm_protocol::{IdFilter, RawFrame};
@@ -74,6 +83,19 @@ pub trait CanBus: Send {
     /// What carries the frames, and its bit rate if it has one (for the
     /// bus budget).
     fn medium(&self) -> BusMedium;
+    /// The bus events raised since the last call (bus-off, error-passive,
+    /// interface down, transmit overrun, receive-queue drops, ...), each
+    /// reported once; a real-time loop takes them once per period.
+    /// Allocation-free. Error frames are read by `try_recv` and
+    /// `recv_deadline` on the way to the next data frame: a node that
+    /// receives regularly sees them within one receive.
+    fn take_events(&mut self) -> BusEvents {
+        BusEvents::NONE
+    }
+    /// The bus's last known condition, from the events seen so far.
+    fn condition(&self) -> BusCondition {
+        BusCondition::ErrorActive
+    }
 }
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
@@ -91,6 +113,12 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn medium(&self) -> BusMedium {
         (**self).medium()
+    }
+    fn take_events(&mut self) -> BusEvents {
+        (**self).take_events()
+    }
+    fn condition(&self) -> BusCondition {
+        (**self).condition()
     }
 }
 

@@ -5,9 +5,20 @@
 //! acceptance filters make each node read only its ids, and only classical
 //! 11-bit data frames; anything else that still arrives is counted and
 //! skipped.
+//!
+//! Bus conditions are typed: the socket subscribes to the error frames of
+//! bus-off, controller problems (error-warning, error-passive, back to
+//! error-active, controller overflow) and restarts, and decodes them into
+//! [`BusEvents`]; ENETDOWN/ENXIO/ENODEV become
+//! [`BusError::InterfaceDown`], ENOBUFS [`BusError::TxOverrun`]. Frames
+//! are read with `recvmsg` into stack buffers, so that the socket's drop
+//! counter (`SO_RXQ_OVFL`, the frames the kernel lost because the receive
+//! queue was full) comes with them, allocation-free.
 
+use crate::events::{err, HealthTracker};
 use crate::{
-    check_interface_name, validate_frame, BusError, BusMedium, BusStats, CanBus, IdFilter, RawFrame,
+    check_interface_name, decode_error_frame, validate_frame, BusCondition, BusError, BusEvents,
+    BusMedium, BusStats, CanBus, IdFilter, RawFrame,
 };
 use socketcan::{
     CanAddr, CanDataFrame, CanFilter, CanSocket, EmbeddedFrame, Socket, SocketOptions, StandardId,
@@ -26,6 +37,75 @@ pub struct SocketCanBus {
     ifname: String,
     medium: BusMedium,
     stats: BusStats,
+    health: HealthTracker,
+    /// The socket's cumulative drop count at the last frame that carried it.
+    kernel_drops_seen: u32,
+}
+
+/// `SO_RXQ_OVFL` (asm-generic/socket.h: every architecture this runs on
+/// but mips, parisc and sparc). Not exported by `libc` for Linux.
+const SO_RXQ_OVFL: libc::c_int = 40;
+
+/// What one `recvmsg` gave.
+enum Received {
+    /// A kernel CAN frame, with the socket's drop counter if it came along.
+    Frame(libc::can_frame, Option<u32>),
+    /// A datagram that is not a classical CAN frame (truncated or of
+    /// another size).
+    Malformed(Option<u32>),
+}
+
+/// The drop counter in a received message's ancillary data, if any.
+fn drop_counter(msg: &libc::msghdr) -> Option<u32> {
+    // SAFETY: `msg` was filled by recvmsg; the CMSG macros walk its
+    // control buffer within `msg_controllen`.
+    unsafe {
+        let mut cmsg = libc::CMSG_FIRSTHDR(msg);
+        while !cmsg.is_null() {
+            if (*cmsg).cmsg_level == libc::SOL_SOCKET && (*cmsg).cmsg_type == SO_RXQ_OVFL {
+                let data = libc::CMSG_DATA(cmsg) as *const u32;
+                return Some(std::ptr::read_unaligned(data));
+            }
+            cmsg = libc::CMSG_NXTHDR(msg, cmsg);
+        }
+    }
+    None
+}
+
+/// One `recvmsg` on a nonblocking CAN socket, into stack buffers.
+fn recv_frame(fd: libc::c_int) -> io::Result<Received> {
+    let mut frame = socketcan::frame::can_frame_default();
+    let frame_size = std::mem::size_of::<libc::can_frame>();
+    let mut iov = libc::iovec {
+        iov_base: (&mut frame as *mut libc::can_frame).cast(),
+        iov_len: frame_size,
+    };
+    // Room for one u32 control message, 8-byte aligned.
+    let mut control = [0u64; 8];
+    // SAFETY: an all-zero msghdr is a valid empty header.
+    let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+    msg.msg_iov = &mut iov;
+    msg.msg_iovlen = 1;
+    msg.msg_control = control.as_mut_ptr().cast();
+    msg.msg_controllen = std::mem::size_of_val(&control) as _;
+    // SAFETY: the header points at live stack buffers of the sizes given.
+    let n = unsafe { libc::recvmsg(fd, &mut msg, 0) };
+    if n < 0 {
+        return Err(io::Error::last_os_error());
+    }
+    let drops = drop_counter(&msg);
+    if n as usize != frame_size || msg.msg_flags & libc::MSG_TRUNC != 0 {
+        return Ok(Received::Malformed(drops));
+    }
+    Ok(Received::Frame(frame, drops))
+}
+
+/// An errno that means the interface is down or gone.
+fn is_interface_down(e: &io::Error) -> bool {
+    matches!(
+        e.raw_os_error(),
+        Some(libc::ENETDOWN) | Some(libc::ENXIO) | Some(libc::ENODEV)
+    )
 }
 
 impl std::fmt::Debug for SocketCanBus {
@@ -186,8 +266,10 @@ impl SocketCanBus {
             .set_filters(&kernel_filters(filters))
             .map_err(|e| BusError::io("setting acceptance filters", e))?;
         socket
-            .set_error_filter_drop_all()
-            .map_err(|e| BusError::io("disabling error frames", e))?;
+            .set_error_filter(err::SUBSCRIBED)
+            .map_err(|e| BusError::io("subscribing to error frames", e))?;
+        enable_drop_counter(socket.as_raw_fd())
+            .map_err(|e| BusError::io("enabling SO_RXQ_OVFL", e))?;
         socket
             .set_recv_own_msgs(false)
             .map_err(|e| BusError::io("disabling own messages", e))?;
@@ -200,7 +282,40 @@ impl SocketCanBus {
             ifname: ifname.to_owned(),
             medium: interface_medium(ifname),
             stats: BusStats::default(),
+            health: HealthTracker::default(),
+            kernel_drops_seen: 0,
         })
+    }
+
+    /// Counts the frames the kernel dropped since the last report.
+    fn note_drop_counter(&mut self, drops: Option<u32>) {
+        let Some(total) = drops else { return };
+        let new = total.wrapping_sub(self.kernel_drops_seen);
+        self.kernel_drops_seen = total;
+        if new > 0 {
+            self.stats.rx_queue_full_drops += u64::from(new);
+            self.health
+                .raise(BusEvents::RX_QUEUE_OVERFLOW, &mut self.stats);
+        }
+    }
+
+    /// The typed error of a failed send or receive, counted.
+    fn os_error(&mut self, context: &'static str, e: io::Error) -> BusError {
+        self.stats.io_errors += 1;
+        if is_interface_down(&e) {
+            self.stats.interface_down_errors += 1;
+            self.health
+                .raise(BusEvents::INTERFACE_DOWN, &mut self.stats);
+            return BusError::InterfaceDown {
+                errno: e.raw_os_error().unwrap_or(libc::ENETDOWN),
+            };
+        }
+        if e.raw_os_error() == Some(libc::ENOBUFS) {
+            self.stats.tx_overruns += 1;
+            self.health.raise(BusEvents::TX_OVERRUN, &mut self.stats);
+            return BusError::TxOverrun;
+        }
+        BusError::io(context, e)
     }
 
     /// The interface this node is on.
@@ -257,16 +372,14 @@ impl CanBus for SocketCanBus {
             match self.socket.write_frame(&data) {
                 Ok(()) => break,
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Err(e) if is_would_block(&e) || e.raw_os_error() == Some(libc::ENOBUFS) => {
+                Err(e) if is_would_block(&e) => {
                     self.stats.tx_queue_full += 1;
                     return Err(BusError::QueueFull);
                 }
-                Err(e) => {
-                    self.stats.io_errors += 1;
-                    return Err(BusError::io("sending a frame", e));
-                }
+                Err(e) => return Err(self.os_error("sending a frame", e)),
             }
         }
+        self.health.traffic_ok();
         self.stats.frames_sent += 1;
         self.stats.bits_sent += u64::from(crate::frame_bits(frame));
         Ok(())
@@ -278,21 +391,32 @@ impl CanBus for SocketCanBus {
 
     fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
         loop {
-            match self.socket.read_raw_frame() {
-                Ok(raw) => match classical_from_raw(&raw) {
-                    Some(frame) => {
-                        self.stats.frames_received += 1;
-                        self.stats.bits_received += u64::from(crate::frame_bits(&frame));
-                        return Ok(Some(frame));
+            match recv_frame(self.socket.as_raw_fd()) {
+                Ok(Received::Frame(raw, drops)) => {
+                    self.note_drop_counter(drops);
+                    self.health.traffic_ok();
+                    if raw.can_id & libc::CAN_ERR_FLAG != 0 {
+                        self.stats.error_frames += 1;
+                        let events = decode_error_frame(raw.can_id, &raw.data);
+                        self.health.raise(events, &mut self.stats);
+                        continue;
                     }
-                    None => self.stats.rx_skipped_frames += 1,
-                },
+                    match classical_from_raw(&raw) {
+                        Some(frame) => {
+                            self.stats.frames_received += 1;
+                            self.stats.bits_received += u64::from(crate::frame_bits(&frame));
+                            return Ok(Some(frame));
+                        }
+                        None => self.stats.rx_skipped_frames += 1,
+                    }
+                }
+                Ok(Received::Malformed(drops)) => {
+                    self.note_drop_counter(drops);
+                    self.stats.rx_skipped_frames += 1;
+                }
                 Err(e) if is_would_block(&e) => return Ok(None),
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-                Err(e) => {
-                    self.stats.io_errors += 1;
-                    return Err(BusError::io("receiving a frame", e));
-                }
+                Err(e) => return Err(self.os_error("receiving a frame", e)),
             }
         }
     }
@@ -311,6 +435,34 @@ impl CanBus for SocketCanBus {
     fn stats(&self) -> BusStats {
         self.stats
     }
+
+    fn take_events(&mut self) -> BusEvents {
+        self.health.take()
+    }
+
+    fn condition(&self) -> BusCondition {
+        self.health.condition()
+    }
+}
+
+/// Asks the kernel to attach the socket's drop counter to every frame
+/// received (`SO_RXQ_OVFL`).
+fn enable_drop_counter(fd: libc::c_int) -> io::Result<()> {
+    let on: libc::c_int = 1;
+    // SAFETY: setsockopt with a valid int option value.
+    let r = unsafe {
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            SO_RXQ_OVFL,
+            (&on as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if r < 0 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -351,6 +503,100 @@ mod tests {
             classical_from_raw(&dirty).unwrap().data,
             [9, 0, 0, 0, 0, 0, 0, 0]
         );
+    }
+
+    /// The `recvmsg` path and its drop counter, on a loopback UDP socket
+    /// (the host kernel has no CAN; `SO_RXQ_OVFL` is a socket-level option
+    /// that UDP honours the same way): datagrams of a CAN frame's size are
+    /// read as frames, and the frames lost to a full queue are reported.
+    #[test]
+    fn recvmsg_reads_frames_and_the_drop_counter() {
+        use std::net::UdpSocket;
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        rx.set_nonblocking(true).unwrap();
+        let fd = rx.as_raw_fd();
+        let small: libc::c_int = 1;
+        // SAFETY: setsockopt with a valid int (the kernel rounds it up).
+        unsafe {
+            libc::setsockopt(
+                fd,
+                libc::SOL_SOCKET,
+                libc::SO_RCVBUF,
+                (&small as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            );
+        }
+        enable_drop_counter(fd).unwrap();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut datagram = [0u8; 16];
+        datagram[..4].copy_from_slice(&0x123u32.to_ne_bytes());
+        datagram[4] = 3;
+        datagram[8..11].copy_from_slice(&[7, 8, 9]);
+        for _ in 0..2000 {
+            tx.send_to(&datagram, rx.local_addr().unwrap()).unwrap();
+        }
+        // Reads every frame there is (waiting up to 5 s for the first);
+        // returns how many and the last drop counter that came along.
+        let drain = |at_least: u32| {
+            let (mut frames, mut drops) = (0u32, None);
+            let deadline = Instant::now() + std::time::Duration::from_secs(5);
+            loop {
+                match recv_frame(fd) {
+                    Ok(Received::Frame(raw, d)) => {
+                        frames += 1;
+                        drops = d.or(drops);
+                        let f = classical_from_raw(&raw).unwrap();
+                        assert_eq!(f, RawFrame::new(0x123, &[7, 8, 9]).unwrap());
+                    }
+                    Ok(Received::Malformed(_)) => panic!("a 16-byte datagram is a frame"),
+                    Err(e) if is_would_block(&e) => {
+                        if frames >= at_least || Instant::now() > deadline {
+                            return (frames, drops);
+                        }
+                    }
+                    Err(e) => panic!("{e}"),
+                }
+            }
+        };
+        // The frames queued before the queue filled carry no counter (the
+        // kernel attaches it only once something was dropped).
+        let (queued, _) = drain(1);
+        tx.send_to(&datagram, rx.local_addr().unwrap()).unwrap();
+        let (after, drops) = drain(1);
+        assert_eq!(after, 1);
+        let drops = drops.expect("a frame after drops carries the drop count");
+        assert_eq!(queued + drops, 2000, "{queued} queued, {drops} dropped");
+        assert!(drops > 0);
+        // A datagram of another size is malformed, not a frame.
+        tx.send_to(&[1, 2, 3], rx.local_addr().unwrap()).unwrap();
+        let deadline = Instant::now() + std::time::Duration::from_secs(5);
+        loop {
+            match recv_frame(fd) {
+                Ok(Received::Malformed(_)) => break,
+                Err(e) if is_would_block(&e) && Instant::now() < deadline => {}
+                other => panic!("expected Malformed, got {}", other.is_ok()),
+            }
+        }
+    }
+
+    #[test]
+    fn os_errors_are_classified() {
+        assert!(is_interface_down(&io::Error::from_raw_os_error(
+            libc::ENETDOWN
+        )));
+        assert!(is_interface_down(&io::Error::from_raw_os_error(
+            libc::ENXIO
+        )));
+        assert!(!is_interface_down(&io::Error::from_raw_os_error(
+            libc::ENOBUFS
+        )));
+        let e = BusError::InterfaceDown {
+            errno: libc::ENETDOWN,
+        };
+        assert!(e.to_string().contains("down"), "{e}");
+        assert_eq!(e.events(), BusEvents::INTERFACE_DOWN);
+        assert_eq!(BusError::TxOverrun.events(), BusEvents::TX_OVERRUN);
+        assert_eq!(BusError::QueueFull.events(), BusEvents::NONE);
     }
 
     #[test]

@@ -16,7 +16,8 @@ pub struct BusStats {
     pub frames_received: u64,
     /// Bit times of the frames received.
     pub bits_received: u64,
-    /// Frames for this endpoint lost because its receive queue was full.
+    /// Frames for this endpoint lost because its receive queue was full
+    /// (SocketCAN: the socket's drop counter, from `SO_RXQ_OVFL`).
     pub rx_queue_full_drops: u64,
     /// Sends refused because the transmit queue was full.
     pub tx_queue_full: u64,
@@ -32,8 +33,25 @@ pub struct BusStats {
     /// Frames a fault hook delayed that were then lost: the delay line was
     /// full, or the bus refused them when they fell due.
     pub fault_delayed_lost: u64,
-    /// Operating-system errors on send or receive.
+    /// Operating-system errors on send or receive (the classified ones
+    /// below included).
     pub io_errors: u64,
+    /// Sends refused with ENOBUFS (the interface's transmit queue full).
+    pub tx_overruns: u64,
+    /// Sends or receives that found the interface down or gone.
+    pub interface_down_errors: u64,
+    /// CAN error frames received (bus-off, controller, restart classes).
+    pub error_frames: u64,
+    /// Bus-off reports.
+    pub bus_off_events: u64,
+    /// Error-passive reports.
+    pub error_passive_events: u64,
+    /// Error-warning reports.
+    pub error_warning_events: u64,
+    /// Controller restarts after bus-off.
+    pub controller_restarts: u64,
+    /// Reports of the CAN controller's own buffers overflowing.
+    pub controller_overflows: u64,
 }
 
 impl AddAssign for BusStats {
@@ -50,5 +68,13 @@ impl AddAssign for BusStats {
         self.fault_delays += o.fault_delays;
         self.fault_delayed_lost += o.fault_delayed_lost;
         self.io_errors += o.io_errors;
+        self.tx_overruns += o.tx_overruns;
+        self.interface_down_errors += o.interface_down_errors;
+        self.error_frames += o.error_frames;
+        self.bus_off_events += o.bus_off_events;
+        self.error_passive_events += o.error_passive_events;
+        self.error_warning_events += o.error_warning_events;
+        self.controller_restarts += o.controller_restarts;
+        self.controller_overflows += o.controller_overflows;
     }
 }

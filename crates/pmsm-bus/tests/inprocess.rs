@@ -431,3 +431,93 @@ fn a_full_delay_line_loses_and_counts() {
         Err(BusError::InvalidFrame { .. })
     ));
 }
+
+#[test]
+fn injected_bus_off_fails_sends_deafens_and_restarts() {
+    use pmsm_bus::{BusCondition, BusEvents};
+    let bus = InProcessBus::new(InProcessConfig::default());
+    let mut a = bus.endpoint(&[]);
+    let mut b = bus.endpoint(&[]);
+    let inject = b.fault_injector();
+    assert_eq!(b.take_events(), BusEvents::NONE);
+    inject.set_bus_off(true);
+    // Bus-off: b hears nothing, and its sends fail as ENOBUFS would.
+    a.send(&frame(0x10, 1)).unwrap();
+    assert_eq!(b.try_recv().unwrap(), None);
+    assert!(matches!(b.send(&frame(0x11, 1)), Err(BusError::TxOverrun)));
+    assert_eq!(b.condition(), BusCondition::BusOff);
+    assert_eq!(b.take_events(), BusEvents::BUS_OFF | BusEvents::TX_OVERRUN);
+    assert_eq!(b.take_events(), BusEvents::NONE, "each event once");
+    inject.set_bus_off(false);
+    a.send(&frame(0x10, 2)).unwrap();
+    assert_eq!(b.try_recv().unwrap(), Some(frame(0x10, 2)));
+    assert_eq!(b.take_events(), BusEvents::RESTARTED);
+    assert_eq!(b.condition(), BusCondition::ErrorActive);
+    b.send(&frame(0x11, 2)).unwrap();
+    let s = b.stats();
+    assert_eq!(
+        (s.bus_off_events, s.controller_restarts, s.tx_overruns),
+        (1, 1, 1)
+    );
+}
+
+#[test]
+fn injected_interface_down_fails_once_on_receive_and_recovers() {
+    use pmsm_bus::{BusCondition, BusEvents};
+    let bus = InProcessBus::new(InProcessConfig::default());
+    let mut a = bus.endpoint(&[]);
+    let mut b = bus.endpoint(&[]);
+    let inject = b.fault_injector();
+    inject.set_interface_down(true);
+    a.send(&frame(0x10, 1)).unwrap();
+    assert!(matches!(
+        b.try_recv(),
+        Err(BusError::InterfaceDown { errno }) if errno == libc_enetdown()
+    ));
+    // Reported once, like a socket's pending error; then nothing arrives.
+    assert_eq!(b.try_recv().unwrap(), None);
+    assert!(matches!(
+        b.send(&frame(0x11, 1)),
+        Err(BusError::InterfaceDown { .. })
+    ));
+    assert_eq!(b.condition(), BusCondition::InterfaceDown);
+    assert!(b.take_events().contains(BusEvents::INTERFACE_DOWN));
+    inject.set_interface_down(false);
+    b.send(&frame(0x11, 2)).unwrap();
+    assert_eq!(b.condition(), BusCondition::ErrorActive);
+    assert_eq!(a.try_recv().unwrap(), Some(frame(0x11, 2)));
+    assert_eq!(b.stats().interface_down_errors, 2);
+}
+
+fn libc_enetdown() -> i32 {
+    // ENETDOWN on Linux (asm-generic/errno.h).
+    100
+}
+
+#[test]
+fn injected_warnings_and_overruns_are_reported_and_queue_drops_raise_an_event() {
+    use pmsm_bus::{BusCondition, BusEvents};
+    let bus = InProcessBus::new(InProcessConfig {
+        queue_capacity: 2,
+        ..Default::default()
+    });
+    let mut a = bus.endpoint(&[]);
+    let mut b = bus.endpoint(&[]);
+    let inject = a.fault_injector();
+    inject.raise(BusEvents::ERROR_PASSIVE);
+    inject.set_tx_overrun(true);
+    assert!(matches!(a.send(&frame(0x10, 1)), Err(BusError::TxOverrun)));
+    assert_eq!(a.condition(), BusCondition::ErrorPassive);
+    assert_eq!(
+        a.take_events(),
+        BusEvents::ERROR_PASSIVE | BusEvents::TX_OVERRUN
+    );
+    inject.set_tx_overrun(false);
+    for i in 0..5 {
+        a.send(&frame(0x10, i)).unwrap();
+    }
+    assert_eq!(b.take_events(), BusEvents::RX_QUEUE_OVERFLOW);
+    assert_eq!(b.stats().rx_queue_full_drops, 3);
+    assert_eq!(b.take_events(), BusEvents::NONE);
+    assert_eq!(a.stats().error_passive_events, 1);
+}

@@ -114,3 +114,56 @@ fn no_foreign_frame_slips_in_while_opening() {
     stop.store(true, Ordering::Relaxed);
     flooder.join().unwrap();
 }
+
+/// A receiver that does not read while 20000 frames arrive loses some
+/// (the socket's receive buffer is far smaller): `SO_RXQ_OVFL` reports
+/// every one of them, so received + dropped is exactly what was sent.
+#[test]
+fn receive_queue_drops_are_counted_from_so_rxq_ovfl() {
+    use pmsm_bus::{BusError, BusEvents};
+    let mut tx = SocketCanBus::open(&ifname(), &[IdFilter::ACCEPT_NONE]).unwrap();
+    let mut rx = SocketCanBus::open(&ifname(), &[IdFilter::exact(0x300)]).unwrap();
+    let mut sent = 0u64;
+    for seq in 0..20_000 {
+        match tx.send(&frame(0x300, seq)) {
+            Ok(()) => sent += 1,
+            // vcan has no transmit queue to fill, but stay honest if it did.
+            Err(BusError::TxOverrun) | Err(BusError::QueueFull) => {}
+            Err(e) => panic!("{e}"),
+        }
+    }
+    // One more after the flood, read last, carries the final counter.
+    tx.send(&frame(0x300, u32::MAX)).unwrap();
+    sent += 1;
+    let mut received = 0u64;
+    while let Some(f) = rx
+        .recv_deadline(Instant::now() + Duration::from_millis(200))
+        .unwrap()
+    {
+        received += 1;
+        if f == frame(0x300, u32::MAX) {
+            break;
+        }
+    }
+    let drops = rx.stats().rx_queue_full_drops;
+    assert!(
+        drops > 0,
+        "the flood overflowed nothing: {received} received"
+    );
+    assert_eq!(received + drops, sent);
+    assert!(rx.take_events().contains(BusEvents::RX_QUEUE_OVERFLOW));
+}
+
+/// Error frames are subscribed to, but a vcan never sends one: traffic
+/// alone raises no bus event and leaves the bus error-active.
+#[test]
+fn a_quiet_vcan_raises_no_bus_event() {
+    use pmsm_bus::{BusCondition, BusEvents};
+    let mut tx = SocketCanBus::open(&ifname(), &[IdFilter::ACCEPT_NONE]).unwrap();
+    let mut rx = SocketCanBus::open(&ifname(), &[IdFilter::exact(0x301)]).unwrap();
+    tx.send(&frame(0x301, 1)).unwrap();
+    assert_eq!(rx.recv_deadline(far()).unwrap(), Some(frame(0x301, 1)));
+    assert_eq!(rx.take_events(), BusEvents::NONE);
+    assert_eq!(rx.condition(), BusCondition::ErrorActive);
+    assert_eq!(rx.stats().error_frames, 0);
+}

@@ -4,7 +4,8 @@
 //! |---|---|---|
 //! | 0 | 0..=2 | voltage vector index 0..=7 |
 //! | 0 | 3 | enable (0: the drive turns its gates off, its safe state) |
-//! | 0 | 4..=7 | reserved, 0 |
+//! | 0 | 4 | fault reset: the drive clears its latched faults whose cause is gone |
+//! | 0 | 5..=7 | reserved, 0 |
 //! | 1 | 0..=7 | sequence (u8, rolling) |
 //! | 2..=6 | all | reserved, 0 |
 //! | 7 | all | CRC-8 SAE J1850 over bytes 0..=6 |
@@ -24,6 +25,9 @@ pub struct Command {
     pub enable: bool,
     /// Rolling sequence number, +1 per period; the Feedback echoes it.
     pub sequence: u8,
+    /// Fault reset (CiA 402 controlword bit 7): the drive clears its
+    /// latched faults whose cause is gone. Enable alone clears nothing.
+    pub fault_reset: bool,
 }
 
 impl Command {
@@ -33,6 +37,15 @@ impl Command {
             vector,
             enable,
             sequence,
+            fault_reset: false,
+        }
+    }
+
+    /// The same command carrying the fault reset.
+    pub const fn with_fault_reset(self) -> Command {
+        Command {
+            fault_reset: true,
+            ..self
         }
     }
 
@@ -55,7 +68,7 @@ impl Command {
     /// The 8 data bytes, CRC included.
     pub fn to_bytes(&self) -> [u8; 8] {
         let mut data = [0u8; 8];
-        data[0] = self.vector.index() | (self.enable as u8) << 3;
+        data[0] = self.vector.index() | (self.enable as u8) << 3 | (self.fault_reset as u8) << 4;
         data[1] = self.sequence;
         seal(&mut data);
         data
@@ -64,7 +77,7 @@ impl Command {
     /// Decodes 8 data bytes: CRC, reserved bits, fields.
     pub fn from_bytes(data: &[u8; 8]) -> Result<Command, DecodeError> {
         check_crc(data)?;
-        reserved_zero(u32::from(data[0]), 0xF0)?;
+        reserved_zero(u32::from(data[0]), 0xE0)?;
         reserved_zero(u32::from_le_bytes([data[2], data[3], data[4], data[5]]), !0)?;
         reserved_zero(u32::from(data[6]), 0xFF)?;
         let index = data[0] & 0x07;
@@ -73,6 +86,7 @@ impl Command {
             vector,
             enable: data[0] & 0x08 != 0,
             sequence: data[1],
+            fault_reset: data[0] & 0x10 != 0,
         })
     }
 }

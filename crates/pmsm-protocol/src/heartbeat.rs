@@ -7,10 +7,12 @@
 //! |---|---|---|
 //! | 0 | u8 | NMT state: 0x00 boot-up, 0x04 stopped, 0x05 operational, 0x7F pre-operational |
 //! | 1..=4 | u32 LE | counter, +1 per heartbeat, wrapping |
-//! | 5..=7 | all | reserved, 0 |
+//! | 5 | 0..=5 | the sender's latched fault bits ([`FaultFlags`]; a drive never sends 0 while one is latched; the controller sends 0) |
+//! | 5 | 6..=7 | reserved, 0 |
+//! | 6..=7 | all | reserved, 0 |
 
 use crate::wire::reserved_zero;
-use crate::DecodeError;
+use crate::{DecodeError, FaultFlags};
 
 /// The CANopen NMT states, with their CANopen codes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -47,6 +49,8 @@ pub struct Heartbeat {
     pub state: NodeState,
     /// Heartbeats sent since the node started.
     pub counter: u32,
+    /// The sender's latched faults (a drive's; none for the controller).
+    pub faults: FaultFlags,
 }
 
 impl Heartbeat {
@@ -55,12 +59,14 @@ impl Heartbeat {
         let mut data = [0u8; 8];
         data[0] = self.state as u8;
         data[1..5].copy_from_slice(&self.counter.to_le_bytes());
+        data[5] = self.faults.bits();
         data
     }
 
     /// Decodes 8 data bytes: reserved bits, state.
     pub fn from_bytes(data: &[u8; 8]) -> Result<Heartbeat, DecodeError> {
-        reserved_zero(u32::from_le_bytes([data[5], data[6], data[7], 0]), !0)?;
+        reserved_zero(u32::from_le_bytes([data[6], data[7], 0, 0]), !0)?;
+        let faults = FaultFlags::from_bits(data[5]).ok_or(crate::DecodeError::ReservedBitsSet)?;
         let state = NodeState::from_code(data[0]).ok_or(DecodeError::OutOfRange {
             field: "Heartbeat.state",
             value: data[0],
@@ -68,6 +74,7 @@ impl Heartbeat {
         Ok(Heartbeat {
             state,
             counter: u32::from_le_bytes([data[1], data[2], data[3], data[4]]),
+            faults,
         })
     }
 }

@@ -55,6 +55,8 @@ pub use id::{
 };
 pub use load::{LoadCommand, LoadFeedback, LoadState};
 pub use raw::{RawFrame, MAX_STANDARD_ID};
-pub use sequence::{check_sequence, SequenceError, SequenceTracker};
+pub use sequence::{
+    check_sequence, freshness, Freshness, FreshnessFilter, SequenceError, SequenceTracker,
+};
 pub use status::{DriveState, DriveStatus, FaultFlags};
 pub use wire::{crc8, FRAME_LEN};

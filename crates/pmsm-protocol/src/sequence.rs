@@ -100,9 +100,145 @@ impl SequenceTracker {
     }
 }
 
+/// How a sequence number stands to the last one accepted, on a stream
+/// that only moves forward (Commands, DriveStatus): half the u8 circle
+/// ahead is new, the rest is old.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Freshness {
+    /// The first of the stream (no phase yet): accepted, sets the phase.
+    First,
+    /// The next one (+1).
+    Next,
+    /// Ahead by more than one: `lost` frames missing in between; accepted.
+    Gap {
+        /// Frames missing (1..=126).
+        lost: u8,
+    },
+    /// The same number again: a repeat (or a replay); rejected.
+    Repeated,
+    /// Behind (up to 128 back): a stale or replayed frame; rejected.
+    Stale,
+}
+
+impl Freshness {
+    /// Accepted (first, next or after a gap).
+    pub const fn is_fresh(self) -> bool {
+        matches!(
+            self,
+            Freshness::First | Freshness::Next | Freshness::Gap { .. }
+        )
+    }
+}
+
+/// Where `got` stands to `last` (the last number accepted, `None` before
+/// the first): ahead by 1..=127 is fresh, 0 repeated, 128..=255 stale.
+pub const fn freshness(last: Option<u8>, got: u8) -> Freshness {
+    let Some(last) = last else {
+        return Freshness::First;
+    };
+    match got.wrapping_sub(last) {
+        0 => Freshness::Repeated,
+        1 => Freshness::Next,
+        d if d < 128 => Freshness::Gap { lost: d - 1 },
+        _ => Freshness::Stale,
+    }
+}
+
+/// Accepts a forward-only stream: fresh numbers move the phase on,
+/// repeated and stale ones are rejected and counted and move nothing. A
+/// receiver that lost more than 127 frames in a row sees the live stream
+/// as stale until it [`forget_phase`](Self::forget_phase)s (the drive does
+/// so when its watchdog trips, the controller on a new run).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FreshnessFilter {
+    last: Option<u8>,
+    gaps: u64,
+    lost: u64,
+    repeated: u64,
+    stale: u64,
+}
+
+impl FreshnessFilter {
+    /// A filter that has accepted nothing.
+    pub const fn new() -> FreshnessFilter {
+        FreshnessFilter {
+            last: None,
+            gaps: 0,
+            lost: 0,
+            repeated: 0,
+            stale: 0,
+        }
+    }
+
+    /// Judges `got`; a fresh one becomes the last accepted.
+    pub fn check(&mut self, got: u8) -> Freshness {
+        let verdict = freshness(self.last, got);
+        match verdict {
+            Freshness::First | Freshness::Next => self.last = Some(got),
+            Freshness::Gap { lost } => {
+                self.gaps += 1;
+                self.lost += u64::from(lost);
+                self.last = Some(got);
+            }
+            Freshness::Repeated => self.repeated += 1,
+            Freshness::Stale => self.stale += 1,
+        }
+        verdict
+    }
+
+    /// The last number accepted.
+    pub const fn last(&self) -> Option<u8> {
+        self.last
+    }
+
+    /// Forward jumps accepted.
+    pub const fn gaps(&self) -> u64 {
+        self.gaps
+    }
+
+    /// Frames missing over those jumps.
+    pub const fn lost(&self) -> u64 {
+        self.lost
+    }
+
+    /// Repeats rejected.
+    pub const fn repeated(&self) -> u64 {
+        self.repeated
+    }
+
+    /// Stale frames rejected.
+    pub const fn stale(&self) -> u64 {
+        self.stale
+    }
+
+    /// Forget the phase: the next number is accepted as it comes.
+    pub fn forget_phase(&mut self) {
+        self.last = None;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn freshness_takes_half_the_circle_ahead() {
+        assert_eq!(freshness(None, 9), Freshness::First);
+        assert_eq!(freshness(Some(255), 0), Freshness::Next);
+        assert_eq!(freshness(Some(10), 13), Freshness::Gap { lost: 2 });
+        assert_eq!(freshness(Some(10), 137), Freshness::Gap { lost: 126 });
+        assert_eq!(freshness(Some(10), 138), Freshness::Stale);
+        assert_eq!(freshness(Some(10), 10), Freshness::Repeated);
+        assert_eq!(freshness(Some(10), 9), Freshness::Stale);
+        let mut f = FreshnessFilter::new();
+        for s in [5u8, 6, 6, 4, 9, 7, 10] {
+            f.check(s);
+        }
+        assert_eq!(f.last(), Some(10));
+        assert_eq!((f.repeated(), f.stale(), f.gaps(), f.lost()), (1, 2, 1, 2));
+        f.forget_phase();
+        assert_eq!(f.check(3), Freshness::First);
+    }
 
     #[test]
     fn lost_count_wraps() {

@@ -3,8 +3,8 @@
 //! | byte | bits | field |
 //! |---|---|---|
 //! | 0..=1 | u16 LE | DC-bus voltage, 0.1 V/LSB |
-//! | 2 | 0..=4 | fault bits (see [`FaultFlags`]) |
-//! | 2 | 5..=7 | reserved, 0 |
+//! | 2 | 0..=5 | fault bits (see [`FaultFlags`]) |
+//! | 2 | 6..=7 | reserved, 0 |
 //! | 3 | u8 | state: 0 safe (gates off), 1 enabled |
 //! | 4..=5 | u16 LE | watchdog trips since start (saturating) |
 //! | 6..=7 | u16 LE | bad frames seen since start (saturating) |
@@ -30,8 +30,10 @@ impl FaultFlags {
     pub const SEQUENCE_GAP: FaultFlags = FaultFlags(1 << 3);
     /// DC-bus voltage outside the drive's window.
     pub const DC_BUS: FaultFlags = FaultFlags(1 << 4);
+    /// The rotor speed beyond the drive's trip level.
+    pub const OVER_SPEED: FaultFlags = FaultFlags(1 << 5);
     /// Every defined bit.
-    pub const ALL: FaultFlags = FaultFlags(0x1F);
+    pub const ALL: FaultFlags = FaultFlags(0x3F);
     /// No bit.
     pub const NONE: FaultFlags = FaultFlags(0);
 

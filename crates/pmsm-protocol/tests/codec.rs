@@ -144,8 +144,9 @@ fn sealed(id: u16, mut data: [u8; 8]) -> RawFrame {
 
 #[test]
 fn reserved_bits_are_rejected_even_with_a_good_crc() {
-    // Command byte 0 bit 4, and byte 4, each reserved.
-    for data in [[0x10, 0, 0, 0, 0, 0, 0, 0], [0x09, 1, 0, 0, 0x80, 0, 0, 0]] {
+    // Command byte 0 bit 5 (bit 4 is the fault reset), and byte 4, each
+    // reserved.
+    for data in [[0x20, 0, 0, 0, 0, 0, 0, 0], [0x09, 1, 0, 0, 0x80, 0, 0, 0]] {
         assert_eq!(
             Frame::decode(&sealed(0x011, data)),
             Err(DecodeError::ReservedBitsSet)
@@ -163,9 +164,11 @@ fn reserved_bits_are_rejected_even_with_a_good_crc() {
         data: [0, 0, 0, 0, 0, 0, 0x40, 0],
     };
     assert_eq!(Frame::decode(&feedback), Err(DecodeError::ReservedBitsSet));
-    // DriveStatus fault bit 5, LoadFeedback bytes 6..=7, Heartbeat byte 7.
+    // DriveStatus fault bit 6 (bit 5 is over-speed), LoadFeedback bytes
+    // 6..=7, Heartbeat byte 7 and fault bit 6 of byte 5.
     for (id, data) in [
-        (0x051, [0, 0, 0x20, 0, 0, 0, 0, 0]),
+        (0x051, [0, 0, 0x40, 0, 0, 0, 0, 0]),
+        (0x701, [5, 0, 0, 0, 0, 0x40, 0, 0]),
         (0x041, [0, 0, 0, 0, 0, 0, 0, 1]),
         (0x701, [5, 0, 0, 0, 0, 0, 0, 1]),
     ] {

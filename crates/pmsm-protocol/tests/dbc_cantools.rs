@@ -21,7 +21,8 @@ fn expected_signals(frame: &Frame, raw: &RawFrame) -> Map<String, Value> {
     let crc = json!(raw.data[7]);
     let value = match frame {
         Frame::Command(c) => json!({
-            "Vector": c.vector.index(), "Enable": flag(c.enable), "Reserved0": 0,
+            "Vector": c.vector.index(), "Enable": flag(c.enable),
+            "FaultReset": flag(c.fault_reset), "Reserved0": 0,
             "Sequence": c.sequence, "Reserved1": 0, "Crc": crc,
         }),
         Frame::Feedback(f) => json!({
@@ -44,11 +45,13 @@ fn expected_signals(frame: &Frame, raw: &RawFrame) -> Map<String, Value> {
             "FaultBadFrame": flag(s.faults.contains(FaultFlags::BAD_FRAME)),
             "FaultSequenceGap": flag(s.faults.contains(FaultFlags::SEQUENCE_GAP)),
             "FaultDcBus": flag(s.faults.contains(FaultFlags::DC_BUS)),
+            "FaultOverSpeed": flag(s.faults.contains(FaultFlags::OVER_SPEED)),
             "ReservedFaults": 0, "State": s.state as u8,
             "WatchdogTrips": s.watchdog_trips, "BadFrames": s.bad_frames,
         }),
         Frame::Heartbeat(h) => json!({
-            "State": h.state as u8, "Counter": h.counter, "Reserved": 0,
+            "State": h.state as u8, "Counter": h.counter, "Faults": h.faults.bits(),
+            "Reserved": 0,
         }),
     };
     match value {
@@ -148,7 +151,15 @@ fn edge_frames() -> Vec<(NodeId, Frame)> {
         (1, NodeState::Stopped, 1),
         (1, NodeState::PreOperational, 0x1234_5678),
     ] {
-        frames.push((node(n), Heartbeat { state, counter }.into()));
+        frames.push((
+            node(n),
+            Heartbeat {
+                state,
+                counter,
+                faults: FaultFlags::WATCHDOG,
+            }
+            .into(),
+        ));
     }
     // Other nodes use the node-1 layouts (the DBC's documented convention).
     for n in [2, 7, 15] {

@@ -45,6 +45,7 @@ fn exchange_log() -> String {
             let hb = Heartbeat {
                 state: NodeState::Operational,
                 counter: k / 400,
+                faults: pmsm_protocol::FaultFlags::NONE,
             };
             log += &candump_line(t + 35e-6, &Frame::from(hb).encode(NodeId::CONTROLLER));
             log += &candump_line(t + 40e-6, &Frame::from(hb).encode(drive));

@@ -1,6 +1,7 @@
 //! How the loop runs: scheduling, period, deadlines, mode, channel sizes.
 
 use crate::error::RtError;
+use crate::supervisor::FaultLimits;
 use pmsm_core::{DEFAULT_DC_BUS_V, SAMPLE_PERIOD_S};
 use pmsm_protocol::NodeId;
 use std::time::Duration;
@@ -107,8 +108,16 @@ pub struct RtConfig {
     /// counted in periods, so lockstep counts the drive's time.
     pub drive_heartbeat_timeout: Duration,
     /// Periods in a row with a bus error (a receive error or a refused
-    /// send) that are a fault (`BusErrors`).
+    /// send) that are a fault (`BusErrors`, or `TxOverrun` when every one
+    /// was a full transmit queue).
     pub max_bus_error_periods: u32,
+    /// Where the fault supervisor trips (docs/faults.md).
+    pub fault_limits: FaultLimits,
+    /// End the loop when the bus is closed (`StopReason::BusClosed`), as
+    /// tests and the offline experiment on an in-process bus want. Off
+    /// (the default, and what a daemon needs): the loop stays up in
+    /// `Fault(BusClosed)`, one period per period, until stopped.
+    pub end_on_bus_closed: bool,
 }
 
 impl Default for RtConfig {
@@ -147,16 +156,20 @@ impl Default for RtConfig {
             status_every_periods: 200,
             drive_heartbeat_timeout: Duration::from_secs(1),
             max_bus_error_periods: 20,
+            fault_limits: FaultLimits::default(),
+            end_on_bus_closed: false,
         }
     }
 }
 
 impl RtConfig {
     /// The lockstep settings: no real-time pacing, a generous feedback
-    /// timeout (an emulator under TCG can take milliseconds per period).
+    /// timeout (an emulator under TCG can take milliseconds per period),
+    /// and the end of the loop with its bus.
     pub fn lockstep() -> RtConfig {
         RtConfig {
             mode: RtMode::Lockstep,
+            end_on_bus_closed: true,
             feedback_timeout: Duration::from_secs(1),
             lock_memory: false,
             ..RtConfig::default()
@@ -229,6 +242,7 @@ impl RtConfig {
         if self.drive_heartbeat_timeout < self.period {
             return bad("drive_heartbeat_timeout must be at least one period");
         }
+        self.fault_limits.validate().map_err(RtError::Config)?;
         if let Some(cpu) = self.cpu {
             if cpu >= libc::CPU_SETSIZE as usize {
                 return bad("cpu index beyond CPU_SETSIZE");
@@ -302,8 +316,17 @@ mod tests {
             },
         ];
         for c in bad {
-            assert!(c.validate().is_err(), "{c:?}");
+            let e = c.validate().unwrap_err();
+            assert_eq!(e.fault_code(), Some(crate::FaultCode::ConfigInvalid));
         }
+        let bad_limits = RtConfig {
+            fault_limits: crate::FaultLimits {
+                dc_bus_min_v: 1000.0,
+                ..crate::FaultLimits::default()
+            },
+            ..d
+        };
+        assert!(bad_limits.validate().is_err());
         // A long feedback timeout is fine in lockstep.
         let ls = RtConfig {
             feedback_timeout: Duration::from_secs(5),

@@ -36,3 +36,15 @@ pub enum RtError {
     #[error("the loop thread panicked")]
     Panicked,
 }
+
+impl RtError {
+    /// The fault code of the error, where it is one (docs/faults.md): a
+    /// configuration refused is `config-invalid` (code 15), the loop does
+    /// not start.
+    pub fn fault_code(&self) -> Option<crate::FaultCode> {
+        match self {
+            RtError::Config(_) => Some(crate::FaultCode::ConfigInvalid),
+            _ => None,
+        }
+    }
+}

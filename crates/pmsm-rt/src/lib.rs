@@ -101,6 +101,7 @@ mod sched;
 mod state;
 mod stats;
 mod status;
+mod supervisor;
 mod telemetry;
 mod wire;
 
@@ -117,4 +118,8 @@ pub use sched::{RealtimeOutcome, RealtimeSetup};
 pub use state::{DriveCommand, FaultCode, LoopState, Refusal};
 pub use stats::{LoopStats, StopReason};
 pub use status::{BusCounters, LoopStatus, StatusReader};
+pub use supervisor::{
+    FaultLimits, FaultRecord, FaultSet, FaultSnapshot, Findings, FirstFault, OutputSignals,
+    Signals, Supervisor, Warning, Warnings,
+};
 pub use telemetry::Telemetry;

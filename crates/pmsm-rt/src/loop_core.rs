@@ -6,18 +6,23 @@ use crate::clock::MonoClock;
 use crate::command::{Ack, CommandId, Envelope, Outcome, RtCommand, MAX_COMMANDS_PER_PERIOD};
 use crate::config::RtConfig;
 use crate::histogram::PercentileScan;
-use crate::policy::{Event, PolicyLimits, Recovery};
+use crate::policy::{Action, Event, PolicyLimits, Recovery};
 use crate::state::{on_command, on_trip, DriveCommand, FaultCode, LoopState, Refusal};
 use crate::stats::{LoopStats, StopReason};
 use crate::status::StatusBoard;
+use crate::supervisor::{FaultRecord, FaultSet, FaultSnapshot, FirstFault, Supervisor};
 use crate::telemetry::Telemetry;
 use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use pmsm_bus::CanBus;
 use pmsm_control::{DriveController, DriveOutput, SpeedReference};
 use pmsm_core::scaling::{dc_bus_from_raw, dc_bus_to_raw};
 use pmsm_core::units::rpm_to_rad_s;
-use pmsm_core::VoltageVector;
+use pmsm_core::{SensorSample, VoltageVector};
 use pmsm_protocol::{Feedback, NodeId};
+
+/// Commands that carry the drive's fault reset after a clear: enough for
+/// one to get through a lossy bus.
+pub(crate) const FAULT_RESET_COMMANDS: u32 = 20;
 
 /// A load command waiting for its period.
 #[derive(Debug, Clone, Copy)]
@@ -61,6 +66,19 @@ pub(crate) struct Health {
     pub(crate) bus_error: bool,
     /// Periods in a row with a bus error.
     pub(crate) bus_error_periods: u32,
+    /// This period had a send refused with a full transmit queue.
+    pub(crate) tx_full: bool,
+    /// Periods in a row with a refused send.
+    pub(crate) tx_full_periods: u32,
+    /// The last send or receive said the interface is down (ENETDOWN);
+    /// cleared by the next frame that goes through.
+    pub(crate) interface_down: bool,
+    /// The CAN controller is bus-off (cleared when traffic flows again).
+    pub(crate) bus_off: bool,
+    /// The CAN controller is error-passive.
+    pub(crate) error_passive: bool,
+    /// The drive's last DriveStatus has a hardware fault flag set.
+    pub(crate) drive_hardware: bool,
 }
 
 /// Everything the periodic body touches, owned by the loop thread.
@@ -101,6 +119,23 @@ pub(crate) struct Core<'m, B: CanBus> {
     /// Two-sample schedule, after the last period: the sequence of the
     /// last Command, whose Feedback no period steps on (not late).
     pub(crate) unanswered_last: Option<u8>,
+    pub(crate) supervisor: Supervisor,
+    /// Active, latched, warnings and the first fault (status, telemetry).
+    pub(crate) faults: FaultRecord,
+    /// This period's Feedback sample and controller output (supervision,
+    /// the fault snapshot).
+    pub(crate) period_sample: Option<SensorSample>,
+    pub(crate) period_output: Option<DriveOutput>,
+    /// The period of the last client command.
+    pub(crate) last_command_period: u64,
+    /// This period woke a whole period late or more.
+    pub(crate) overrun_now: bool,
+    /// Commands still to carry the drive's fault reset after a clear.
+    pub(crate) fault_reset_periods: u32,
+    /// The bus was closed and the loop stays up (`end_on_bus_closed` off).
+    pub(crate) bus_closed: bool,
+    /// Commands in a row sent with the gates on.
+    pub(crate) gates_on_periods: u32,
 }
 
 /// The channels and the status board the loop talks through.
@@ -121,7 +156,6 @@ impl<'m, B: CanBus> Core<'m, B> {
         Core {
             dc_bus_v: dc_bus_from_raw(dc_bus_to_raw(config.nominal_dc_bus_v)),
             recovery: Recovery::new(PolicyLimits::of(&config)),
-            config,
             bus,
             controller,
             commands: channels.commands,
@@ -147,6 +181,21 @@ impl<'m, B: CanBus> Core<'m, B> {
             stop: None,
             early_feedback: None,
             unanswered_last: None,
+            config,
+            supervisor: Supervisor::new(
+                config.fault_limits,
+                config.period,
+                config.max_consecutive_lost,
+                config.max_bus_error_periods,
+            ),
+            faults: FaultRecord::default(),
+            period_sample: None,
+            period_output: None,
+            last_command_period: 0,
+            overrun_now: false,
+            fault_reset_periods: 0,
+            bus_closed: false,
+            gates_on_periods: 0,
         }
     }
 
@@ -165,9 +214,36 @@ impl<'m, B: CanBus> Core<'m, B> {
         self.board.store_state(s);
     }
 
-    /// Trips into Fault with `code` (the first fault is kept).
+    /// Trips into Fault with `code` (the first fault is kept, with the
+    /// signals of this period; every code is latched).
     pub(crate) fn trip(&mut self, code: FaultCode) {
+        self.faults.latched.insert(code);
+        if self.faults.first.is_none() {
+            self.faults.first = Some(FirstFault {
+                code,
+                snapshot: self.snapshot(),
+            });
+        }
         self.set_state(on_trip(self.state, code));
+    }
+
+    /// The signals now, for the fault record.
+    fn snapshot(&self) -> FaultSnapshot {
+        let out = self.period_output.unwrap_or(*self.controller.last_output());
+        let (i_a_a, i_b_a) = self
+            .period_sample
+            .map_or((f64::NAN, f64::NAN), |s| (s.i_a_a, s.i_b_a));
+        FaultSnapshot {
+            period: self.period,
+            speed_rpm: pmsm_core::units::rad_s_to_rpm(out.omega_est_rad_s),
+            speed_ref_rpm: self.reference.now_rpm,
+            i_a_a,
+            i_b_a,
+            torque_nm: out.torque_est_nm,
+            torque_ref_nm: out.torque_ref_nm,
+            flux_wb: out.flux_est_wb,
+            dc_bus_v: self.dc_bus_v,
+        }
     }
 
     /// The reference as the controller takes it, with its slope fed
@@ -197,6 +273,11 @@ impl<'m, B: CanBus> Core<'m, B> {
             .action
             .next_vector(output.as_ref(), self.next_vector);
         self.stats.count(&decision);
+        if matches!(decision.action, Action::Reenable { .. }) {
+            // auto_reenable left the lost-feedback fault by itself.
+            self.faults.latched = FaultSet::EMPTY;
+            self.faults.first = None;
+        }
         self.set_state(decision.state_after(self.state));
         output
     }
@@ -214,6 +295,7 @@ impl<'m, B: CanBus> Core<'m, B> {
                 }
             };
             self.stats.commands_received += 1;
+            self.last_command_period = self.period;
             let id = envelope.id;
             let outcome = match self.apply(envelope.command) {
                 Ok(()) => Outcome::Applied,
@@ -269,7 +351,19 @@ impl<'m, B: CanBus> Core<'m, B> {
     /// goes through the recovery policy (a fresh start), a quick stop
     /// sends the reference to zero at the quick-stop deceleration.
     fn apply_drive_command(&mut self, command: DriveCommand) -> Result<(), Refusal> {
-        let next = on_command(self.state, command)?;
+        // The drive's own faults do not block a clear: the clear sends the
+        // drive its reset, and the drive keeps them while their cause stays.
+        let mut blocking = self.faults.active;
+        blocking.0 &= !FaultCode::DriveHardware.bit();
+        let next = on_command(self.state, command, blocking.first())?;
+        if command == DriveCommand::ClearFaults && self.state.fault().is_some() {
+            // The drive's own latched faults are cleared by the reset bit
+            // of the next Commands (its cause gone, else it reports again).
+            self.faults.latched = FaultSet::EMPTY;
+            self.faults.first = None;
+            self.fault_reset_periods = FAULT_RESET_COMMANDS;
+            self.health.drive_hardware = false;
+        }
         if next.gates_on() && !self.state.gates_on() {
             self.handle_event(Event::Enable, VoltageVector::V0);
         }

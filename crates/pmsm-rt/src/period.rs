@@ -8,6 +8,7 @@ use crate::policy::Event;
 use crate::state::{on_quick_stop_done, FaultCode, LoopState};
 use crate::stats::StopReason;
 use crate::status::{BusCounters, LoopStatus};
+use crate::supervisor::{OutputSignals, Signals};
 use crate::telemetry::Telemetry;
 use crate::wire::Wait;
 use crossbeam_channel::TrySendError;
@@ -140,6 +141,7 @@ impl<B: CanBus> Core<'_, B> {
         if latency_ns >= grid.period_ns {
             missed = latency_ns / grid.period_ns;
             self.stats.overruns += 1;
+            self.overrun_now = true;
             self.stats.missed_periods += missed;
             grid.k += missed;
             latency_ns -= missed * grid.period_ns;
@@ -158,6 +160,12 @@ impl<B: CanBus> Core<'_, B> {
     /// recorded. Without a pace, starts at once.
     fn wake_paced(&mut self, grid: &Grid, unpaced_deadline_ns: u64) -> Wake {
         let Some(pace) = self.config.pace else {
+            if self.bus_closed {
+                // Nothing answers on a closed bus: a period per period
+                // instead of a spin.
+                let now = self.clock.now_ns();
+                self.clock.sleep_until(now + grid.period_ns, 0);
+            }
             return Wake {
                 deadline_ns: unpaced_deadline_ns,
                 latency_ns: 0,
@@ -239,32 +247,67 @@ impl<B: CanBus> Core<'_, B> {
         self.stop.is_some()
     }
 
-    /// The trips that are not the recovery policy's: the drive's heartbeat
-    /// gone, bus errors period after period, the drive's own faults, the
-    /// bus closed (docs/faults.md).
+    /// The fault supervisor's period (docs/faults.md): this period's
+    /// signals to [`crate::Supervisor::check`], its active set and
+    /// warnings recorded, a trip on each active fault (the policy's lost
+    /// feedback trips in the step itself; the drive's watchdog trips are
+    /// events of its DriveStatus).
     fn supervise(&mut self) {
+        self.take_bus_events();
         let timeout_periods =
             self.config.drive_heartbeat_timeout.as_nanos() as u64 / self.config.period_ns();
-        if self
-            .period
-            .saturating_sub(self.health.last_heartbeat_period)
-            > timeout_periods
-        {
-            self.trip(FaultCode::HeartbeatLost);
-        }
         if std::mem::take(&mut self.health.bus_error) {
             self.health.bus_error_periods += 1;
         } else {
             self.health.bus_error_periods = 0;
         }
-        if self.health.bus_error_periods >= self.config.max_bus_error_periods {
-            self.trip(FaultCode::BusErrors);
+        if std::mem::take(&mut self.health.tx_full) {
+            self.health.tx_full_periods += 1;
+        } else {
+            self.health.tx_full_periods = 0;
         }
+        let output = self.period_output.map(|o| OutputSignals {
+            speed_rpm: pmsm_core::units::rad_s_to_rpm(o.omega_est_rad_s),
+            torque_nm: o.torque_est_nm,
+            torque_ref_nm: o.torque_ref_nm,
+            flux_wb: o.flux_est_wb,
+            omega_e_rad_s: o.omega_est_rad_s * self.controller.config().motor.np(),
+        });
+        let signals = Signals {
+            gates_on: self.state.gates_on(),
+            dc_bus_v: self.dc_bus_v,
+            currents_a: self.period_sample.map(|s| (s.i_a_a, s.i_b_a)),
+            output,
+            speed_ref_rpm: self.reference.now_rpm,
+            setpoint_at_limit: self.reference.setpoint_rpm.abs() >= self.config.max_speed_rpm,
+            torque_limit_nm: self.controller.speed_controller().limit().max_nm,
+            overrun: std::mem::take(&mut self.overrun_now),
+            periods_since_command: self.period.saturating_sub(self.last_command_period),
+            consecutive_lost: self.recovery.consecutive_lost(),
+            heartbeat_silent: self
+                .period
+                .saturating_sub(self.health.last_heartbeat_period)
+                > timeout_periods,
+            bus_error_periods: self.health.bus_error_periods,
+            tx_full_periods: self.health.tx_full_periods,
+            interface_down: self.health.interface_down,
+            bus_off: self.health.bus_off,
+            error_passive: self.health.error_passive,
+            bus_closed: self.stop == Some(StopReason::BusClosed) || self.bus_closed,
+            drive_hardware: self.health.drive_hardware,
+        };
+        let found = self.supervisor.check(&signals);
+        self.faults.active = found.active;
+        self.faults.warnings = found.warnings;
         if let Some(code) = self.health.pending_trip.take() {
             self.trip(code);
         }
-        if self.stop == Some(StopReason::BusClosed) {
-            self.trip(FaultCode::BusClosed);
+        for code in found.active.iter() {
+            // A lost-feedback run is the policy's to trip (while the gates
+            // are on), and its fault is left by itself with auto_reenable.
+            if code != FaultCode::LostFeedback {
+                self.trip(code);
+            }
         }
     }
 
@@ -274,17 +317,27 @@ impl<B: CanBus> Core<'_, B> {
     fn send_period(&mut self, k: u64) -> Sent {
         self.send_due_load(k);
         let enabled = self.state.gates_on();
+        self.gates_on_periods = if enabled {
+            self.gates_on_periods.saturating_add(1)
+        } else {
+            0
+        };
         let vector = if enabled {
             self.next_vector
         } else {
             VoltageVector::V0
         };
         let sequence = self.command_sequence;
+        let mut command = Command::new(vector, enabled, sequence);
+        // After a clear, and with auto_reenable while running (the loop's
+        // own recovery answers the drive's watchdog trip), the Command
+        // asks the drive to clear its latched faults.
+        if self.fault_reset_periods > 0 || (self.config.auto_reenable && enabled) {
+            self.fault_reset_periods = self.fault_reset_periods.saturating_sub(1);
+            command = command.with_fault_reset();
+        }
         let sent_ns = self.clock.now_ns();
-        self.send(
-            Frame::Command(Command::new(vector, enabled, sequence)),
-            self.node(),
-        );
+        self.send(Frame::Command(command), self.node());
         if k.is_multiple_of(u64::from(self.config.heartbeat_every_periods)) {
             self.send_heartbeat(NodeState::Operational);
         }
@@ -340,12 +393,26 @@ impl<B: CanBus> Core<'_, B> {
     /// Hands what the wait gave to the recovery policy (a step on the
     /// sample, on the model, a coast, a trip ...).
     fn decide(&mut self, wait: Option<Wait>, sent: &Sent) -> Decided {
+        let decided = self.decide_on(wait, sent);
+        self.period_sample = decided.sample;
+        self.period_output = decided.output;
+        decided
+    }
+
+    fn decide_on(&mut self, wait: Option<Wait>, sent: &Sent) -> Decided {
         match wait {
             None => Decided {
                 sample: None,
                 output: None,
             },
             Some(Wait::Feedback(fb)) => {
+                // The drive answers an enabled Command with its gates off
+                // and its fault bit: it tripped (its DriveStatus says why).
+                // Only after two periods with the gates on: the Feedback
+                // of the Command before the enable may still say disabled.
+                if fb.fault && !fb.enabled && self.gates_on_periods >= 3 {
+                    self.health.pending_trip = Some(FaultCode::DriveHardware);
+                }
                 let sample = fb.to_sample(self.dc_bus_v);
                 let output = self.handle_event(Event::Feedback(sample), sent.vector);
                 Decided {
@@ -354,7 +421,7 @@ impl<B: CanBus> Core<'_, B> {
                 }
             }
             Some(Wait::Closed) => {
-                self.stop = Some(StopReason::BusClosed);
+                self.on_bus_closed();
                 Decided {
                     sample: None,
                     output: None,
@@ -401,6 +468,10 @@ impl<B: CanBus> Core<'_, B> {
                 wake_latency_ns: wake.latency_ns,
                 state: self.state,
                 last_applied_id: self.last_applied_id,
+                active_faults: self.faults.active,
+                latched_faults: self.faults.latched,
+                warnings: self.faults.warnings,
+                first_fault: self.faults.first,
             };
             match self.telemetry.try_send(t) {
                 Ok(()) => self.stats.telemetry_sent += 1,
@@ -454,6 +525,10 @@ impl<B: CanBus> Core<'_, B> {
             lag_ns: self.lag_ns,
             max_lag_ns: s.max_lag_ns,
             bus: BusCounters::from(&self.bus.stats()),
+            active_faults: self.faults.active,
+            latched_faults: self.faults.latched,
+            warnings: self.faults.warnings,
+            first_fault: self.faults.first,
         };
         self.board.publish(&status);
     }

@@ -18,6 +18,10 @@
 //!   deceleration (the loop's job), then the drive goes to Disabled.
 //! - A trip (docs/faults.md) puts any state but Fault into Fault with its
 //!   code; the first fault is kept until cleared.
+//! - While a fault's cause is present (its condition is *active*),
+//!   `enable` and `clear-faults` are refused with it
+//!   ([`Refusal::FaultActive`]): a clear succeeds only once no fault is
+//!   active, and lands in Disabled.
 
 use core::fmt;
 
@@ -101,31 +105,78 @@ pub enum FaultCode {
     /// The drive's watchdog tripped (its DriveStatus counts a new trip): no
     /// valid Command reached it for its watchdog time.
     DriveWatchdog = 2,
-    /// The drive reports a hardware fault (over-current or DC bus).
+    /// The drive reports a hardware fault (over-current, DC bus, over-speed).
     DriveHardware = 3,
     /// No heartbeat of the drive for `drive_heartbeat_timeout`.
     HeartbeatLost = 4,
     /// `max_bus_error_periods` periods in a row had a bus error (a receive
-    /// error or a refused send).
+    /// error or a refused send) of no more specific class.
     BusErrors = 5,
-    /// The bus was closed under the loop (the loop ends).
+    /// The bus was closed under the loop.
     BusClosed = 6,
+    /// The DC bus above `FaultLimits::dc_bus_max_v`.
+    DcBusOverVoltage = 7,
+    /// The DC bus below `FaultLimits::dc_bus_min_v`.
+    DcBusUnderVoltage = 8,
+    /// A phase current beyond `FaultLimits::max_current_a`.
+    OverCurrent = 9,
+    /// The speed estimate beyond `FaultLimits::over_speed_rpm`.
+    OverSpeed = 10,
+    /// The speed off its reference by more than
+    /// `FaultLimits::tracking_error_rpm` for `tracking_error_time`.
+    SpeedTrackingError = 11,
+    /// A Feedback's values, or the estimates built on them, out of range
+    /// (a current or flux that no motor reaches, not a number).
+    FeedbackInvalid = 12,
+    /// `FaultLimits::max_consecutive_overruns` periods in a row woke late
+    /// by a whole period or more.
+    DeadlineMisses = 13,
+    /// No client command for `FaultLimits::command_watchdog` while the
+    /// gates were on.
+    CommandWatchdog = 14,
+    /// A configuration the loop or the drive cannot run (refused before
+    /// anything starts).
+    ConfigInvalid = 15,
+    /// The CAN controller went bus-off.
+    CanBusOff = 16,
+    /// `max_bus_error_periods` periods in a row of sends refused with a
+    /// full transmit queue (ENOBUFS).
+    TxOverrun = 18,
+    /// The CAN interface is down (ENETDOWN).
+    InterfaceDown = 19,
 }
 
 impl FaultCode {
     /// Every code, in order.
-    pub const ALL: [FaultCode; 6] = [
+    pub const ALL: [FaultCode; 18] = [
         FaultCode::LostFeedback,
         FaultCode::DriveWatchdog,
         FaultCode::DriveHardware,
         FaultCode::HeartbeatLost,
         FaultCode::BusErrors,
         FaultCode::BusClosed,
+        FaultCode::DcBusOverVoltage,
+        FaultCode::DcBusUnderVoltage,
+        FaultCode::OverCurrent,
+        FaultCode::OverSpeed,
+        FaultCode::SpeedTrackingError,
+        FaultCode::FeedbackInvalid,
+        FaultCode::DeadlineMisses,
+        FaultCode::CommandWatchdog,
+        FaultCode::ConfigInvalid,
+        FaultCode::CanBusOff,
+        FaultCode::TxOverrun,
+        FaultCode::InterfaceDown,
     ];
 
     /// The number of the code (docs/faults.md).
     pub fn code(self) -> u16 {
         self as u16
+    }
+
+    /// The code's bit in a [`crate::FaultSet`]: bit `code - 1`.
+    pub fn bit(self) -> u32 {
+        1 << (self.code() - 1)
     }
 
     /// The code for a number.
@@ -134,7 +185,8 @@ impl FaultCode {
     }
 
     /// A short name: `lost-feedback`, `drive-watchdog`, `drive-hardware`,
-    /// `heartbeat-lost`, `bus-errors`, `bus-closed`.
+    /// `heartbeat-lost`, `bus-errors`, `bus-closed`, `dc-bus-over-voltage`,
+    /// ... (docs/faults.md).
     pub fn name(self) -> &'static str {
         match self {
             FaultCode::LostFeedback => "lost-feedback",
@@ -143,6 +195,18 @@ impl FaultCode {
             FaultCode::HeartbeatLost => "heartbeat-lost",
             FaultCode::BusErrors => "bus-errors",
             FaultCode::BusClosed => "bus-closed",
+            FaultCode::DcBusOverVoltage => "dc-bus-over-voltage",
+            FaultCode::DcBusUnderVoltage => "dc-bus-under-voltage",
+            FaultCode::OverCurrent => "over-current",
+            FaultCode::OverSpeed => "over-speed",
+            FaultCode::SpeedTrackingError => "speed-tracking-error",
+            FaultCode::FeedbackInvalid => "feedback-invalid",
+            FaultCode::DeadlineMisses => "deadline-misses",
+            FaultCode::CommandWatchdog => "command-watchdog",
+            FaultCode::ConfigInvalid => "config-invalid",
+            FaultCode::CanBusOff => "can-bus-off",
+            FaultCode::TxOverrun => "tx-overrun",
+            FaultCode::InterfaceDown => "interface-down",
         }
     }
 
@@ -151,16 +215,32 @@ impl FaultCode {
         match self {
             FaultCode::LostFeedback => "too many consecutive Feedbacks lost",
             FaultCode::DriveWatchdog => "the drive's watchdog tripped",
-            FaultCode::DriveHardware => "the drive reports over-current or a DC-bus fault",
+            FaultCode::DriveHardware => {
+                "the drive reports over-current, a DC-bus fault or over-speed"
+            }
             FaultCode::HeartbeatLost => "no heartbeat from the drive",
             FaultCode::BusErrors => "repeated bus errors",
             FaultCode::BusClosed => "the bus was closed",
+            FaultCode::DcBusOverVoltage => "DC-bus voltage above its limit",
+            FaultCode::DcBusUnderVoltage => "DC-bus voltage below its limit",
+            FaultCode::OverCurrent => "a phase current above its limit",
+            FaultCode::OverSpeed => "the speed above its limit",
+            FaultCode::SpeedTrackingError => "the speed does not follow its reference",
+            FaultCode::FeedbackInvalid => "Feedback values or estimates out of range",
+            FaultCode::DeadlineMisses => "too many real-time deadlines missed in a row",
+            FaultCode::CommandWatchdog => "no client command within the command watchdog",
+            FaultCode::ConfigInvalid => "the configuration is invalid",
+            FaultCode::CanBusOff => "the CAN controller is bus-off",
+            FaultCode::TxOverrun => "the transmit queue stays full (ENOBUFS)",
+            FaultCode::InterfaceDown => "the CAN interface is down",
         }
     }
 
     /// The CiA 402 error code (object 0x603F) where one fits: 0x8100
-    /// communication, 0x8130 heartbeat (life guard) error, 0x2300 output
-    /// current, 0x3100 mains voltage; 0x8100 for the bus.
+    /// communication, 0x8110 CAN overrun, 0x8130 heartbeat (life guard),
+    /// 0x8140 bus-off, 0x2310 output over-current, 0x3210/0x3220 DC-bus
+    /// over/under-voltage, 0x8400 velocity speed controller, 0x7300
+    /// sensor, 0x6010 software (watchdog), 0x6320 parameter error.
     pub fn cia402_error_code(self) -> Option<u16> {
         match self {
             FaultCode::LostFeedback => Some(0x8100),
@@ -169,6 +249,18 @@ impl FaultCode {
             FaultCode::HeartbeatLost => Some(0x8130),
             FaultCode::BusErrors => Some(0x8100),
             FaultCode::BusClosed => Some(0x8100),
+            FaultCode::DcBusOverVoltage => Some(0x3210),
+            FaultCode::DcBusUnderVoltage => Some(0x3220),
+            FaultCode::OverCurrent => Some(0x2310),
+            FaultCode::OverSpeed => Some(0x8400),
+            FaultCode::SpeedTrackingError => Some(0x8400),
+            FaultCode::FeedbackInvalid => Some(0x7300),
+            FaultCode::DeadlineMisses => Some(0x6010),
+            FaultCode::CommandWatchdog => Some(0x8100),
+            FaultCode::ConfigInvalid => Some(0x6320),
+            FaultCode::CanBusOff => Some(0x8140),
+            FaultCode::TxOverrun => Some(0x8110),
+            FaultCode::InterfaceDown => Some(0x8100),
         }
     }
 }
@@ -193,6 +285,9 @@ pub enum Refusal {
     FaultLatched(FaultCode),
     /// Enable while a quick stop is running.
     QuickStopActive,
+    /// Clear-faults while the cause of this fault is still present: the
+    /// fault stays latched.
+    FaultActive(FaultCode),
 }
 
 impl Refusal {
@@ -201,14 +296,17 @@ impl Refusal {
         match self {
             Refusal::FaultLatched(_) => "a fault is latched: clear faults first",
             Refusal::QuickStopActive => "a quick stop is running: wait for it to end",
+            Refusal::FaultActive(_) => "the fault's cause is still present: remove it first",
         }
     }
 
-    /// A number for the refusal (1: fault latched, 2: quick stop active).
+    /// A number for the refusal (1: fault latched, 2: quick stop active,
+    /// 3: fault still active).
     pub fn code(self) -> u16 {
         match self {
             Refusal::FaultLatched(_) => 1,
             Refusal::QuickStopActive => 2,
+            Refusal::FaultActive(_) => 3,
         }
     }
 }
@@ -216,7 +314,7 @@ impl Refusal {
 impl fmt::Display for Refusal {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Refusal::FaultLatched(code) => {
+            Refusal::FaultLatched(code) | Refusal::FaultActive(code) => {
                 write!(f, "refused: {} ({})", self.reason(), code.name())
             }
             Refusal::QuickStopActive => write!(f, "refused: {}", self.reason()),
@@ -225,8 +323,22 @@ impl fmt::Display for Refusal {
 }
 
 /// The state after `command` in `state`, or why it was refused.
-pub fn on_command(state: LoopState, command: DriveCommand) -> Result<LoopState, Refusal> {
+/// `active`: the first fault whose cause is present now, if any: enable
+/// is refused with it in any state, and so is clear-faults (a fault is
+/// cleared only once no fault is active).
+pub fn on_command(
+    state: LoopState,
+    command: DriveCommand,
+    active: Option<FaultCode>,
+) -> Result<LoopState, Refusal> {
     use LoopState::*;
+    match (command, state, active) {
+        (DriveCommand::Enable, Fault(code), _) => return Err(Refusal::FaultLatched(code)),
+        (DriveCommand::Enable | DriveCommand::ClearFaults, _, Some(code)) => {
+            return Err(Refusal::FaultActive(code))
+        }
+        _ => {}
+    }
     match (command, state) {
         (DriveCommand::Enable, Disabled | Ready | Running) => Ok(Running),
         (DriveCommand::Enable, QuickStop) => Err(Refusal::QuickStopActive),
@@ -265,15 +377,18 @@ mod tests {
 
     #[test]
     fn enable_runs_from_disabled_or_ready_and_is_refused_in_fault_or_quick_stop() {
-        assert_eq!(on_command(Disabled, DriveCommand::Enable), Ok(Running));
-        assert_eq!(on_command(Ready, DriveCommand::Enable), Ok(Running));
-        assert_eq!(on_command(Running, DriveCommand::Enable), Ok(Running));
         assert_eq!(
-            on_command(QuickStop, DriveCommand::Enable),
+            on_command(Disabled, DriveCommand::Enable, None),
+            Ok(Running)
+        );
+        assert_eq!(on_command(Ready, DriveCommand::Enable, None), Ok(Running));
+        assert_eq!(on_command(Running, DriveCommand::Enable, None), Ok(Running));
+        assert_eq!(
+            on_command(QuickStop, DriveCommand::Enable, None),
             Err(Refusal::QuickStopActive)
         );
         let fault = Fault(FaultCode::LostFeedback);
-        let refused = on_command(fault, DriveCommand::Enable).unwrap_err();
+        let refused = on_command(fault, DriveCommand::Enable, None).unwrap_err();
         assert_eq!(refused, Refusal::FaultLatched(FaultCode::LostFeedback));
         assert_eq!(
             refused.to_string(),
@@ -284,21 +399,58 @@ mod tests {
     #[test]
     fn clear_faults_leads_to_disabled_never_to_running() {
         let fault = Fault(FaultCode::HeartbeatLost);
-        assert_eq!(on_command(fault, DriveCommand::ClearFaults), Ok(Disabled));
+        assert_eq!(
+            on_command(fault, DriveCommand::ClearFaults, None),
+            Ok(Disabled)
+        );
         for s in [Disabled, Ready, Running, QuickStop] {
-            assert_eq!(on_command(s, DriveCommand::ClearFaults), Ok(s));
+            assert_eq!(on_command(s, DriveCommand::ClearFaults, None), Ok(s));
         }
     }
 
     #[test]
+    fn a_fault_whose_cause_is_present_is_not_cleared_and_blocks_enable() {
+        let fault = Fault(FaultCode::OverCurrent);
+        let active = Some(FaultCode::DcBusUnderVoltage);
+        let refused = on_command(fault, DriveCommand::ClearFaults, active).unwrap_err();
+        assert_eq!(refused, Refusal::FaultActive(FaultCode::DcBusUnderVoltage));
+        assert_eq!(refused.code(), 3);
+        assert_eq!(
+            refused.to_string(),
+            "refused: the fault's cause is still present: remove it first (dc-bus-under-voltage)"
+        );
+        assert_eq!(
+            on_command(Disabled, DriveCommand::Enable, active),
+            Err(Refusal::FaultActive(FaultCode::DcBusUnderVoltage))
+        );
+        // In Fault, enable says the fault is latched first.
+        assert_eq!(
+            on_command(fault, DriveCommand::Enable, active),
+            Err(Refusal::FaultLatched(FaultCode::OverCurrent))
+        );
+        // Disable and quick stop are never refused.
+        assert_eq!(on_command(fault, DriveCommand::Disable, active), Ok(fault));
+        assert_eq!(
+            on_command(Running, DriveCommand::Disable, active),
+            Ok(Ready)
+        );
+    }
+
+    #[test]
     fn disable_and_quick_stop_turn_the_gates_off() {
-        assert_eq!(on_command(Running, DriveCommand::Disable), Ok(Ready));
-        assert_eq!(on_command(QuickStop, DriveCommand::Disable), Ok(Ready));
-        assert_eq!(on_command(Ready, DriveCommand::Disable), Ok(Disabled));
+        assert_eq!(on_command(Running, DriveCommand::Disable, None), Ok(Ready));
+        assert_eq!(
+            on_command(QuickStop, DriveCommand::Disable, None),
+            Ok(Ready)
+        );
+        assert_eq!(on_command(Ready, DriveCommand::Disable, None), Ok(Disabled));
         let fault = Fault(FaultCode::BusErrors);
-        assert_eq!(on_command(fault, DriveCommand::Disable), Ok(fault));
-        assert_eq!(on_command(Running, DriveCommand::QuickStop), Ok(QuickStop));
-        assert_eq!(on_command(Ready, DriveCommand::QuickStop), Ok(Ready));
+        assert_eq!(on_command(fault, DriveCommand::Disable, None), Ok(fault));
+        assert_eq!(
+            on_command(Running, DriveCommand::QuickStop, None),
+            Ok(QuickStop)
+        );
+        assert_eq!(on_command(Ready, DriveCommand::QuickStop, None), Ok(Ready));
         assert_eq!(on_quick_stop_done(QuickStop), Disabled);
         assert_eq!(on_quick_stop_done(Running), Running);
         assert!(Running.gates_on() && QuickStop.gates_on());
@@ -340,7 +492,10 @@ mod tests {
         );
         for c in FaultCode::ALL {
             assert_eq!(FaultCode::from_code(c.code()), Some(c));
+            assert_eq!(c.bit(), 1 << (c.code() - 1));
         }
+        // 17 is the error-passive warning's number, not a fault.
+        assert_eq!(FaultCode::from_code(17), None);
         assert_eq!(FaultCode::from_code(0), None);
         assert_eq!(
             Fault(FaultCode::LostFeedback).to_string(),

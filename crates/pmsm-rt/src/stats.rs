@@ -76,6 +76,9 @@ pub struct LoopStats {
     pub bus_errors: u64,
     /// Bus sends refused (queue full): the frame was not sent.
     pub send_failures: u64,
+    /// Periods in which the endpoint reported receive-queue drops
+    /// (SocketCAN SO_RXQ_OVFL; the frames are in `bus.rx_queue_full_drops`).
+    pub rx_queue_overflows: u64,
     /// Telemetry samples dropped because the channel was full.
     pub telemetry_dropped: u64,
     /// Telemetry samples sent.

@@ -6,6 +6,7 @@
 use crate::command::CommandId;
 use crate::histogram::Percentiles;
 use crate::state::{FaultCode, LoopState, Refusal};
+use crate::supervisor::{FaultSet, FaultSnapshot, FirstFault, Warnings};
 use core::sync::atomic::{fence, AtomicU64, Ordering};
 use pmsm_bus::BusStats;
 use pmsm_control::ControllerKind;
@@ -96,6 +97,15 @@ pub struct LoopStatus {
     pub max_lag_ns: u64,
     /// The bus endpoint's counters.
     pub bus: BusCounters,
+    /// The fault conditions present in the last period.
+    pub active_faults: FaultSet,
+    /// Every fault tripped since the last clear.
+    pub latched_faults: FaultSet,
+    /// The limits acting in the last period (non-latching).
+    pub warnings: Warnings,
+    /// The first fault since the last clear, with the signals when it
+    /// latched.
+    pub first_fault: Option<FirstFault>,
 }
 
 impl LoopStatus {
@@ -131,11 +141,17 @@ impl LoopStatus {
             lag_ns: 0,
             max_lag_ns: 0,
             bus: BusCounters::default(),
+            active_faults: FaultSet::EMPTY,
+            latched_faults: FaultSet::EMPTY,
+            warnings: Warnings::default(),
+            first_fault: None,
         }
     }
 
     fn to_words(self) -> [u64; WORDS] {
         let p = self.wake_latency;
+        let first = self.first_fault;
+        let snap = first.map(|f| f.snapshot).unwrap_or_default();
         [
             self.period,
             self.periods,
@@ -173,6 +189,19 @@ impl LoopStatus {
             self.bus.frames_received,
             self.bus.rx_queue_full_drops,
             self.bus.tx_queue_full,
+            u64::from(self.active_faults.0),
+            u64::from(self.latched_faults.0),
+            u64::from(self.warnings.0),
+            first.map_or(0, |f| u64::from(f.code.code())),
+            snap.period,
+            snap.speed_rpm.to_bits(),
+            snap.speed_ref_rpm.to_bits(),
+            snap.i_a_a.to_bits(),
+            snap.i_b_a.to_bits(),
+            snap.torque_nm.to_bits(),
+            snap.torque_ref_nm.to_bits(),
+            snap.flux_wb.to_bits(),
+            snap.dc_bus_v.to_bits(),
         ]
     }
 
@@ -218,11 +247,28 @@ impl LoopStatus {
                 rx_queue_full_drops: w[34],
                 tx_queue_full: w[35],
             },
+            active_faults: FaultSet(w[36] as u32),
+            latched_faults: FaultSet(w[37] as u32),
+            warnings: Warnings(w[38] as u32),
+            first_fault: FaultCode::from_code(w[39] as u16).map(|code| FirstFault {
+                code,
+                snapshot: FaultSnapshot {
+                    period: w[40],
+                    speed_rpm: f64::from_bits(w[41]),
+                    speed_ref_rpm: f64::from_bits(w[42]),
+                    i_a_a: f64::from_bits(w[43]),
+                    i_b_a: f64::from_bits(w[44]),
+                    torque_nm: f64::from_bits(w[45]),
+                    torque_ref_nm: f64::from_bits(w[46]),
+                    flux_wb: f64::from_bits(w[47]),
+                    dc_bus_v: f64::from_bits(w[48]),
+                },
+            }),
         }
     }
 }
 
-const WORDS: usize = 36;
+const WORDS: usize = 49;
 
 /// The state as one word: the state's index, the fault code above it.
 pub(crate) fn state_word(s: LoopState) -> u64 {
@@ -253,6 +299,7 @@ fn refusal_word(r: Option<Refusal>) -> u64 {
         None => 0,
         Some(Refusal::QuickStopActive) => 2,
         Some(Refusal::FaultLatched(code)) => 1 | u64::from(code.code()) << 8,
+        Some(Refusal::FaultActive(code)) => 3 | u64::from(code.code()) << 8,
     }
 }
 
@@ -260,6 +307,7 @@ fn refusal_of_word(w: u64) -> Option<Refusal> {
     match w & 0xFF {
         1 => FaultCode::from_code((w >> 8) as u16).map(Refusal::FaultLatched),
         2 => Some(Refusal::QuickStopActive),
+        3 => FaultCode::from_code((w >> 8) as u16).map(Refusal::FaultActive),
         _ => None,
     }
 }
@@ -399,6 +447,23 @@ mod tests {
                 frames_sent: 11,
                 ..BusCounters::default()
             },
+            active_faults: FaultSet(0b101),
+            latched_faults: FaultSet(1 << 8),
+            warnings: Warnings(0b11),
+            first_fault: Some(FirstFault {
+                code: FaultCode::OverCurrent,
+                snapshot: FaultSnapshot {
+                    period: 6,
+                    speed_rpm: 900.0,
+                    speed_ref_rpm: 1000.0,
+                    i_a_a: 26.0,
+                    i_b_a: -13.0,
+                    torque_nm: 3.9,
+                    torque_ref_nm: 4.0,
+                    flux_wb: 0.09,
+                    dc_bus_v: 311.0,
+                },
+            }),
             ..LoopStatus::initial(ControllerKind::Pi)
         }
     }
@@ -431,7 +496,12 @@ mod tests {
         ] {
             assert_eq!(state_of_word(state_word(state)), state);
         }
-        for r in [None, Some(Refusal::QuickStopActive)] {
+        for r in [
+            None,
+            Some(Refusal::QuickStopActive),
+            Some(Refusal::FaultActive(FaultCode::InterfaceDown)),
+            Some(Refusal::FaultLatched(FaultCode::TxOverrun)),
+        ] {
             assert_eq!(refusal_of_word(refusal_word(r)), r);
         }
     }

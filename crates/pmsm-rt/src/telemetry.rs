@@ -2,6 +2,7 @@
 
 use crate::command::CommandId;
 use crate::state::LoopState;
+use crate::supervisor::{FaultSet, FirstFault, Warnings};
 use pmsm_control::DriveOutput;
 use pmsm_core::units::rad_s_to_rpm;
 use pmsm_core::{SensorSample, VoltageVector};
@@ -43,6 +44,15 @@ pub struct Telemetry {
     pub state: LoopState,
     /// Id of the last command the loop applied (0: none yet).
     pub last_applied_id: CommandId,
+    /// The fault conditions present this period.
+    pub active_faults: FaultSet,
+    /// Every fault tripped since the last clear.
+    pub latched_faults: FaultSet,
+    /// The limits acting this period (non-latching).
+    pub warnings: Warnings,
+    /// The first fault since the last clear, with the signals when it
+    /// latched.
+    pub first_fault: Option<FirstFault>,
 }
 
 impl Telemetry {

@@ -6,7 +6,7 @@ use crate::error::RtError;
 use crate::loop_core::{Core, Due};
 use crate::state::FaultCode;
 use crate::stats::StopReason;
-use pmsm_bus::{BusError, CanBus};
+use pmsm_bus::{BusCondition, BusError, BusEvents, CanBus};
 use pmsm_protocol::{
     Command, DriveStatus, FaultFlags, Feedback, Frame, Heartbeat, LoadCommand, NodeId, NodeState,
 };
@@ -23,18 +23,58 @@ impl<B: CanBus> Core<'_, B> {
     pub(crate) fn send(&mut self, frame: Frame, node: NodeId) {
         match self.bus.send(&frame.encode(node)) {
             Ok(()) => {}
-            Err(BusError::Closed) => self.stop = Some(StopReason::BusClosed),
-            Err(_) => {
+            Err(BusError::Closed) => self.on_bus_closed(),
+            Err(e) => {
                 self.stats.send_failures += 1;
                 self.health.bus_error = true;
+                self.classify(&e);
             }
         }
+    }
+
+    /// The bus was closed: the loop ends (`end_on_bus_closed`) or stays
+    /// up in `Fault(BusClosed)`.
+    pub(crate) fn on_bus_closed(&mut self) {
+        if self.config.end_on_bus_closed {
+            self.stop = Some(StopReason::BusClosed);
+        } else {
+            self.bus_closed = true;
+        }
+    }
+
+    /// Notes the class of a bus error for the supervisor: a full transmit
+    /// queue (ENOBUFS), the interface down (ENETDOWN).
+    fn classify(&mut self, e: &BusError) {
+        match e {
+            BusError::TxOverrun | BusError::QueueFull => self.health.tx_full = true,
+            BusError::InterfaceDown { .. } => self.health.interface_down = true,
+            _ => {}
+        }
+    }
+
+    /// Once per period: the bus's events since the last period (error
+    /// frames, overflows, the link) and its condition, for the supervisor.
+    pub(crate) fn take_bus_events(&mut self) {
+        let events = self.bus.take_events();
+        let condition = self.bus.condition();
+        if events.contains(BusEvents::TX_OVERRUN) {
+            self.health.tx_full = true;
+        }
+        if events.contains(BusEvents::RX_QUEUE_OVERFLOW) {
+            self.stats.rx_queue_overflows += 1;
+        }
+        self.health.interface_down =
+            condition == BusCondition::InterfaceDown || events.contains(BusEvents::INTERFACE_DOWN);
+        self.health.bus_off =
+            condition == BusCondition::BusOff || events.contains(BusEvents::BUS_OFF);
+        self.health.error_passive = condition == BusCondition::ErrorPassive;
     }
 
     pub(crate) fn send_heartbeat(&mut self, state: NodeState) {
         let hb = Heartbeat {
             state,
             counter: self.heartbeat_counter,
+            faults: FaultFlags::NONE,
         };
         self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
         self.send(Frame::Heartbeat(hb), NodeId::CONTROLLER);
@@ -84,6 +124,12 @@ impl<B: CanBus> Core<'_, B> {
     /// the loop's own recovery answers the gap that caused it; a hardware
     /// fault flag is one whenever it is set.
     fn on_drive_status(&mut self, s: DriveStatus) {
+        // While the fault reset of a clear is still going out, a status
+        // the drive sent before it took the reset says nothing new.
+        self.health.drive_hardware = self.fault_reset_periods == 0
+            && (s.faults.contains(FaultFlags::OVER_CURRENT)
+                || s.faults.contains(FaultFlags::DC_BUS)
+                || s.faults.contains(FaultFlags::OVER_SPEED));
         self.dc_bus_v = s.dc_bus_v();
         self.stats.last_drive_status = Some(s);
         let trips = s.watchdog_trips;
@@ -97,7 +143,7 @@ impl<B: CanBus> Core<'_, B> {
             }
         }
         self.health.drive_watchdog_trips = Some(trips);
-        if s.faults.contains(FaultFlags::OVER_CURRENT) || s.faults.contains(FaultFlags::DC_BUS) {
+        if self.health.drive_hardware {
             self.health.pending_trip = Some(FaultCode::DriveHardware);
         }
     }
@@ -119,9 +165,10 @@ impl<B: CanBus> Core<'_, B> {
                 Ok(Some(raw)) => raw,
                 Ok(None) => return Wait::Lost,
                 Err(BusError::Closed) => return Wait::Closed,
-                Err(_) => {
+                Err(e) => {
                     self.stats.bus_errors += 1;
                     self.health.bus_error = true;
+                    self.classify(&e);
                     return Wait::Lost;
                 }
             };
@@ -237,7 +284,7 @@ impl<B: CanBus> Core<'_, B> {
     /// turns its gates off at once), then our heartbeat "stopped",
     /// acknowledged by the drive's "stopped".
     pub(crate) fn shutdown(&mut self) {
-        if self.stop == Some(StopReason::BusClosed) {
+        if self.stop == Some(StopReason::BusClosed) || self.bus_closed {
             return;
         }
         if self.config.mode == RtMode::FreeRunning {

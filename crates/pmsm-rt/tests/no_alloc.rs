@@ -110,6 +110,11 @@ fn allocations_between(
     .unwrap();
     common::wait_for_period(&handle, from + (to - from) / 2);
     c.send(3, Request::SwitchController(next)).unwrap();
+    // A fault latched in the window (the fault cycle's limits) is cleared
+    // and the drive enabled again; in a run without one both change nothing.
+    common::wait_for_period(&handle, from + 3 * (to - from) / 4);
+    c.send(4, Request::ClearFaults).unwrap();
+    c.send(5, Request::Enable).unwrap();
     let mut seen = 0;
     while handle.periods_done() < to {
         seen = seen.max(reader.status().periods);
@@ -143,6 +148,34 @@ fn loop_and_emulator_allocate_nothing_per_period() {
         free_running(delay);
     }
     paced();
+    fault_cycle();
+}
+
+/// A trip, its snapshot, a clear and an enable in the window: the load
+/// step's current (2 N m, about 4 A) passes a 3 A over-current limit.
+fn fault_cycle() {
+    let rt = RtConfig {
+        fault_limits: pmsm_rt::FaultLimits {
+            max_current_a: 3.0,
+            current_warning_a: 2.0,
+            ..pmsm_rt::FaultLimits::default()
+        },
+        ..RtConfig::lockstep()
+    };
+    let (allocations, stats) = allocations_between(
+        rt,
+        EmuMode::Lockstep,
+        ActuationDelay::OneSample,
+        2_000,
+        22_000,
+    );
+    assert_eq!(
+        allocations, 0,
+        "allocations in a fault, its clear and enable"
+    );
+    // The load step trips it; the clear and enable in the window run the
+    // drive again, and the load, still there, trips it a second time.
+    assert_eq!(stats.fault_trips, 2, "a trip, a clear, an enable, a trip");
 }
 
 fn paced() {

@@ -1,5 +1,6 @@
 //! Configuration of the emulated drive.
 
+use crate::drive::{FaultInjection, ProtectionConfig};
 use crate::error::EmuError;
 use pmsm_plant::PlantConfig;
 use pmsm_protocol::NodeId;
@@ -40,8 +41,9 @@ pub struct EmuConfig {
     /// Motor, DC bus, sensors, integration; `plant.dc_bus_v` is the bus the
     /// drive reports.
     pub plant: PlantConfig,
-    /// Periods without a valid Command before the drive trips: gates off
-    /// and the watchdog fault until a Command with enable = 1.
+    /// Periods without a valid Command before the drive trips (its command
+    /// timeout): the configured safe reaction and the watchdog fault,
+    /// latched until a Command with the fault-reset bit.
     pub watchdog_periods: u32,
     /// Rows of true-state trace reserved per run (0: no trace; at most
     /// [`MAX_TRACE_CAPACITY`]). Recording
@@ -77,6 +79,10 @@ pub struct EmuConfig {
     /// before it puts its gates off (default `ZERO_VECTOR_GRACE_PERIODS`:
     /// none, straight to gates off).
     pub zero_vector_grace_periods: f64,
+    /// The drive's trip levels and its command-timeout reaction.
+    pub protection: ProtectionConfig,
+    /// Faults injected into every run (tests, `--inject-*`).
+    pub inject: FaultInjection,
 }
 
 impl Default for EmuConfig {
@@ -99,6 +105,8 @@ impl Default for EmuConfig {
             busy_poll: false,
             vector_lifetime_periods: crate::drive::VECTOR_LIFETIME_PERIODS,
             zero_vector_grace_periods: crate::drive::ZERO_VECTOR_GRACE_PERIODS,
+            protection: ProtectionConfig::default(),
+            inject: FaultInjection::default(),
         }
     }
 }
@@ -140,6 +148,8 @@ impl EmuConfig {
         if self.cpu.is_some_and(|c| c >= libc::CPU_SETSIZE as usize) {
             return Err(EmuError::Config("cpu index beyond CPU_SETSIZE"));
         }
+        self.protection.validate().map_err(EmuError::Config)?;
+        self.inject.validate().map_err(EmuError::Config)?;
         self.plant.validate().map_err(EmuError::Plant)
     }
 }

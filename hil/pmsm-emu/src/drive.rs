@@ -24,12 +24,16 @@
 //! afresh), [`stats`] (the counters); this module handles the frames.
 
 mod expiry;
+mod protection;
 mod recorder;
 mod run_state;
 mod slow_frames;
 mod stats;
 
 pub use expiry::{VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS};
+pub use protection::{
+    DcBusInjection, FaultInjection, ProtectionConfig, SafeReaction, DC_BUS_SLEW_V_PER_PERIOD,
+};
 pub use stats::EmuStats;
 
 use crate::config::{EmuConfig, EmuMode};
@@ -40,9 +44,10 @@ use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
 use pmsm_plant::{InverterCommand, LoadEvent as PlantLoad, Plant, PlantError, MAX_ADVANCE_S};
 use pmsm_protocol::{
-    Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Function, Heartbeat,
+    Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Freshness, Function, Heartbeat,
     LoadFeedback, LoadState, NodeId, NodeState, RawFrame,
 };
+use protection::{Measured, Protection};
 use recorder::TrueStateRecorder;
 use run_state::RunState;
 use slow_frames::{SlowFrame, SlowFrameSchedule};
@@ -53,6 +58,8 @@ pub struct Emulator {
     plant: Plant,
     expiry: VectorExpiry,
     run: RunState,
+    /// The run's trips and latched faults.
+    protection: Protection,
     slow_frames: SlowFrameSchedule,
     recorder: TrueStateRecorder,
     /// Node lifetime: watchdog trips and bad frames as DriveStatus reports
@@ -108,6 +115,7 @@ impl Emulator {
                 cfg.zero_vector_grace_periods,
             ),
             run: RunState::new(),
+            protection: Protection::new(cfg.protection, cfg.inject),
             slow_frames: SlowFrameSchedule::new(
                 cfg.status_every_periods,
                 cfg.load_feedback_every_periods,
@@ -244,31 +252,100 @@ impl Emulator {
         self.stats.bad_frames += 1;
         self.bad_frames_reported = self.bad_frames_reported.saturating_add(1);
         self.run.faults.insert(FaultFlags::BAD_FRAME);
-        // Lockstep has no wall clock: a Command that fails to decode is a
-        // period without a valid Command.
-        if was_command && self.cfg.mode == EmuMode::Lockstep {
+        if was_command {
+            self.no_valid_command(now_ns)?;
+        }
+        Ok(())
+    }
+
+    /// Lockstep has no wall clock: a Command that fails to decode, or
+    /// that is rejected, is a period without a valid Command.
+    fn no_valid_command(&mut self, now_ns: u64) -> Result<(), EmuError> {
+        if self.cfg.mode == EmuMode::Lockstep {
             self.run.consecutive_invalid += 1;
-            if self.run.consecutive_invalid >= self.cfg.watchdog_periods && !self.run.tripped {
+            if self.run.consecutive_invalid >= self.cfg.watchdog_periods
+                && !self.protection.watchdog_tripped()
+            {
                 self.trip(now_ns)?;
             }
         }
         Ok(())
     }
 
-    fn trip(&mut self, now_ns: u64) -> Result<(), EmuError> {
-        if self.cfg.mode == EmuMode::FreeRunning {
-            // The old vector and its expiry stages acted until now; the
-            // gates are off from here on.
-            self.advance_to(now_ns, InverterCommand::GatesOff)?;
-        } else {
-            self.relatch(InverterCommand::GatesOff)?;
+    /// Whether Command `c` may be acted on: a run is open (the controller
+    /// booted it) and its sequence is ahead of the last one acted on. A
+    /// repeated or stale sequence is a duplicate, a replay or a forgery:
+    /// rejected and counted, and the period has no valid Command (the
+    /// watchdog counts it; its trip forgets the phase, so a controller
+    /// that lost more than half the sequence circle is taken again).
+    fn accept_command(&mut self, c: &Command, now_ns: u64) -> Result<bool, EmuError> {
+        if !self.run.booted {
+            self.stats.commands_outside_run += 1;
+            return Ok(false);
         }
-        self.run.tripped = true;
-        self.run.enabled = false;
-        self.run.faults.insert(FaultFlags::WATCHDOG);
+        match self.run.command_sequence.check(c.sequence) {
+            Freshness::First | Freshness::Next => Ok(true),
+            Freshness::Gap { .. } => {
+                self.stats.sequence_gaps += 1;
+                self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
+                Ok(true)
+            }
+            verdict @ (Freshness::Repeated | Freshness::Stale) => {
+                if verdict == Freshness::Repeated {
+                    self.stats.repeated_commands += 1;
+                } else {
+                    self.stats.stale_sequence_commands += 1;
+                }
+                self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
+                self.no_valid_command(now_ns)?;
+                Ok(false)
+            }
+        }
+    }
+
+    /// The command timeout: latched, and the configured safe reaction
+    /// from now on; the sequence phase is forgotten (a controller that lost
+    /// more than half the sequence circle is taken again).
+    fn trip(&mut self, now_ns: u64) -> Result<(), EmuError> {
+        self.protection.trip_watchdog();
+        self.run.command_sequence.forget_phase();
+        self.latch_safe(now_ns)?;
         self.watchdog_trips = self.watchdog_trips.saturating_add(1);
         self.stats.watchdog_trips += 1;
         Ok(())
+    }
+
+    /// A latched fault: the safe state from now on (free-running: the
+    /// latched command acted until `now_ns`).
+    fn latch_safe(&mut self, now_ns: u64) -> Result<(), EmuError> {
+        self.run.enabled = false;
+        let safe = self.protection.safe_command();
+        if self.cfg.mode == EmuMode::FreeRunning {
+            self.advance_to(now_ns, safe)
+        } else {
+            self.relatch(safe)
+        }
+    }
+
+    /// The run's period `period` as the protection measures it.
+    fn measure(&self, period: u64) -> Measured {
+        let state = self.plant.state();
+        let sample = self.plant.sample();
+        Measured {
+            period,
+            i_a_a: sample.i_a_a,
+            i_b_a: sample.i_b_a,
+            speed_rpm: pmsm_core::units::rad_s_to_rpm(state.omega_m_rad_s),
+            dc_bus_v: self.measured_dc_bus_v(period),
+        }
+    }
+
+    /// The DC bus the drive measures (an injected excursion, or the
+    /// plant's bus).
+    fn measured_dc_bus_v(&self, period: u64) -> f64 {
+        self.protection
+            .injection()
+            .dc_bus_v(period, self.cfg.plant.dc_bus_v)
     }
 
     /// Replaces the latched command without advancing (lockstep trip).
@@ -341,18 +418,21 @@ impl Emulator {
         send: &mut SendFrame<'_>,
     ) -> Result<(), EmuError> {
         self.stats.commands += 1;
+        if !self.accept_command(&c, now_ns)? {
+            return Ok(());
+        }
         self.run.consecutive_invalid = 0;
-        if self.run.tracker.observe(c.sequence).is_err() {
-            self.stats.sequence_gaps += 1;
-            self.run.faults.insert(FaultFlags::SEQUENCE_GAP);
+        if c.fault_reset && self.protection.tripped() {
+            self.stats.fault_resets += 1;
+            let now = self.measure(self.run.commands);
+            self.protection.reset(&now);
         }
-        if c.enable && self.run.tripped {
-            self.run.tripped = false;
-            self.run.faults.remove(FaultFlags::WATCHDOG);
-        }
-        self.run.enabled = c.enable && !self.run.tripped;
+        // Enable alone clears nothing: a latched fault keeps the safe state.
+        self.run.enabled = c.enable && !self.protection.tripped();
         let next = if self.run.enabled {
             InverterCommand::Vector(c.vector)
+        } else if self.protection.tripped() {
+            self.protection.safe_command()
         } else {
             InverterCommand::GatesOff
         };
@@ -378,7 +458,20 @@ impl Emulator {
                 self.run.last_valid_ns = Some(now_ns);
             }
         }
+        // The protection checks what this Command's advance led to: a trip
+        // acts from this instant (within the period it occurred in).
+        let period = self.run.commands;
         self.run.commands += 1;
+        let measured = self.measure(period);
+        if !self.protection.check(&measured).is_empty() {
+            self.stats.protection_trips += 1;
+            self.latch_safe(now_ns)?;
+        }
+        let next = if self.run.enabled {
+            next
+        } else {
+            self.plant.latched_command()
+        };
 
         let sample = self.plant.sample();
         // The wire has no code for "gates off": a disabled drive reports V0
@@ -387,7 +480,7 @@ impl Emulator {
             &sample,
             next.vector().unwrap_or(VoltageVector::V0),
             self.run.enabled,
-            !self.run.faults.is_empty(),
+            !self.run.faults.is_empty() || self.protection.tripped(),
             c.sequence,
         );
         self.emit(Frame::Feedback(fb), send);
@@ -419,8 +512,8 @@ impl Emulator {
 
     fn send_status(&mut self, send: &mut SendFrame<'_>) {
         let status = DriveStatus {
-            dc_bus_raw: dc_bus_to_raw(self.cfg.plant.dc_bus_v),
-            faults: self.run.faults,
+            dc_bus_raw: dc_bus_to_raw(self.measured_dc_bus_v(self.run.commands.saturating_sub(1))),
+            faults: self.run.faults.union(self.protection.latched()),
             state: if self.run.enabled {
                 DriveState::Enabled
             } else {
@@ -430,8 +523,8 @@ impl Emulator {
             bad_frames: self.bad_frames_reported,
         };
         self.emit(Frame::DriveStatus(status), send);
-        // Event bits are latched until reported once; the watchdog bit
-        // stays until Commands resume with enable.
+        // Event bits are latched until reported once; the trips stay
+        // latched until a fault reset finds their cause gone.
         self.run.faults.remove(FaultFlags::BAD_FRAME);
         self.run.faults.remove(FaultFlags::SEQUENCE_GAP);
     }
@@ -459,9 +552,11 @@ impl Emulator {
     }
 
     fn send_heartbeat(&mut self, state: NodeState, send: &mut SendFrame<'_>) {
+        // Never "no error" while a fault is latched.
         let hb = Heartbeat {
             state,
             counter: self.heartbeat_counter,
+            faults: self.protection.latched(),
         };
         self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
         self.emit(Frame::Heartbeat(hb), send);
@@ -480,6 +575,7 @@ impl Emulator {
                     self.finish_run();
                 }
                 self.reset_run()?;
+                self.run.booted = true;
                 self.send_status(send);
                 self.send_heartbeat(NodeState::BootUp, send);
                 Ok(Event::None)
@@ -525,6 +621,7 @@ impl Emulator {
         self.plant = Plant::try_new(self.cfg.plant).map_err(EmuError::Plant)?;
         self.stats.runs_started += 1;
         self.run = RunState::new();
+        self.protection = Protection::new(self.cfg.protection, self.cfg.inject);
         self.slow_frames.restart();
         // Disabled until the first Command: gates off (at rest, with no
         // current, the same motion as V0).
@@ -541,16 +638,19 @@ impl Emulator {
         let period_ns = (SAMPLE_PERIOD_S * 1e9) as u64;
         if let Some(last) = self.run.last_valid_ns {
             let silent = now_ns.saturating_sub(last);
-            if !self.run.tripped && silent > u64::from(self.cfg.watchdog_periods) * period_ns {
+            if !self.protection.watchdog_tripped()
+                && silent > u64::from(self.cfg.watchdog_periods) * period_ns
+            {
                 self.trip(now_ns)?;
-            } else if self.run.tripped
+            } else if self.protection.tripped()
                 && self
                     .run
                     .plant_at_ns
                     .is_some_and(|at| now_ns.saturating_sub(at) >= period_ns)
             {
-                // Tripped: the motor coasts in real time, gates off.
-                self.advance_to(now_ns, InverterCommand::GatesOff)?;
+                // Tripped: the motor coasts (or brakes) in real time.
+                let safe = self.protection.safe_command();
+                self.advance_to(now_ns, safe)?;
             }
         }
         let epoch = *self.run.epoch_ns.get_or_insert(now_ns);
@@ -576,6 +676,13 @@ mod tests {
         })
         .unwrap();
         let mut send = |_: &RawFrame| true;
+        let boot = Frame::Heartbeat(Heartbeat {
+            state: NodeState::BootUp,
+            counter: 0,
+            faults: FaultFlags::NONE,
+        })
+        .encode(NodeId::CONTROLLER);
+        e.handle_frame(&boot, 0, &mut send).unwrap();
         e.handle_frame(&command(0), 0, &mut send).unwrap();
         // A lifetime the configuration would refuse makes the plant refuse
         // the expiry's first stage, as its clock at its end would.

@@ -19,7 +19,7 @@
 //! ```
 //! use pmsm_core::VoltageVector;
 //! use pmsm_emu::{EmuConfig, Emulator, Event};
-//! use pmsm_protocol::{Command, Frame, Heartbeat, NodeId, NodeState, RawFrame};
+//! use pmsm_protocol::{Command, FaultFlags, Frame, Heartbeat, NodeId, NodeState, RawFrame};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let mut drive = Emulator::new(EmuConfig {
@@ -28,7 +28,7 @@
 //! })?;
 //! let node = drive.config().node;
 //! let mut sent: Vec<RawFrame> = Vec::new();
-//! let boot = Heartbeat { state: NodeState::BootUp, counter: 0 };
+//! let boot = Heartbeat { state: NodeState::BootUp, counter: 0, faults: FaultFlags::NONE };
 //! let boot = Frame::Heartbeat(boot).encode(NodeId::CONTROLLER);
 //! drive.handle_frame(&boot, 0, &mut |f| { sent.push(*f); true })?;
 //! for k in 0..3u8 {
@@ -45,7 +45,7 @@
 //!     .collect();
 //! assert_eq!(feedbacks, [0, 1, 2]);
 //!
-//! let stopped = Heartbeat { state: NodeState::Stopped, counter: 1 };
+//! let stopped = Heartbeat { state: NodeState::Stopped, counter: 1, faults: FaultFlags::NONE };
 //! let stopped = Frame::Heartbeat(stopped).encode(NodeId::CONTROLLER);
 //! let ended = drive.handle_frame(&stopped, 0, &mut |_| true)?;
 //! assert_eq!(ended, Event::RunEnded);
@@ -63,6 +63,9 @@ mod run;
 pub mod trace;
 
 pub use config::{EmuConfig, EmuMode, DEFAULT_WATCHDOG_PERIODS, MAX_TRACE_CAPACITY};
+pub use drive::{
+    DcBusInjection, FaultInjection, ProtectionConfig, SafeReaction, DC_BUS_SLEW_V_PER_PERIOD,
+};
 pub use drive::{
     EmuStats, Emulator, Event, SendFrame, VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS,
 };

@@ -10,8 +10,9 @@ use anyhow::{anyhow, Context};
 use clap::{Parser, ValueEnum};
 use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
 use pmsm_emu::{
-    EmuConfig, EmuLimits, EmuMode, Emulator, DEFAULT_WATCHDOG_PERIODS, MAX_TRACE_CAPACITY,
-    VECTOR_LIFETIME_PERIODS, ZERO_VECTOR_GRACE_PERIODS,
+    DcBusInjection, EmuConfig, EmuLimits, EmuMode, Emulator, FaultInjection, ProtectionConfig,
+    SafeReaction, DEFAULT_WATCHDOG_PERIODS, MAX_TRACE_CAPACITY, VECTOR_LIFETIME_PERIODS,
+    ZERO_VECTOR_GRACE_PERIODS,
 };
 use pmsm_plant::PlantConfig;
 use pmsm_protocol::{BusBudget, BusKind, NodeId, TrafficPlan};
@@ -20,6 +21,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Reaction {
+    GatesOff,
+    Brake,
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Mode {
@@ -43,10 +50,37 @@ struct Args {
     /// DC-bus voltage, V.
     #[arg(long, default_value_t = pmsm_core::DEFAULT_DC_BUS_V)]
     dc_bus_v: f64,
-    /// Periods without a valid Command before the drive trips (watchdog
-    /// fault, gates off until a Command with enable = 1).
+    /// Periods without a valid Command before the drive trips (its command
+    /// timeout: the --timeout-reaction, the watchdog fault latched until a
+    /// Command with the fault-reset bit).
     #[arg(long, default_value_t = DEFAULT_WATCHDOG_PERIODS)]
     watchdog_periods: u32,
+    /// The safe state after the command timeout: gates off (coast) or a
+    /// short-circuit brake (V0).
+    #[arg(long, value_enum, default_value_t = Reaction::GatesOff)]
+    timeout_reaction: Reaction,
+    /// Over-current trip level, A (a phase current magnitude).
+    #[arg(long, default_value_t = ProtectionConfig::default().max_current_a)]
+    trip_current_a: f64,
+    /// DC-bus window: a bus below this trips, V.
+    #[arg(long, default_value_t = ProtectionConfig::default().dc_bus_min_v)]
+    trip_dc_bus_min_v: f64,
+    /// DC-bus window: a bus above this trips, V.
+    #[arg(long, default_value_t = ProtectionConfig::default().dc_bus_max_v)]
+    trip_dc_bus_max_v: f64,
+    /// Over-speed trip level, rpm.
+    #[arg(long, default_value_t = ProtectionConfig::default().over_speed_rpm)]
+    trip_over_speed_rpm: f64,
+    /// Inject an over-current (the comparator sees 1.5 x the trip level)
+    /// at this period of every run.
+    #[arg(long)]
+    inject_over_current_at: Option<u64>,
+    /// Inject a DC-bus excursion in every run: VOLTS@PERIOD+COUNT (e.g.
+    /// `150@20000+4000`: from period 20000 the bus moves towards 150 V at
+    /// 0.2 V per period, holds until 4000 periods have passed, then moves
+    /// back).
+    #[arg(long, value_parser = parse_dc_bus_injection)]
+    inject_dc_bus: Option<DcBusInjection>,
     /// Free-running: periods a Command's vector acts without a newer
     /// Command (>= 1); then V0 for the grace below.
     #[arg(long, default_value_t = VECTOR_LIFETIME_PERIODS)]
@@ -100,6 +134,25 @@ fn parse_duration(text: &str) -> Result<Duration, String> {
         ));
     }
     Duration::try_from_secs_f64(s).map_err(|_| format!("{text} s is too long"))
+}
+
+/// `--inject-dc-bus`: `VOLTS@PERIOD+COUNT`.
+fn parse_dc_bus_injection(text: &str) -> Result<DcBusInjection, String> {
+    let bad = || format!("`{text}`: expected VOLTS@PERIOD+COUNT, e.g. 150@20000+4000");
+    let (volts, rest) = text.split_once('@').ok_or_else(bad)?;
+    let (from, count) = rest.split_once('+').ok_or_else(bad)?;
+    let injection = DcBusInjection {
+        volts: volts.trim().parse().map_err(|_| bad())?,
+        from_period: from.trim().parse().map_err(|_| bad())?,
+        periods: count.trim().parse().map_err(|_| bad())?,
+    };
+    FaultInjection {
+        dc_bus: Some(injection),
+        ..FaultInjection::default()
+    }
+    .validate()
+    .map_err(|e| format!("`{text}`: {e}"))?;
+    Ok(injection)
 }
 
 /// `--trace-capacity`: rows, up to `MAX_TRACE_CAPACITY`.
@@ -204,6 +257,20 @@ fn run(args: Args) -> Result<(), Failure> {
         rt_priority: args.rt_priority,
         cpu: args.cpu,
         busy_poll: args.busy_poll,
+        protection: ProtectionConfig {
+            max_current_a: args.trip_current_a,
+            dc_bus_min_v: args.trip_dc_bus_min_v,
+            dc_bus_max_v: args.trip_dc_bus_max_v,
+            over_speed_rpm: args.trip_over_speed_rpm,
+            timeout_reaction: match args.timeout_reaction {
+                Reaction::GatesOff => SafeReaction::GatesOff,
+                Reaction::Brake => SafeReaction::Brake,
+            },
+        },
+        inject: FaultInjection {
+            over_current_at_period: args.inject_over_current_at,
+            dc_bus: args.inject_dc_bus,
+        },
         ..EmuConfig::default()
     };
     let mut emu = Emulator::new(cfg).map_err(|e| Failure::Usage(e.into()))?;

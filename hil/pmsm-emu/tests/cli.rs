@@ -81,6 +81,36 @@ fn other_values_out_of_range_are_refused() {
 }
 
 #[test]
+fn fault_injection_and_trip_levels_are_checked_up_front() {
+    let sim = ["--bus", "sim", "--duration", "0.05"];
+    let with = |extra: &[&'static str]| [&sim[..], extra].concat();
+    assert_refused(&with(&["--inject-dc-bus", "100"]), "VOLTS@PERIOD+COUNT");
+    assert_refused(&with(&["--inject-dc-bus", "100@5+0"]), "periods at least 1");
+    assert_refused(&with(&["--inject-dc-bus", "nan@5+3"]), "volts");
+    assert_refused(&with(&["--trip-current-a", "0"]), "max_current_a");
+    assert_refused(
+        &with(&["--trip-dc-bus-min-v", "500", "--trip-dc-bus-max-v", "400"]),
+        "dc_bus_min_v",
+    );
+    assert_refused(
+        &with(&["--timeout-reaction", "explode"]),
+        "timeout-reaction",
+    );
+    // Accepted: a run with every flag set ends normally.
+    let o = emu(&with(&[
+        "--inject-dc-bus",
+        "150@10+20",
+        "--inject-over-current-at",
+        "5",
+        "--timeout-reaction",
+        "brake",
+        "--trip-over-speed-rpm",
+        "5000",
+    ]));
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
 fn an_unwritable_trace_path_is_named_once_before_the_run() {
     let missing = scratch("unwritable").join("no-such-dir").join("t.csv");
     let path = missing.to_str().unwrap();

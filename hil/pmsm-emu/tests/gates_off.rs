@@ -20,11 +20,26 @@ fn node() -> NodeId {
 }
 
 fn emu(mode: EmuMode) -> Emulator {
-    Emulator::new(EmuConfig {
-        mode,
-        ..EmuConfig::default()
+    booted(
+        Emulator::new(EmuConfig {
+            mode,
+            ..EmuConfig::default()
+        })
+        .unwrap(),
+    )
+}
+
+/// The controller's boot-up heartbeat opens the run: the drive acts on
+/// Commands only inside one.
+fn booted(mut e: Emulator) -> Emulator {
+    let boot = Frame::Heartbeat(Heartbeat {
+        state: NodeState::BootUp,
+        counter: 0,
+        faults: pmsm_protocol::FaultFlags::NONE,
     })
-    .unwrap()
+    .encode(NodeId::CONTROLLER);
+    e.handle_frame(&boot, 0, &mut send).unwrap();
+    e
 }
 
 fn command(v: VoltageVector, enable: bool, seq: u8) -> RawFrame {
@@ -131,12 +146,14 @@ fn free_running_expiry_goes_vector_then_v0_then_gates_off() {
     // A drive configured with a zero-vector grace (the default has none),
     // so that every stage is exercised.
     const GRACE_PERIODS: f64 = 20.0;
-    let mut e = Emulator::new(EmuConfig {
-        mode: EmuMode::FreeRunning,
-        zero_vector_grace_periods: GRACE_PERIODS,
-        ..EmuConfig::default()
-    })
-    .unwrap();
+    let mut e = booted(
+        Emulator::new(EmuConfig {
+            mode: EmuMode::FreeRunning,
+            zero_vector_grace_periods: GRACE_PERIODS,
+            ..EmuConfig::default()
+        })
+        .unwrap(),
+    );
     let (mut seq, mut now) = spin_up(&mut e, 1000.0, 40);
     let lifetime = VECTOR_LIFETIME_PERIODS * TS;
     let grace = GRACE_PERIODS * TS;
@@ -275,6 +292,7 @@ fn the_controllers_stop_leaves_the_gates_off() {
     let stopped = Frame::Heartbeat(Heartbeat {
         state: NodeState::Stopped,
         counter: 0,
+        faults: pmsm_protocol::FaultFlags::NONE,
     })
     .encode(NodeId::CONTROLLER);
     // Without a run: the gates go off at once.

@@ -13,7 +13,16 @@ fn node() -> NodeId {
     NodeId::new(1).unwrap()
 }
 
+/// An emulator whose run the controller's boot-up heartbeat opened (the
+/// drive acts on Commands only inside a run).
 fn emu(mode: EmuMode, watchdog_periods: u32) -> Emulator {
+    let mut e = unbooted(mode, watchdog_periods);
+    e.handle_frame(&heartbeat(NodeState::BootUp), 0, &mut |_: &RawFrame| true)
+        .unwrap();
+    e
+}
+
+fn unbooted(mode: EmuMode, watchdog_periods: u32) -> Emulator {
     Emulator::new(EmuConfig {
         mode,
         watchdog_periods,
@@ -40,7 +49,12 @@ fn command(v: VoltageVector, enable: bool, seq: u8) -> RawFrame {
 }
 
 fn heartbeat(state: NodeState) -> RawFrame {
-    Frame::Heartbeat(Heartbeat { state, counter: 0 }).encode(NodeId::CONTROLLER)
+    Frame::Heartbeat(Heartbeat {
+        state,
+        counter: 0,
+        faults: pmsm_protocol::FaultFlags::NONE,
+    })
+    .encode(NodeId::CONTROLLER)
 }
 
 fn feedback_of(frames: &[Frame]) -> pmsm_protocol::Feedback {
@@ -135,7 +149,7 @@ impl WithId for RawFrame {
 }
 
 #[test]
-fn lockstep_watchdog_counts_undecodable_commands_then_resumes_on_enable() {
+fn lockstep_watchdog_counts_undecodable_commands_then_resumes_only_on_a_fault_reset() {
     let mut e = emu(EmuMode::Lockstep, 3);
     feed(&mut e, &command(VoltageVector::V2, true, 0), 0);
     let mut bad = command(VoltageVector::V2, true, 1);
@@ -145,11 +159,17 @@ fn lockstep_watchdog_counts_undecodable_commands_then_resumes_on_enable() {
     }
     assert_eq!(e.stats().watchdog_trips, 1);
     assert!(e.plant().state().gates_off, "a trip blocks the gates");
-    // A disabled command does not resume; an enabled one does.
+    // A disabled command does not resume, nor does an enabled one (a stale
+    // command must not run the motor again); one with the fault reset does.
     let (_, out) = feed(&mut e, &command(VoltageVector::V2, false, 1), 0);
     let fb = feedback_of(&out);
     assert!(!fb.enabled && fb.fault);
     let (_, out) = feed(&mut e, &command(VoltageVector::V3, true, 2), 0);
+    let fb = feedback_of(&out);
+    assert!(!fb.enabled && fb.fault, "enable alone clears nothing");
+    let reset = Frame::Command(Command::new(VoltageVector::V3, true, 3).with_fault_reset())
+        .encode(NodeId::new(1).unwrap());
+    let (_, out) = feed(&mut e, &reset, 0);
     let fb = feedback_of(&out);
     assert!(fb.enabled);
     assert_eq!(fb.latched_vector, VoltageVector::V3);

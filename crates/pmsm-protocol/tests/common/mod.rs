@@ -102,7 +102,13 @@ pub fn node_state() -> impl Strategy<Value = NodeState> {
 }
 
 pub fn heartbeat() -> impl Strategy<Value = Heartbeat> {
-    (node_state(), any::<u32>()).prop_map(|(state, counter)| Heartbeat { state, counter })
+    (node_state(), any::<u32>(), 0u8..=FaultFlags::ALL.bits()).prop_map(|(state, counter, f)| {
+        Heartbeat {
+            state,
+            counter,
+            faults: FaultFlags::from_bits(f).unwrap_or(FaultFlags::NONE),
+        }
+    })
 }
 
 pub fn frame() -> impl Strategy<Value = Frame> {

@@ -60,6 +60,7 @@ pub fn build(shared: &Shared) -> Status {
                 period: rt.period,
             }),
             count: rt.fault_trips,
+            ..FaultStatus::default()
         },
         loop_status: LoopStatus {
             periods: shared.link.periods().max(rt.periods),

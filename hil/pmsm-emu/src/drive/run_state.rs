@@ -2,21 +2,23 @@
 //! to its "stopped": what a new run starts afresh (the node's lifetime
 //! counters, such as watchdog trips and the heartbeat counter, live on).
 
-use pmsm_protocol::{FaultFlags, LoadCommand, SequenceTracker};
+use pmsm_protocol::{FaultFlags, FreshnessFilter, LoadCommand};
 
 /// What a drive keeps per run.
 #[derive(Debug, Clone)]
 pub(crate) struct RunState {
     /// Commands handled in this run.
     pub(crate) commands: u64,
-    /// Following Commands (enable = 1 and not tripped).
+    /// Following Commands (enable = 1 and no fault latched).
     pub(crate) enabled: bool,
-    /// The watchdog tripped; cleared by a Command with enable = 1.
-    pub(crate) tripped: bool,
     /// Fault bits DriveStatus reports.
     pub(crate) faults: FaultFlags,
-    /// Sequence of the Commands.
-    pub(crate) tracker: SequenceTracker,
+    /// The controller's boot-up heartbeat opened this run: only then are
+    /// Commands acted on.
+    pub(crate) booted: bool,
+    /// Sequence of the Commands: only fresh ones (ahead of the last one
+    /// acted on) are acted on.
+    pub(crate) command_sequence: FreshnessFilter,
     /// Lockstep: Command frames in a row that failed to decode.
     pub(crate) consecutive_invalid: u32,
     /// The LoadCommand received since the last Command, acting from the
@@ -38,9 +40,9 @@ impl RunState {
         RunState {
             commands: 0,
             enabled: false,
-            tripped: false,
             faults: FaultFlags::NONE,
-            tracker: SequenceTracker::new(),
+            booted: false,
+            command_sequence: FreshnessFilter::new(),
             consecutive_invalid: 0,
             pending_load: None,
             load_refused: false,

@@ -11,6 +11,15 @@ pub struct EmuStats {
     pub ignored_frames: u64,
     /// Commands that arrived out of sequence.
     pub sequence_gaps: u64,
+    /// Commands that repeated the sequence of the last one acted on (a
+    /// duplicate or a replay): rejected, nothing acted on.
+    pub repeated_commands: u64,
+    /// Commands whose sequence lay behind the last one acted on (stale or
+    /// replayed): rejected, nothing acted on.
+    pub stale_sequence_commands: u64,
+    /// Commands that came before the controller's boot-up heartbeat opened
+    /// a run (or after its "stopped" closed it): ignored.
+    pub commands_outside_run: u64,
     /// Times the watchdog put the gates off.
     pub watchdog_trips: u64,
     /// LoadCommands received.
@@ -44,4 +53,8 @@ pub struct EmuStats {
     /// Advances the plant refused (its clock at its end, an out-of-range
     /// step): the model did not move, and the frame's handling failed.
     pub plant_errors: u64,
+    /// Trips of the drive's protection (over-current, DC bus, over-speed).
+    pub protection_trips: u64,
+    /// Commands with the fault-reset bit that found a fault latched.
+    pub fault_resets: u64,
 }
