@@ -29,7 +29,7 @@ def check_entry(db, entry):
         decoded = message.decode(data, decode_choices=False, scaling=True)
     except Exception as e:  # cantools raises several types
         return [f"{message.name}: does not decode: {e}"]
-    problems = pmsm_can.integrity_problems(message, data, decoded)
+    problems = pmsm_can.integrity_problems(message, data, decoded, can_id)
     if set(decoded) != set(expected):
         problems.append(
             f"{message.name}: signals differ: DBC has {sorted(decoded)}, codec has {sorted(expected)}"

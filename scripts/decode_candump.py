@@ -76,7 +76,7 @@ def main(argv):
             except Exception as e:
                 errors.append(f"line {number}: {message.name} does not decode: {e}")
                 continue
-            problems = pmsm_can.integrity_problems(message, data, decoded)
+            problems = pmsm_can.integrity_problems(message, data, decoded, can_id)
             if problems:
                 errors.extend(f"line {number}: {message.name}: {p}" for p in problems)
                 continue

@@ -1,5 +1,5 @@
 """Shared helpers of dbc_check.py and decode_candump.py: loading the DBC,
-finding a frame's message under the node convention, the CRC-8 check."""
+finding a frame's message under the node convention, the CRC-16 check."""
 
 import sys
 
@@ -44,15 +44,35 @@ def crc8_sae_j1850(data):
 assert crc8_sae_j1850(b"123456789") == 0x4B
 
 
-def integrity_problems(message, data, decoded):
+def crc16_ccitt_false(data):
+    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, not reflected, xorout 0."""
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+assert crc16_ccitt_false(b"123456789") == 0x29B1
+
+
+def frame_crc(can_id, data):
+    """The protocol's integrity field: CRC-16/CCITT-FALSE over the 11-bit id
+    (two bytes, little-endian) and data bytes 0..5."""
+    return crc16_ccitt_false(bytes([can_id & 0xFF, can_id >> 8]) + bytes(data[:6]))
+
+
+def integrity_problems(message, data, decoded, can_id=None):
     """What is wrong with a decoded frame beyond decoding: DLC, CRC, reserved bits."""
     problems = []
     if len(data) != 8:
         problems.append(f"length {len(data)}, every frame has 8 bytes")
     if "Crc" in decoded and len(data) == 8:
-        computed = crc8_sae_j1850(data[:7])
-        if computed != data[7]:
-            problems.append(f"bad CRC: computed {computed:#04x}, frame carries {data[7]:#04x}")
+        computed = frame_crc(message.frame_id if can_id is None else can_id, data)
+        carried = data[6] | data[7] << 8
+        if computed != carried:
+            problems.append(f"bad CRC: computed {computed:#06x}, frame carries {carried:#06x}")
     for name, value in decoded.items():
         if name.startswith("Reserved") and value != 0:
             problems.append(f"reserved signal {name} = {value}")

@@ -7,8 +7,8 @@
 //! | 0 | 4 | fault reset: the drive clears its latched faults whose cause is gone |
 //! | 0 | 5..=7 | reserved, 0 |
 //! | 1 | 0..=7 | sequence (u8, rolling) |
-//! | 2..=6 | all | reserved, 0 |
-//! | 7 | all | CRC-8 SAE J1850 over bytes 0..=6 |
+//! | 2..=5 | all | reserved, 0 |
+//! | 6..=7 | u16 LE | CRC-16/CCITT-FALSE over the id and bytes 0..=5 |
 
 use pmsm_core::VoltageVector;
 
@@ -65,21 +65,21 @@ impl Command {
         }
     }
 
-    /// The 8 data bytes, CRC included.
-    pub fn to_bytes(&self) -> [u8; 8] {
+    /// The 8 data bytes of the frame with id `id`, CRC included.
+    pub fn to_bytes(&self, id: u16) -> [u8; 8] {
         let mut data = [0u8; 8];
         data[0] = self.vector.index() | (self.enable as u8) << 3 | (self.fault_reset as u8) << 4;
         data[1] = self.sequence;
-        seal(&mut data);
+        seal(id, &mut data);
         data
     }
 
-    /// Decodes 8 data bytes: CRC, reserved bits, fields.
-    pub fn from_bytes(data: &[u8; 8]) -> Result<Command, DecodeError> {
-        check_crc(data)?;
+    /// Decodes the 8 data bytes of the frame with id `id`: CRC, reserved
+    /// bits, fields.
+    pub fn from_bytes(id: u16, data: &[u8; 8]) -> Result<Command, DecodeError> {
+        check_crc(id, data)?;
         reserved_zero(u32::from(data[0]), 0xE0)?;
         reserved_zero(u32::from_le_bytes([data[2], data[3], data[4], data[5]]), !0)?;
-        reserved_zero(u32::from(data[6]), 0xFF)?;
         let index = data[0] & 0x07;
         let vector = VoltageVector::from_index(index).ok_or(DecodeError::BadVector(index))?;
         Ok(Command {

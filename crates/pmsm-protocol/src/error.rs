@@ -16,12 +16,13 @@ pub enum DecodeError {
         /// The length received.
         got: u8,
     },
-    /// The integrity byte does not match the CRC-8 of the other seven bytes.
+    /// The integrity field (bytes 6..=7) does not match the CRC-16 of the
+    /// id and bytes 0..=5.
     BadCrc {
-        /// The CRC-8 of bytes 0..=6 as received.
-        computed: u8,
-        /// The CRC byte received.
-        received: u8,
+        /// The CRC-16 of the id and bytes 0..=5 as received.
+        computed: u16,
+        /// The CRC-16 field received.
+        received: u16,
     },
     /// A bit documented as reserved (must be zero) is set.
     ReservedBitsSet,
@@ -46,7 +47,7 @@ impl fmt::Display for DecodeError {
             }
             DecodeError::BadCrc { computed, received } => write!(
                 f,
-                "bad CRC-8: computed {computed:#04x}, frame carries {received:#04x}"
+                "bad CRC-16: computed {computed:#06x}, frame carries {received:#06x}"
             ),
             DecodeError::ReservedBitsSet => write!(f, "reserved bits set"),
             DecodeError::BadVector(v) => write!(f, "voltage vector index {v} is not in 0..=7"),

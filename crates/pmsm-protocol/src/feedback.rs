@@ -8,12 +8,15 @@
 //! | 4..=6 | 0..=16 of the 24-bit LE word | encoder angle, 17-bit counts |
 //! | 4..=6 | 17..=19 | vector latched for the coming period (V0 when the gates are off) |
 //! | 4..=6 | 20 | enabled (applying commanded vectors) |
-//! | 4..=6 | 21 | fault (any fault bit of DriveStatus set) |
+//! | 4..=6 | 21 | fault (a latched fault of DriveStatus set: over-current, watchdog, DC bus) |
 //! | 4..=6 | 22..=23 | reserved, 0 |
 //! | 7 | u8 | sequence of the Command answered |
 //!
-//! No room for a CRC: this direction moves nothing; the CAN CRC-15, the
-//! sequence echo and the reserved bits guard it.
+//! No room for a CRC-16 (every bit carries the sample, quantised as the
+//! offline run quantises it): the controller checks it against what it
+//! sent instead: the sequence must be that of a Command it sent and not
+//! answered yet, the latched vector that Command's (V0 when disabled),
+//! the reserved bits 0, and one answer per period (docs/protocol.md).
 
 use pmsm_core::scaling::{
     angle_to_counts, counts_to_angle_rad, current_from_raw, current_to_raw, ENCODER_COUNTS_PER_REV,
@@ -38,7 +41,7 @@ pub struct Feedback {
     pub latched_vector: VoltageVector,
     /// The drive follows Commands (enabled and not tripped).
     pub enabled: bool,
-    /// Some fault bit of DriveStatus is set.
+    /// A latched fault of DriveStatus is set ([`crate::FaultFlags::LATCHED`]).
     pub fault: bool,
     /// Sequence of the Command this answers.
     pub sequence: u8,

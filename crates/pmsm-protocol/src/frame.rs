@@ -35,18 +35,20 @@ impl Frame {
         }
     }
 
-    /// The raw frame for `node`: id `function << 4 | node`, 8 bytes.
+    /// The raw frame for `node`: id `function << 4 | node`, 8 bytes, the
+    /// CRC-16 over id and payload in bytes 6..=7 (all but Feedback).
     pub fn encode(&self, node: NodeId) -> RawFrame {
+        let id = can_id(self.function(), node);
         let data = match self {
-            Frame::Command(m) => m.to_bytes(),
+            Frame::Command(m) => m.to_bytes(id),
             Frame::Feedback(m) => m.to_bytes(),
-            Frame::LoadCommand(m) => m.to_bytes(),
-            Frame::LoadFeedback(m) => m.to_bytes(),
-            Frame::DriveStatus(m) => m.to_bytes(),
-            Frame::Heartbeat(m) => m.to_bytes(),
+            Frame::LoadCommand(m) => m.to_bytes(id),
+            Frame::LoadFeedback(m) => m.to_bytes(id),
+            Frame::DriveStatus(m) => m.to_bytes(id),
+            Frame::Heartbeat(m) => m.to_bytes(id),
         };
         RawFrame {
-            id: can_id(self.function(), node),
+            id,
             len: FRAME_LEN,
             data,
         }
@@ -64,14 +66,14 @@ impl Frame {
                 got: raw.len,
             });
         }
-        let data = &raw.data;
+        let (id, data) = (raw.id, &raw.data);
         let frame = match function {
-            Function::Command => Frame::Command(Command::from_bytes(data)?),
+            Function::Command => Frame::Command(Command::from_bytes(id, data)?),
             Function::Feedback => Frame::Feedback(Feedback::from_bytes(data)?),
-            Function::LoadCommand => Frame::LoadCommand(LoadCommand::from_bytes(data)?),
-            Function::LoadFeedback => Frame::LoadFeedback(LoadFeedback::from_bytes(data)?),
-            Function::DriveStatus => Frame::DriveStatus(DriveStatus::from_bytes(data)?),
-            Function::Heartbeat => Frame::Heartbeat(Heartbeat::from_bytes(data)?),
+            Function::LoadCommand => Frame::LoadCommand(LoadCommand::from_bytes(id, data)?),
+            Function::LoadFeedback => Frame::LoadFeedback(LoadFeedback::from_bytes(id, data)?),
+            Function::DriveStatus => Frame::DriveStatus(DriveStatus::from_bytes(id, data)?),
+            Function::Heartbeat => Frame::Heartbeat(Heartbeat::from_bytes(id, data)?),
         };
         Ok((NodeId::of_id(raw.id), frame))
     }

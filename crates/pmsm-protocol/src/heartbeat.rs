@@ -9,9 +9,12 @@
 //! | 1..=4 | u32 LE | counter, +1 per heartbeat, wrapping |
 //! | 5 | 0..=5 | the sender's latched fault bits ([`FaultFlags`]; a drive never sends 0 while one is latched; the controller sends 0) |
 //! | 5 | 6..=7 | reserved, 0 |
-//! | 6..=7 | all | reserved, 0 |
+//! | 6..=7 | u16 LE | CRC-16/CCITT-FALSE over the id and bytes 0..=5 |
+//!
+//! The drive acts on the controller's heartbeat (boot-up opens a run,
+//! stopped closes it), the controller on the drive's: both are sealed.
 
-use crate::wire::reserved_zero;
+use crate::wire::{check_crc, seal};
 use crate::{DecodeError, FaultFlags};
 
 /// The CANopen NMT states, with their CANopen codes.
@@ -54,19 +57,21 @@ pub struct Heartbeat {
 }
 
 impl Heartbeat {
-    /// The 8 data bytes.
-    pub fn to_bytes(&self) -> [u8; 8] {
+    /// The 8 data bytes of the frame with id `id`, CRC included.
+    pub fn to_bytes(&self, id: u16) -> [u8; 8] {
         let mut data = [0u8; 8];
         data[0] = self.state as u8;
         data[1..5].copy_from_slice(&self.counter.to_le_bytes());
         data[5] = self.faults.bits();
+        seal(id, &mut data);
         data
     }
 
-    /// Decodes 8 data bytes: reserved bits, state.
-    pub fn from_bytes(data: &[u8; 8]) -> Result<Heartbeat, DecodeError> {
-        reserved_zero(u32::from_le_bytes([data[6], data[7], 0, 0]), !0)?;
-        let faults = FaultFlags::from_bits(data[5]).ok_or(crate::DecodeError::ReservedBitsSet)?;
+    /// Decodes the 8 data bytes of the frame with id `id`: CRC, reserved
+    /// bits, state.
+    pub fn from_bytes(id: u16, data: &[u8; 8]) -> Result<Heartbeat, DecodeError> {
+        check_crc(id, data)?;
+        let faults = FaultFlags::from_bits(data[5]).ok_or(DecodeError::ReservedBitsSet)?;
         let state = NodeState::from_code(data[0]).ok_or(DecodeError::OutOfRange {
             field: "Heartbeat.state",
             value: data[0],

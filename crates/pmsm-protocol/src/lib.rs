@@ -18,7 +18,7 @@
 //!     Ok((drive, Frame::Command(Command::new(VoltageVector::V3, true, 7))))
 //! );
 //!
-//! // One flipped bit is caught by the CRC-8.
+//! // One flipped bit is caught by the CRC-16 over id and payload.
 //! let mut bad = raw;
 //! bad.data[0] ^= 0x01;
 //! assert!(matches!(Frame::decode(&bad), Err(DecodeError::BadCrc { .. })));
@@ -59,4 +59,4 @@ pub use sequence::{
     check_sequence, freshness, Freshness, FreshnessFilter, SequenceError, SequenceTracker,
 };
 pub use status::{DriveState, DriveStatus, FaultFlags};
-pub use wire::{crc8, FRAME_LEN};
+pub use wire::{crc16, crc8, FRAME_LEN};

@@ -10,8 +10,7 @@
 //! | 4 | u8 | sequence |
 //! | 5 | 0 | enable (0: the stand applies no torque) |
 //! | 5 | 1..=7 | reserved, 0 |
-//! | 6 | all | reserved, 0 |
-//! | 7 | all | CRC-8 SAE J1850 over bytes 0..=6 |
+//! | 6..=7 | u16 LE | CRC-16/CCITT-FALSE over the id and bytes 0..=5 |
 //!
 //! LoadFeedback:
 //!
@@ -21,7 +20,7 @@
 //! | 2..=3 | i16 LE | target being tracked, 1 mN m/LSB |
 //! | 4 | u8 | state: 0 off, 1 ramping, 2 holding, 3 fault |
 //! | 5 | u8 | sequence of the last LoadCommand accepted |
-//! | 6..=7 | all | reserved, 0 |
+//! | 6..=7 | u16 LE | CRC-16/CCITT-FALSE over the id and bytes 0..=5 |
 
 use pmsm_core::scaling::{torque_from_raw, torque_to_raw};
 
@@ -62,22 +61,22 @@ impl LoadCommand {
         torque_from_raw(self.torque_target_raw)
     }
 
-    /// The 8 data bytes, CRC included.
-    pub fn to_bytes(&self) -> [u8; 8] {
+    /// The 8 data bytes of the frame with id `id`, CRC included.
+    pub fn to_bytes(&self, id: u16) -> [u8; 8] {
         let mut data = [0u8; 8];
         put_i16(&mut data, 0, self.torque_target_raw);
         put_u16(&mut data, 2, self.rise_time_ms);
         data[4] = self.sequence;
         data[5] = self.enable as u8;
-        seal(&mut data);
+        seal(id, &mut data);
         data
     }
 
-    /// Decodes 8 data bytes: CRC, reserved bits, fields.
-    pub fn from_bytes(data: &[u8; 8]) -> Result<LoadCommand, DecodeError> {
-        check_crc(data)?;
+    /// Decodes the 8 data bytes of the frame with id `id`: CRC, reserved
+    /// bits, fields.
+    pub fn from_bytes(id: u16, data: &[u8; 8]) -> Result<LoadCommand, DecodeError> {
+        check_crc(id, data)?;
         reserved_zero(u32::from(data[5]), 0xFE)?;
-        reserved_zero(u32::from(data[6]), 0xFF)?;
         Ok(LoadCommand {
             torque_target_raw: get_i16(data, 0),
             rise_time_ms: get_u16(data, 2),
@@ -139,19 +138,20 @@ impl LoadFeedback {
         torque_from_raw(self.torque_target_raw)
     }
 
-    /// The 8 data bytes.
-    pub fn to_bytes(&self) -> [u8; 8] {
+    /// The 8 data bytes of the frame with id `id`, CRC included.
+    pub fn to_bytes(&self, id: u16) -> [u8; 8] {
         let mut data = [0u8; 8];
         put_i16(&mut data, 0, self.torque_measured_raw);
         put_i16(&mut data, 2, self.torque_target_raw);
         data[4] = self.state as u8;
         data[5] = self.sequence;
+        seal(id, &mut data);
         data
     }
 
-    /// Decodes 8 data bytes: reserved bits, fields.
-    pub fn from_bytes(data: &[u8; 8]) -> Result<LoadFeedback, DecodeError> {
-        reserved_zero(u32::from(get_u16(data, 6)), 0xFFFF)?;
+    /// Decodes the 8 data bytes of the frame with id `id`: CRC, fields.
+    pub fn from_bytes(id: u16, data: &[u8; 8]) -> Result<LoadFeedback, DecodeError> {
+        check_crc(id, data)?;
         let state = LoadState::from_code(data[4]).ok_or(DecodeError::OutOfRange {
             field: "LoadFeedback.state",
             value: data[4],

@@ -86,7 +86,7 @@ proptest! {
     fn any_single_bit_flip_in_a_command_is_caught(command in command(), bit in 0usize..64) {
         let mut raw = Frame::Command(command).encode(NodeId::new(3).unwrap());
         raw.data[bit / 8] ^= 1 << (bit % 8);
-        // CRC-8 detects every single-bit error.
+        // CRC-16 detects every single-bit error.
         let decoded = Frame::decode(&raw);
         prop_assert!(matches!(decoded, Err(DecodeError::BadCrc { .. })), "{:?}", decoded);
     }
@@ -95,6 +95,36 @@ proptest! {
     fn any_single_bit_flip_in_a_load_command_is_caught(m in load_command(), bit in 0usize..64) {
         let mut raw = Frame::LoadCommand(m).encode(NodeId::new(3).unwrap());
         raw.data[bit / 8] ^= 1 << (bit % 8);
+        let decoded = Frame::decode(&raw);
+        prop_assert!(matches!(decoded, Err(DecodeError::BadCrc { .. })), "{:?}", decoded);
+    }
+
+    #[test]
+    fn any_one_or_two_bit_flips_in_a_sealed_frame_are_caught(
+        status in drive_status(),
+        hb in heartbeat(),
+        a in 0usize..64,
+        b in 0usize..64,
+    ) {
+        // Hamming distance 4 of CRC-16/CCITT-FALSE at this length: every
+        // error of up to 3 bits is detected; here 1 and 2.
+        for frame in [Frame::DriveStatus(status), Frame::Heartbeat(hb)] {
+            let mut raw = frame.encode(NodeId::new(2).unwrap());
+            raw.data[a / 8] ^= 1 << (a % 8);
+            if b != a {
+                raw.data[b / 8] ^= 1 << (b % 8);
+            }
+            let decoded = Frame::decode(&raw);
+            prop_assert!(matches!(decoded, Err(DecodeError::BadCrc { .. })), "{:?}", decoded);
+        }
+    }
+
+    #[test]
+    fn a_sealed_payload_is_not_valid_under_another_id(command in command(), other in 2u8..=15) {
+        // The CRC covers the id: a Command of drive 1 replayed on drive
+        // `other`'s id fails.
+        let mut raw = Frame::Command(command).encode(NodeId::new(1).unwrap());
+        raw.id = can_id(Function::Command, NodeId::new(other).unwrap());
         let decoded = Frame::decode(&raw);
         prop_assert!(matches!(decoded, Err(DecodeError::BadCrc { .. })), "{:?}", decoded);
     }
@@ -138,7 +168,8 @@ proptest! {
 }
 
 fn sealed(id: u16, mut data: [u8; 8]) -> RawFrame {
-    data[7] = pmsm_protocol::crc8(&data[..7]);
+    let crc = pmsm_protocol::crc16(id, &data[..6]);
+    data[6..8].copy_from_slice(&crc.to_le_bytes());
     RawFrame { id, len: 8, data }
 }
 
@@ -164,16 +195,15 @@ fn reserved_bits_are_rejected_even_with_a_good_crc() {
         data: [0, 0, 0, 0, 0, 0, 0x40, 0],
     };
     assert_eq!(Frame::decode(&feedback), Err(DecodeError::ReservedBitsSet));
-    // DriveStatus fault bit 6 (bit 5 is over-speed), LoadFeedback bytes
-    // 6..=7, Heartbeat byte 7 and fault bit 6 of byte 5.
+    // DriveStatus fault bit 6 (bit 5 is over-speed, bit 7 the state),
+    // Heartbeat fault bits 6 and 7 of byte 5.
     for (id, data) in [
         (0x051, [0, 0, 0x40, 0, 0, 0, 0, 0]),
         (0x701, [5, 0, 0, 0, 0, 0x40, 0, 0]),
-        (0x041, [0, 0, 0, 0, 0, 0, 0, 1]),
-        (0x701, [5, 0, 0, 0, 0, 0, 0, 1]),
+        (0x701, [5, 0, 0, 0, 0, 0x80, 0, 0]),
     ] {
         assert_eq!(
-            Frame::decode(&RawFrame { id, len: 8, data }),
+            Frame::decode(&sealed(id, data)),
             Err(DecodeError::ReservedBitsSet)
         );
     }
@@ -182,13 +212,12 @@ fn reserved_bits_are_rejected_even_with_a_good_crc() {
 #[test]
 fn undefined_enumerations_are_out_of_range() {
     let cases = [
-        (0x051, [0, 0, 0, 2, 0, 0, 0, 0], "DriveStatus.state", 2),
         (0x041, [0, 0, 0, 0, 4, 0, 0, 0], "LoadFeedback.state", 4),
         (0x700, [0x06, 0, 0, 0, 0, 0, 0, 0], "Heartbeat.state", 6),
     ];
     for (id, data, field, value) in cases {
         assert_eq!(
-            Frame::decode(&RawFrame { id, len: 8, data }),
+            Frame::decode(&sealed(id, data)),
             Err(DecodeError::OutOfRange { field, value })
         );
     }
@@ -197,24 +226,25 @@ fn undefined_enumerations_are_out_of_range() {
 #[test]
 fn bad_crc_reports_both_values() {
     let mut raw = Frame::Command(Command::safe(0)).encode(NodeId::new(1).unwrap());
-    let good = raw.data[7];
+    let good = u16::from_le_bytes([raw.data[6], raw.data[7]]);
     raw.data[7] ^= 0xFF;
     assert_eq!(
         Frame::decode(&raw),
         Err(DecodeError::BadCrc {
             computed: good,
-            received: good ^ 0xFF
+            received: good ^ 0xFF00
         })
     );
 }
 
 #[test]
 fn command_wire_bytes_by_hand() {
-    // V5 enabled, sequence 0x2A: byte 0 = 0b1101. The CRC-8/SAE-J1850 of
-    // 0D 2A 00 00 00 00 00 is 0x42 (bitwise, in scripts/pmsm_can.py).
+    // V5 enabled, sequence 0x2A: byte 0 = 0b1101. The CRC-16/CCITT-FALSE
+    // of the id (11 00) and 0D 2A 00 00 00 00 is 0x4B00 (bitwise, in
+    // scripts/pmsm_can.py), stored little-endian.
     let raw = Frame::Command(Command::new(pmsm_core::VoltageVector::V5, true, 0x2A))
         .encode(NodeId::new(1).unwrap());
     assert_eq!(raw.id, 0x011);
     assert_eq!(raw.len, 8);
-    assert_eq!(raw.data, [0x0D, 0x2A, 0, 0, 0, 0, 0, 0x42]);
+    assert_eq!(raw.data, [0x0D, 0x2A, 0, 0, 0, 0, 0x00, 0x4B]);
 }

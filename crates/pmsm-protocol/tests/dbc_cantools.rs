@@ -18,7 +18,7 @@ use serde_json::{json, Map, Value};
 /// The DBC signals a frame should decode to, physical values from our accessors.
 fn expected_signals(frame: &Frame, raw: &RawFrame) -> Map<String, Value> {
     let flag = |b: bool| json!(u8::from(b));
-    let crc = json!(raw.data[7]);
+    let crc = json!(u16::from_le_bytes([raw.data[6], raw.data[7]]));
     let value = match frame {
         Frame::Command(c) => json!({
             "Vector": c.vector.index(), "Enable": flag(c.enable),
@@ -36,7 +36,7 @@ fn expected_signals(frame: &Frame, raw: &RawFrame) -> Map<String, Value> {
         }),
         Frame::LoadFeedback(l) => json!({
             "TorqueMeasured": l.torque_measured_nm(), "TorqueTarget": l.torque_target_nm(),
-            "State": l.state as u8, "Sequence": l.sequence, "Reserved": 0,
+            "State": l.state as u8, "Sequence": l.sequence, "Crc": crc,
         }),
         Frame::DriveStatus(s) => json!({
             "DcBus": s.dc_bus_v(),
@@ -48,10 +48,11 @@ fn expected_signals(frame: &Frame, raw: &RawFrame) -> Map<String, Value> {
             "FaultOverSpeed": flag(s.faults.contains(FaultFlags::OVER_SPEED)),
             "ReservedFaults": 0, "State": s.state as u8,
             "WatchdogTrips": s.watchdog_trips, "BadFrames": s.bad_frames,
+            "Sequence": s.sequence, "Crc": crc,
         }),
         Frame::Heartbeat(h) => json!({
             "State": h.state as u8, "Counter": h.counter, "Faults": h.faults.bits(),
-            "Reserved": 0,
+            "Reserved": 0, "Crc": crc,
         }),
     };
     match value {
@@ -139,8 +140,9 @@ fn edge_frames() -> Vec<(NodeId, Frame)> {
                 dc_bus_raw: dc,
                 faults,
                 state,
-                watchdog_trips: dc,
-                bad_frames: u16::MAX - dc,
+                watchdog_trips: dc as u8,
+                bad_frames: u8::MAX - dc as u8,
+                sequence: (dc >> 8) as u8,
             }
             .into(),
         ));

@@ -1,32 +1,33 @@
 //! Decoding frames that get past the CRC: random payloads sealed with a
-//! correct CRC-8 on every id of the protocol. A random frame passes the CRC
-//! once in 256, so `codec.rs`'s random frames rarely test what lies behind
-//! it; here every case does.
+//! correct CRC-16 (over id and bytes 0..=5) on every id of the protocol
+//! (Feedback, which has none, with random bytes 6..=7). A random frame
+//! passes the CRC once in 65 536, so `codec.rs`'s random frames rarely test
+//! what lies behind it; here every case does.
 
-use pmsm_protocol::{can_id, crc8, DecodeError, Frame, Function, NodeId, RawFrame};
+use pmsm_protocol::{can_id, crc16, DecodeError, Frame, Function, NodeId, RawFrame};
 use proptest::prelude::*;
 
 fn sealed_frame() -> impl Strategy<Value = RawFrame> {
     (
         proptest::sample::select(Function::ALL.to_vec()),
         0u8..=NodeId::MAX,
-        any::<[u8; 7]>(),
-        // Bytes 0..=6 with few bits set reach the valid layouts (reserved
+        any::<[u8; 8]>(),
+        // Bytes 0..=5 with few bits set reach the valid layouts (reserved
         // bits zero) often.
-        any::<[u8; 7]>(),
+        any::<[u8; 6]>(),
     )
         .prop_map(|(function, node, bytes, mask)| {
-            let mut data = [0u8; 8];
-            for i in 0..7 {
-                data[i] = bytes[i] & mask[i] & [0x0F, 0xFF, 0x01, 0x03, 0xFF, 0x01, 0x00][i]
-                    | bytes[i] & !mask[i] & mask[(i + 1) % 7];
+            let id = can_id(function, NodeId::new(node).expect("0..=15"));
+            let mut data = bytes;
+            for i in 0..6 {
+                data[i] = bytes[i] & mask[i] & [0x1F, 0xFF, 0x01, 0x03, 0xFF, 0x3F][i]
+                    | bytes[i] & !mask[i] & mask[(i + 1) % 6];
             }
-            data[7] = crc8(&data[..7]);
-            RawFrame {
-                id: can_id(function, NodeId::new(node).expect("0..=15")),
-                len: 8,
-                data,
+            if function != Function::Feedback {
+                let crc = crc16(id, &data[..6]);
+                data[6..8].copy_from_slice(&crc.to_le_bytes());
             }
+            RawFrame { id, len: 8, data }
         })
 }
 

@@ -92,6 +92,7 @@ mod clock;
 mod command;
 mod config;
 mod error;
+mod frame_check;
 mod histogram;
 mod loop_core;
 mod period;

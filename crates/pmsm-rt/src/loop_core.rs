@@ -59,7 +59,7 @@ pub(crate) struct Health {
     /// The period of the last drive heartbeat.
     pub(crate) last_heartbeat_period: u64,
     /// The drive's watchdog-trip count of its last DriveStatus.
-    pub(crate) drive_watchdog_trips: Option<u16>,
+    pub(crate) drive_watchdog_trips: Option<u8>,
     /// A fault the frames of this period showed.
     pub(crate) pending_trip: Option<FaultCode>,
     /// This period had a bus error (receive error, refused send).
@@ -134,8 +134,8 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) fault_reset_periods: u32,
     /// The bus was closed and the loop stays up (`end_on_bus_closed` off).
     pub(crate) bus_closed: bool,
-    /// Commands in a row sent with the gates on.
-    pub(crate) gates_on_periods: u32,
+    /// What was sent and accepted, to judge the drive's frames by.
+    pub(crate) guard: crate::frame_check::FrameGuard,
 }
 
 /// The channels and the status board the loop talks through.
@@ -195,7 +195,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             overrun_now: false,
             fault_reset_periods: 0,
             bus_closed: false,
-            gates_on_periods: 0,
+            guard: crate::frame_check::FrameGuard::new(),
         }
     }
 

@@ -317,11 +317,6 @@ impl<B: CanBus> Core<'_, B> {
     fn send_period(&mut self, k: u64) -> Sent {
         self.send_due_load(k);
         let enabled = self.state.gates_on();
-        self.gates_on_periods = if enabled {
-            self.gates_on_periods.saturating_add(1)
-        } else {
-            0
-        };
         let vector = if enabled {
             self.next_vector
         } else {
@@ -336,6 +331,7 @@ impl<B: CanBus> Core<'_, B> {
             self.fault_reset_periods = self.fault_reset_periods.saturating_sub(1);
             command = command.with_fault_reset();
         }
+        self.guard.sent(sequence, vector, enabled);
         let sent_ns = self.clock.now_ns();
         self.send(Frame::Command(command), self.node());
         if k.is_multiple_of(u64::from(self.config.heartbeat_every_periods)) {
@@ -406,13 +402,8 @@ impl<B: CanBus> Core<'_, B> {
                 output: None,
             },
             Some(Wait::Feedback(fb)) => {
-                // The drive answers an enabled Command with its gates off
-                // and its fault bit: it tripped (its DriveStatus says why).
-                // Only after two periods with the gates on: the Feedback
-                // of the Command before the enable may still say disabled.
-                if fb.fault && !fb.enabled && self.gates_on_periods >= 3 {
-                    self.health.pending_trip = Some(FaultCode::DriveHardware);
-                }
+                // Its fault and enabled bits were judged against the Command
+                // it answers when it arrived (wire.rs: codes 23 and 24).
                 let sample = fb.to_sample(self.dc_bus_v);
                 let output = self.handle_event(Event::Feedback(sample), sent.vector);
                 Decided {

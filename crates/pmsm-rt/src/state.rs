@@ -144,11 +144,25 @@ pub enum FaultCode {
     TxOverrun = 18,
     /// The CAN interface is down (ENETDOWN).
     InterfaceDown = 19,
+    /// Two different frames claim one slot: a second Feedback for a period
+    /// already answered, a DriveStatus repeating an accepted sequence.
+    /// CAN has no authentication: one of them is not the drive's.
+    ConflictingFrames = 21,
+    /// A DriveStatus whose DC-bus voltage moved further from the last
+    /// accepted one than the bus capacitance allows
+    /// (`frame_check::DC_BUS_MAX_SLEW_V_PER_S`): forged or corrupt.
+    DcBusImplausible = 22,
+    /// The drive's Feedback says it has a latched fault (its `fault` bit).
+    DriveReportedFault = 23,
+    /// The drive's Feedback contradicts the Command it answers: not enabled
+    /// while the loop commands enable (and no fault said why), or enabled
+    /// while it commands the gates off.
+    DriveEnableMismatch = 24,
 }
 
 impl FaultCode {
     /// Every code, in order.
-    pub const ALL: [FaultCode; 18] = [
+    pub const ALL: [FaultCode; 22] = [
         FaultCode::LostFeedback,
         FaultCode::DriveWatchdog,
         FaultCode::DriveHardware,
@@ -167,6 +181,10 @@ impl FaultCode {
         FaultCode::CanBusOff,
         FaultCode::TxOverrun,
         FaultCode::InterfaceDown,
+        FaultCode::ConflictingFrames,
+        FaultCode::DcBusImplausible,
+        FaultCode::DriveReportedFault,
+        FaultCode::DriveEnableMismatch,
     ];
 
     /// The number of the code (docs/faults.md).
@@ -207,6 +225,10 @@ impl FaultCode {
             FaultCode::CanBusOff => "can-bus-off",
             FaultCode::TxOverrun => "tx-overrun",
             FaultCode::InterfaceDown => "interface-down",
+            FaultCode::ConflictingFrames => "conflicting-frames",
+            FaultCode::DcBusImplausible => "dc-bus-implausible",
+            FaultCode::DriveReportedFault => "drive-reported-fault",
+            FaultCode::DriveEnableMismatch => "drive-enable-mismatch",
         }
     }
 
@@ -233,6 +255,12 @@ impl FaultCode {
             FaultCode::CanBusOff => "the CAN controller is bus-off",
             FaultCode::TxOverrun => "the transmit queue stays full (ENOBUFS)",
             FaultCode::InterfaceDown => "the CAN interface is down",
+            FaultCode::ConflictingFrames => {
+                "two different frames for one period or sequence (duplicate or forged)"
+            }
+            FaultCode::DcBusImplausible => "a DC-bus voltage jump no bus capacitance allows",
+            FaultCode::DriveReportedFault => "the drive's Feedback reports a latched fault",
+            FaultCode::DriveEnableMismatch => "the drive's enabled state contradicts the Command",
         }
     }
 
@@ -261,6 +289,10 @@ impl FaultCode {
             FaultCode::CanBusOff => Some(0x8140),
             FaultCode::TxOverrun => Some(0x8110),
             FaultCode::InterfaceDown => Some(0x8100),
+            FaultCode::ConflictingFrames => Some(0x8100),
+            FaultCode::DcBusImplausible => None,
+            FaultCode::DriveReportedFault => Some(0x1000),
+            FaultCode::DriveEnableMismatch => Some(0x8100),
         }
     }
 }

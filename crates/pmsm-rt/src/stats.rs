@@ -70,6 +70,22 @@ pub struct LoopStats {
     pub max_lag_ns: u64,
     /// Frames that failed to decode (counted, ignored).
     pub bad_frames: u64,
+    /// Feedbacks for a period already answered (a duplicate or a forgery:
+    /// the conflict is a fault).
+    pub duplicate_feedback: u64,
+    /// Feedbacks that answer no Command in flight (stale or forged):
+    /// rejected.
+    pub stale_feedback: u64,
+    /// Feedbacks that latch another vector than the Command they claim to
+    /// answer: rejected.
+    pub inconsistent_feedback: u64,
+    /// Feedbacks whose enabled bit contradicts the Command they answer.
+    pub feedback_enable_mismatches: u64,
+    /// DriveStatus frames with a repeated or stale sequence: rejected.
+    pub stale_drive_status: u64,
+    /// DriveStatus frames with a DC-bus jump beyond the slew bound:
+    /// rejected.
+    pub implausible_drive_status: u64,
     /// Frames from other nodes or of functions the controller does not use.
     pub ignored_frames: u64,
     /// Receive errors of the bus (other than closed).

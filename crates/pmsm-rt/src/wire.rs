@@ -3,6 +3,7 @@
 
 use crate::config::RtMode;
 use crate::error::RtError;
+use crate::frame_check::{FeedbackVerdict, StatusVerdict};
 use crate::loop_core::{Core, Due};
 use crate::state::FaultCode;
 use crate::stats::StopReason;
@@ -111,7 +112,7 @@ impl<B: CanBus> Core<'_, B> {
             }
             Frame::Feedback(fb) => {
                 if self.unanswered_last != Some(fb.sequence) {
-                    self.stats.late_feedback += 1;
+                    self.on_unawaited_feedback(&fb);
                 }
             }
             Frame::Command(_) | Frame::LoadCommand(_) => self.stats.ignored_frames += 1,
@@ -124,6 +125,18 @@ impl<B: CanBus> Core<'_, B> {
     /// the loop's own recovery answers the gap that caused it; a hardware
     /// fault flag is one whenever it is set.
     fn on_drive_status(&mut self, s: DriveStatus) {
+        match self.guard.status(&s, self.period) {
+            StatusVerdict::Accepted => {}
+            StatusVerdict::Stale => {
+                self.stats.stale_drive_status += 1;
+                return;
+            }
+            StatusVerdict::Implausible => {
+                self.stats.implausible_drive_status += 1;
+                self.flag(FaultCode::DcBusImplausible);
+                return;
+            }
+        }
         // While the fault reset of a clear is still going out, a status
         // the drive sent before it took the reset says nothing new.
         self.health.drive_hardware = self.fault_reset_periods == 0
@@ -146,6 +159,58 @@ impl<B: CanBus> Core<'_, B> {
         if self.health.drive_hardware {
             self.health.pending_trip = Some(FaultCode::DriveHardware);
         }
+    }
+
+    /// A trip for the end of this period, unless one is pending already.
+    fn flag(&mut self, code: FaultCode) {
+        self.health.pending_trip.get_or_insert(code);
+    }
+
+    /// A Feedback that is not the one awaited: a second answer for a
+    /// period already answered is a conflict (fault); otherwise a late
+    /// answer to a period given up on, or one to no Command in flight.
+    fn on_unawaited_feedback(&mut self, fb: &Feedback) {
+        if self.guard.answered(fb.sequence) {
+            self.stats.duplicate_feedback += 1;
+            self.flag(FaultCode::ConflictingFrames);
+        } else {
+            self.stats.late_feedback += 1;
+        }
+    }
+
+    /// Judges a Feedback with an awaited sequence; `true` if the loop may
+    /// step on it. Its fault and enabled bits are honoured: a latched
+    /// fault while the loop runs the drive, or an enabled state that
+    /// contradicts the Command, is a fault (the sample is still real).
+    fn accept_feedback(&mut self, fb: &Feedback) -> bool {
+        let commanded_enable = match self.guard.feedback(fb) {
+            FeedbackVerdict::Fresh { commanded_enable } => commanded_enable,
+            FeedbackVerdict::Duplicate => {
+                self.stats.duplicate_feedback += 1;
+                self.flag(FaultCode::ConflictingFrames);
+                return false;
+            }
+            FeedbackVerdict::NotSent => {
+                self.stats.stale_feedback += 1;
+                return false;
+            }
+            FeedbackVerdict::Inconsistent => {
+                self.stats.inconsistent_feedback += 1;
+                return false;
+            }
+        };
+        // The drive clears a watchdog trip on a Command with enable = 1:
+        // a latched fault in its answer to one is a fault it keeps.
+        if fb.fault && commanded_enable && self.state.gates_on() {
+            self.flag(FaultCode::DriveReportedFault);
+        }
+        if commanded_enable != fb.enabled {
+            self.stats.feedback_enable_mismatches += 1;
+            if !fb.fault {
+                self.flag(FaultCode::DriveEnableMismatch);
+            }
+        }
+        true
     }
 
     /// Waits for Feedback `sequence` until `deadline_ns`, handling every
@@ -174,17 +239,22 @@ impl<B: CanBus> Core<'_, B> {
             };
             match Frame::decode(&raw) {
                 Ok((node, Frame::Feedback(fb))) if node == self.node() => {
-                    if fb.sequence == sequence {
+                    let awaited = fb.sequence == sequence;
+                    let early = Some(fb.sequence) == early_sequence;
+                    if !awaited && !early {
+                        self.on_unawaited_feedback(&fb);
+                        continue;
+                    }
+                    if !self.accept_feedback(&fb) {
+                        continue;
+                    }
+                    if awaited {
                         let rtt = self.clock.now_ns().saturating_sub(sent_ns);
                         self.stats.round_trip.record(rtt);
                         return Wait::Feedback(fb);
                     }
-                    if Some(fb.sequence) == early_sequence {
-                        self.early_feedback = Some(fb);
-                        return Wait::Lost;
-                    }
-                    // An answer to a period already given up on.
-                    self.stats.late_feedback += 1;
+                    self.early_feedback = Some(fb);
+                    return Wait::Lost;
                 }
                 Ok((node, frame)) => {
                     self.handle_other(node, frame);
@@ -289,6 +359,7 @@ impl<B: CanBus> Core<'_, B> {
         }
         if self.config.mode == RtMode::FreeRunning {
             let c = Command::safe(self.command_sequence);
+            self.guard.sent(c.sequence, c.vector, c.enable);
             self.send(Frame::Command(c), self.node());
         }
         let deadline = Instant::now() + self.config.shutdown_timeout;

@@ -124,9 +124,11 @@ fn an_over_current_on_the_drive_is_a_fault_within_three_periods_and_clears() {
         at + 1000,
         None,
     );
-    // The drive trips in period `at`; its Feedback says so in that period,
-    // the loop latches it in the period it reads that Feedback and sends
-    // enable = 0 from the next one.
+    // The drive trips in period `at`; its Feedback's fault bit says so in
+    // that period (drive-reported-fault), the loop latches it in the period
+    // it reads that Feedback and sends enable = 0 from the next one. The
+    // DriveStatus that names the cause (drive-hardware) follows within its
+    // 400-period interval.
     let (fault, safe) = fault_and_safe(&t, 0);
     assert!(
         (at..=at + 2).contains(&fault),
@@ -135,10 +137,10 @@ fn an_over_current_on_the_drive_is_a_fault_within_three_periods_and_clears() {
     assert_eq!(safe, fault + 1);
     assert_eq!(
         t[fault as usize].state,
-        LoopState::Fault(FaultCode::DriveHardware)
+        LoopState::Fault(FaultCode::DriveReportedFault)
     );
     let first = t[fault as usize].first_fault.expect("the first fault");
-    assert_eq!(first.code, FaultCode::DriveHardware);
+    assert_eq!(first.code, FaultCode::DriveReportedFault);
     assert_eq!(first.snapshot.period, fault);
     assert!(
         (400.0..600.0).contains(&first.snapshot.speed_rpm),
@@ -148,7 +150,13 @@ fn an_over_current_on_the_drive_is_a_fault_within_three_periods_and_clears() {
     assert!(first.snapshot.dc_bus_v > 300.0 && first.snapshot.flux_wb > 0.0);
     assert!(t[fault as usize]
         .latched_faults
-        .contains(FaultCode::DriveHardware));
+        .contains(FaultCode::DriveReportedFault));
+    assert!(
+        t[fault as usize + 400]
+            .latched_faults
+            .contains(FaultCode::DriveHardware),
+        "the DriveStatus names the over-current"
+    );
     assert_eq!(outcomes, [Outcome::Applied, Outcome::Applied]);
     // Control again: the last second at 500 rpm, no fault latched.
     let last = t.last().unwrap();

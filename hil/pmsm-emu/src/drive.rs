@@ -65,8 +65,9 @@ pub struct Emulator {
     /// Node lifetime: watchdog trips and bad frames as DriveStatus reports
     /// them (saturating), the last LoadCommand the stand took, the
     /// heartbeat counter.
-    watchdog_trips: u16,
-    bad_frames_reported: u16,
+    watchdog_trips: u8,
+    bad_frames_reported: u8,
+    status_sequence: u8,
     last_load_sequence: u8,
     heartbeat_counter: u32,
     runs: Vec<EmuRun>,
@@ -124,6 +125,7 @@ impl Emulator {
             recorder,
             watchdog_trips: 0,
             bad_frames_reported: 0,
+            status_sequence: 0,
             last_load_sequence: 0,
             heartbeat_counter: 0,
             runs: Vec::new(),
@@ -250,7 +252,7 @@ impl Emulator {
 
     fn on_bad_frame(&mut self, was_command: bool, now_ns: u64) -> Result<(), EmuError> {
         self.stats.bad_frames += 1;
-        self.bad_frames_reported = self.bad_frames_reported.saturating_add(1);
+        self.bad_frames_reported = self.bad_frames_reported.wrapping_add(1);
         self.run.faults.insert(FaultFlags::BAD_FRAME);
         if was_command {
             self.no_valid_command(now_ns)?;
@@ -310,7 +312,7 @@ impl Emulator {
         self.protection.trip_watchdog();
         self.run.command_sequence.forget_phase();
         self.latch_safe(now_ns)?;
-        self.watchdog_trips = self.watchdog_trips.saturating_add(1);
+        self.watchdog_trips = self.watchdog_trips.wrapping_add(1);
         self.stats.watchdog_trips += 1;
         Ok(())
     }
@@ -480,7 +482,8 @@ impl Emulator {
             &sample,
             next.vector().unwrap_or(VoltageVector::V0),
             self.run.enabled,
-            !self.run.faults.is_empty() || self.protection.tripped(),
+            // Latched faults only (bad frame and sequence gap are events).
+            self.protection.tripped(),
             c.sequence,
         );
         self.emit(Frame::Feedback(fb), send);
@@ -521,7 +524,9 @@ impl Emulator {
             },
             watchdog_trips: self.watchdog_trips,
             bad_frames: self.bad_frames_reported,
+            sequence: self.status_sequence,
         };
+        self.status_sequence = self.status_sequence.wrapping_add(1);
         self.emit(Frame::DriveStatus(status), send);
         // Event bits are latched until reported once; the trips stay
         // latched until a fault reset finds their cause gone.

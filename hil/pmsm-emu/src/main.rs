@@ -334,6 +334,12 @@ fn run(args: Args) -> Result<(), Failure> {
         s.plant_errors,
         bus_stats
     )?;
+    say!(
+        "pmsm-emu: rejected commands: {} repeated, {} stale sequence, {} outside a run",
+        s.repeated_commands,
+        s.stale_sequence_commands,
+        s.commands_outside_run
+    )?;
     if let Some(p) = &args.trace {
         say!(
             "pmsm-emu: trace of {} run(s) in {}",

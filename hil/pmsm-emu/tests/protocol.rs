@@ -129,11 +129,13 @@ fn malformed_frames_are_counted_and_change_nothing() {
     feed(&mut e, &RawFrame::new(0x7FF, &[0; 8]).unwrap(), 10);
     assert_eq!(e.stats().bad_frames, 4);
     assert_eq!(e.stats().ignored_frames, 2);
-    // The next good Command carries on; its status reports the bad frames.
+    // The next good Command carries on. Bad frames are an event DriveStatus
+    // reports, not a latched fault: Feedback's fault bit stays clear (the
+    // loop trips on it).
     let (_, out) = feed(&mut e, &command(VoltageVector::V1, true, 1), 20);
     assert!(
-        feedback_of(&out).fault,
-        "bad-frame fault bit shows in Feedback"
+        !feedback_of(&out).fault,
+        "an event bit is not a latched fault"
     );
 }
 

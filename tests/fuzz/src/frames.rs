@@ -71,6 +71,7 @@ pub enum AnyMessage {
         vector: u8,
         enable: bool,
         sequence: u8,
+        fault_reset: bool,
     },
     Feedback {
         i_a_raw: i16,
@@ -97,12 +98,14 @@ pub enum AnyMessage {
         dc_bus_raw: u16,
         faults: u8,
         enabled: bool,
-        watchdog_trips: u16,
-        bad_frames: u16,
+        watchdog_trips: u8,
+        bad_frames: u8,
+        sequence: u8,
     },
     Heartbeat {
         state: u8,
         counter: u32,
+        faults: u8,
     },
 }
 
@@ -126,7 +129,11 @@ impl AnyMessage {
                 vector: v,
                 enable,
                 sequence,
-            } => Frame::Command(Command::new(vector(v), enable, sequence)),
+                fault_reset,
+            } => Frame::Command(Command {
+                fault_reset,
+                ..Command::new(vector(v), enable, sequence)
+            }),
             AnyMessage::Feedback {
                 i_a_raw,
                 i_b_raw,
@@ -172,6 +179,7 @@ impl AnyMessage {
                 enabled,
                 watchdog_trips,
                 bad_frames,
+                sequence,
             } => Frame::DriveStatus(DriveStatus {
                 dc_bus_raw,
                 faults: FaultFlags::from_bits(faults & FaultFlags::ALL.bits())
@@ -183,8 +191,13 @@ impl AnyMessage {
                 },
                 watchdog_trips,
                 bad_frames,
+                sequence,
             }),
-            AnyMessage::Heartbeat { state, counter } => Frame::Heartbeat(Heartbeat {
+            AnyMessage::Heartbeat {
+                state,
+                counter,
+                faults,
+            } => Frame::Heartbeat(Heartbeat {
                 state: [
                     NodeState::BootUp,
                     NodeState::Stopped,
@@ -192,6 +205,8 @@ impl AnyMessage {
                     NodeState::PreOperational,
                 ][usize::from(state % 4)],
                 counter,
+                faults: FaultFlags::from_bits(faults & FaultFlags::ALL.bits())
+                    .expect("masked to the defined bits"),
             }),
         }
     }

@@ -5,9 +5,9 @@
 //! corpus input also passes its target's check here, without libFuzzer.
 
 use pmsm_api::{
-    Action, BusStatus, ControllerKind, ErrorCode, FaultInfo, FaultStatus, Field, FieldStat,
-    LatencyUs, LoopStatus, RecordFormat, RecordingSummary, Reply, ReplyBody, Request, RequestError,
-    ServerMessage, Status, TelemetryWindow,
+    Action, BusStatus, ControllerKind, ErrorCode, FaultInfo, FaultSnapshot, FaultStatus, Field,
+    FieldStat, LatencyUs, LoopStatus, RecordFormat, RecordingSummary, Reply, ReplyBody, Request,
+    RequestError, ServerMessage, Status, TelemetryWindow,
 };
 use pmsm_core::VoltageVector;
 use pmsm_fuzz::emu::{check_emulator, FLAG_TICK};
@@ -35,6 +35,11 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
             drive,
         ),
         ("command-safe", Command::safe(255).into(), drive),
+        (
+            "command-fault-reset",
+            Command::safe(7).with_fault_reset().into(),
+            drive,
+        ),
         (
             "feedback",
             Feedback {
@@ -73,6 +78,7 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
                 state: DriveState::Safe,
                 watchdog_trips: 1,
                 bad_frames: 3,
+                sequence: 9,
             }
             .into(),
             drive,
@@ -82,6 +88,7 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
             Heartbeat {
                 state: NodeState::Operational,
                 counter: 12,
+                faults: FaultFlags::NONE,
             }
             .into(),
             NodeId::CONTROLLER,
@@ -91,6 +98,7 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
             Heartbeat {
                 state: NodeState::Stopped,
                 counter: 3,
+                faults: FaultFlags::WATCHDOG,
             }
             .into(),
             drive,
@@ -200,11 +208,26 @@ fn status() -> Status {
         faults: FaultStatus {
             latched: Some(FaultInfo {
                 code: 9,
-                name: "drive communication timeout".into(),
-                cia402_error_code: Some(0x8130),
+                name: "over-current".into(),
+                cia402_error_code: Some(0x2310),
                 period: 20_000,
             }),
             count: 1,
+            active_mask: Some(1 << 8),
+            latched_mask: Some(1 << 8 | 1 << 22),
+            active: Some(vec!["over-current".into()]),
+            warnings: Some(vec!["torque-limit".into(), "can-error-passive".into()]),
+            snapshot: Some(FaultSnapshot {
+                period: 20_000,
+                speed_rpm: 998.0,
+                speed_ref_rpm: 1000.0,
+                i_a_a: Some(12.5),
+                i_b_a: None,
+                torque_nm: 2.1,
+                torque_ref_nm: 2.4,
+                flux_wb: 0.175,
+                dc_bus_v: 311.0,
+            }),
         },
         loop_status: LoopStatus {
             periods: 200_000,
@@ -329,7 +352,14 @@ fn step(raw: &RawFrame, dt_us: u16, flags: u8) -> Vec<u8> {
 /// "stopped" heartbeat that ends the run.
 fn emulator_session(free_running: bool) -> Vec<u8> {
     let drive = node(1);
-    let heartbeat = |state| Heartbeat { state, counter: 0 }.encode_for(NodeId::CONTROLLER);
+    let heartbeat = |state| {
+        Heartbeat {
+            state,
+            counter: 0,
+            faults: FaultFlags::NONE,
+        }
+        .encode_for(NodeId::CONTROLLER)
+    };
     let mut input = vec![u8::from(free_running)];
     input.extend(step(&heartbeat(NodeState::BootUp), 0, FLAG_TICK));
     input.extend(step(&heartbeat(NodeState::Operational), 10, 0));

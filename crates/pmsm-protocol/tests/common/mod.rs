@@ -48,11 +48,12 @@ pub fn drive_status() -> impl Strategy<Value = DriveStatus> {
         any::<u16>(),
         0u8..=FaultFlags::ALL.bits(),
         any::<bool>(),
-        any::<u16>(),
-        any::<u16>(),
+        any::<u8>(),
+        any::<u8>(),
+        any::<u8>(),
     )
         .prop_map(
-            |(dc_bus_raw, faults, enabled, watchdog_trips, bad_frames)| DriveStatus {
+            |(dc_bus_raw, faults, enabled, watchdog_trips, bad_frames, sequence)| DriveStatus {
                 dc_bus_raw,
                 faults: FaultFlags::from_bits(faults).unwrap(),
                 state: if enabled {
@@ -62,6 +63,7 @@ pub fn drive_status() -> impl Strategy<Value = DriveStatus> {
                 },
                 watchdog_trips,
                 bad_frames,
+                sequence,
             },
         )
 }

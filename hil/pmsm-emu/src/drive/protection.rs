@@ -175,11 +175,9 @@ pub struct Protection {
     present: FaultFlags,
 }
 
-/// The latching trips.
-const LATCHING: FaultFlags = FaultFlags::OVER_CURRENT
-    .union(FaultFlags::DC_BUS)
-    .union(FaultFlags::OVER_SPEED)
-    .union(FaultFlags::WATCHDOG);
+/// The latching trips: over-current, DC bus, over-speed, watchdog (the
+/// protocol's [`FaultFlags::LATCHED`], what Feedback's fault bit reports).
+const LATCHING: FaultFlags = FaultFlags::LATCHED;
 
 impl Protection {
     /// Nothing latched.
