@@ -2,7 +2,7 @@
 # Host check after the VM: what pmsmd reported over vcan (hil/vm/pmsmd-vcan.sh) is what was
 # asked: running at 1000 rpm within +-5 % with the 2 N m load measured, the same after the
 # controller switch with the new controller named, ready or disabled after quick stop and
-# disable, and the loop's counters printed.
+# disable, no fault active or latched (masks and names), and the loop's counters printed.
 # Usage: check-pmsmd-vcan.sh <guest output dir>
 set -euo pipefail
 
@@ -26,11 +26,17 @@ for name, s in (("loaded", loaded), ("switched", switched)):
 check(switched["controller"] == "ftc-ftdo-plus", f"controller after the switch: {switched['controller']}")
 check(end["state"] in ("ready", "disabled"), f"end state {end['state']}")
 check(end["faults"].get("latched") is None, f"a fault is latched at the end: {end['faults']}")
+for name, s in (("loaded", loaded), ("switched", switched), ("end", end)):
+    f = s["faults"]
+    # The daemon reports the masks and names (docs/faults.md); none set in this session.
+    check(f.get("latched_mask") == 0 and f.get("active_mask") == 0 and f.get("active") == [],
+          f"{name}: faults active or latched: {f}")
 lp = end["loop"]
 print(f"check-pmsmd-vcan: {lp['periods']} periods, {lp['overruns']} overruns, {lp['missed_periods']} missed, "
       f"{lp['lost_feedback']} lost and {lp['late_feedback']} late feedbacks, wake-up latency "
       f"p50 {lp['wake_latency_us']['p50']:.1f} us, p99 {lp['wake_latency_us']['p99']:.1f} us")
-print(f"check-pmsmd-vcan: loaded {loaded['speed_rpm']:.1f} rpm, after the switch {switched['speed_rpm']:.1f} rpm")
+print(f"check-pmsmd-vcan: loaded {loaded['speed_rpm']:.1f} rpm, after the switch {switched['speed_rpm']:.1f} rpm, "
+      f"warnings at the end {end['faults'].get('warnings')}")
 if problems:
     for p in problems:
         print("check-pmsmd-vcan:", p, file=sys.stderr)

@@ -223,6 +223,9 @@ mod tests {
             loop_dropped: 0,
             state: "running".into(),
             fault_code: 0,
+            active_mask: None,
+            latched_mask: None,
+            warnings_mask: None,
             last_command_id: None,
             values: Default::default(),
         }))

@@ -136,6 +136,19 @@ pub struct TelemetryWindow {
     pub state: String,
     /// Fault code latched at the last sample, 0 if none.
     pub fault_code: u16,
+    /// The fault conditions present at the last sample: bit `code - 1`
+    /// per code (`pmsm_rt::FaultSet`, docs/faults.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub active_mask: Option<u32>,
+    /// Every fault tripped since the last clear, at the last sample: bit
+    /// `code - 1` per code.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub latched_mask: Option<u32>,
+    /// The limits acting at the last sample (non-latching warnings): bit 0
+    /// torque, 1 current, 2 speed, 3 voltage, 4 CAN error-passive
+    /// (`pmsm_rt::Warning`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warnings_mask: Option<u32>,
     /// The id of the last command the loop applied, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_command_id: Option<u64>,

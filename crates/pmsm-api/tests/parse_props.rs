@@ -159,6 +159,7 @@ fn telemetry_window() -> impl Strategy<Value = TelemetryWindow> {
         "[a-z-]{0,12}",
         any::<u16>(),
         proptest::option::of(any::<u64>()),
+        proptest::option::of(any::<(u32, u32, u32)>()),
         proptest::collection::btree_map(
             field(),
             (telemetry_value(), telemetry_value(), telemetry_value())
@@ -173,6 +174,7 @@ fn telemetry_window() -> impl Strategy<Value = TelemetryWindow> {
                 state,
                 fault_code,
                 last_command_id,
+                masks,
                 values,
             )| {
                 TelemetryWindow {
@@ -184,6 +186,9 @@ fn telemetry_window() -> impl Strategy<Value = TelemetryWindow> {
                     loop_dropped,
                     state,
                     fault_code,
+                    active_mask: masks.map(|m| m.0),
+                    latched_mask: masks.map(|m| m.1),
+                    warnings_mask: masks.map(|m| m.2),
                     last_command_id,
                     values: values.into_iter().collect::<BTreeMap<_, _>>(),
                 }

@@ -59,6 +59,9 @@ fn window(seq: u64) -> TelemetryWindow {
         loop_dropped: 0,
         state: "running".into(),
         fault_code: 0,
+        active_mask: None,
+        latched_mask: None,
+        warnings_mask: None,
         last_command_id: None,
         values: [
             (pmsm_api::Field::SpeedRpm, FieldStat::new(500.0)),

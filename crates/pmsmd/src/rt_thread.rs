@@ -112,6 +112,9 @@ pub fn rt_config(config: &Config) -> Result<RtConfig, DaemonError> {
         nominal_dc_bus_v: crate::drive::sim::plant().dc_bus_v,
         telemetry_capacity: TELEMETRY_CAPACITY,
         telemetry_decimation: 1,
+        // The daemon never ends on a bus fault: a closed bus is
+        // Fault(bus-closed) with the loop up (lockstep() would end it).
+        end_on_bus_closed: false,
         ..base
     };
     rt.validate()
@@ -293,4 +296,19 @@ pub fn command_error(e: CommandError) -> RequestError {
         _ => ErrorCode::OutOfRange,
     };
     RequestError::new(code, e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_loop_stays_up_on_a_closed_bus_in_either_mode() {
+        for mode in [DriveMode::Sim, DriveMode::Can] {
+            let mut config = Config::default();
+            config.drive.mode = mode;
+            let rt = rt_config(&config).expect("the default config runs");
+            assert!(!rt.end_on_bus_closed, "{mode:?}");
+        }
+    }
 }

@@ -21,6 +21,20 @@ pub struct Sample {
     pub state: DriveState,
     /// The id of the last command the loop applied, if it had one.
     pub last_command_id: Option<u64>,
+    /// Fault conditions present (bit `code - 1`), faults latched since the
+    /// last clear, and the warnings acting, at this period.
+    pub faults: SampleFaults,
+}
+
+/// The fault masks of one period (`pmsm_rt::FaultSet`, `Warnings`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SampleFaults {
+    /// Conditions present.
+    pub active_mask: u32,
+    /// Tripped since the last clear.
+    pub latched_mask: u32,
+    /// Limits acting.
+    pub warnings_mask: u32,
 }
 
 impl Sample {
@@ -49,6 +63,11 @@ impl Sample {
             values,
             state: t.state,
             last_command_id: crate::rt_thread::client_id(t.last_applied_id),
+            faults: SampleFaults {
+                active_mask: t.active_faults.0,
+                latched_mask: t.latched_faults.0,
+                warnings_mask: t.warnings.0,
+            },
         }
     }
 

@@ -160,6 +160,9 @@ impl Decimator {
             loop_dropped: std::mem::take(&mut self.loop_dropped),
             state: last.state.name().to_string(),
             fault_code: crate::state::fault_code(last.state),
+            active_mask: Some(last.faults.active_mask),
+            latched_mask: Some(last.faults.latched_mask),
+            warnings_mask: Some(last.faults.warnings_mask),
             last_command_id: last.last_command_id,
             values,
         });
@@ -183,6 +186,7 @@ mod tests {
             values,
             state: DriveState::Running,
             last_command_id: None,
+            faults: crate::sample::SampleFaults::default(),
         }
     }
 

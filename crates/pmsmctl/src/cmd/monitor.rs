@@ -402,6 +402,9 @@ mod tests {
             loop_dropped: 0,
             state: "running".into(),
             fault_code: 0,
+            active_mask: None,
+            latched_mask: None,
+            warnings_mask: None,
             last_command_id: Some(2),
             values: [(Field::SpeedRpm, FieldStat::new(999.0))].into(),
         };

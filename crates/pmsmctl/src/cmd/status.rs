@@ -1,7 +1,7 @@
 //! `pmsmctl status [--json]`: the daemon's status.
 
 use anyhow::{Context, Result};
-use pmsm_api::Status;
+use pmsm_api::{FaultStatus, Status};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -56,6 +56,7 @@ pub fn summary(s: &Status) -> String {
         None => "none latched".to_string(),
     };
     let _ = writeln!(out, "faults      {latched}; {} since start", s.faults.count);
+    fault_detail(&mut out, &s.faults);
     let _ = writeln!(
         out,
         "loop        {} periods, {} overruns ({} periods missed), feedback {} lost / {} late, {} bad frames, {} telemetry samples dropped",
@@ -80,4 +81,93 @@ pub fn summary(s: &Status) -> String {
         let _ = writeln!(out, "last command id {id}");
     }
     out
+}
+
+/// The active and latched masks, the warnings and the first fault's
+/// snapshot, where the daemon reports them.
+fn fault_detail(out: &mut String, f: &FaultStatus) {
+    let names = |v: &Option<Vec<String>>| match v.as_deref() {
+        Some([]) | None => "none".to_string(),
+        Some(n) => n.join(", "),
+    };
+    if f.active_mask.is_some() || f.latched_mask.is_some() {
+        let _ = writeln!(
+            out,
+            "            active {} (mask 0x{:08x}; a clear is refused while any is), latched since the last clear mask 0x{:08x}",
+            names(&f.active),
+            f.active_mask.unwrap_or(0),
+            f.latched_mask.unwrap_or(0)
+        );
+    }
+    if f.warnings.is_some() {
+        let _ = writeln!(out, "            warnings {}", names(&f.warnings));
+    }
+    if let Some(x) = &f.snapshot {
+        let amps = |v: Option<f64>| v.map_or("-".to_string(), |a| format!("{a:.2}"));
+        let _ = writeln!(
+            out,
+            "            first fault at period {}: speed {:.1} rpm (reference {:.1}), i_a {} A, i_b {} A, Te {:.3} N m (Te* {:.3}), |psi_s| {:.4} Wb, DC bus {:.1} V",
+            x.period,
+            x.speed_rpm,
+            x.speed_ref_rpm,
+            amps(x.i_a_a),
+            amps(x.i_b_a),
+            x.torque_nm,
+            x.torque_ref_nm,
+            x.flux_wb,
+            x.dc_bus_v
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pmsm_api::{FaultInfo, FaultSnapshot};
+
+    #[test]
+    fn the_fault_detail_names_the_active_faults_masks_warnings_and_snapshot() {
+        let f = FaultStatus {
+            latched: Some(FaultInfo {
+                code: 23,
+                name: "drive-reported-fault".into(),
+                cia402_error_code: Some(0x1000),
+                period: 6656,
+            }),
+            count: 1,
+            active_mask: Some(1 << 7),
+            latched_mask: Some(1 << 7 | 1 << 22),
+            active: Some(vec!["dc-bus-under-voltage".into()]),
+            warnings: Some(vec![]),
+            snapshot: Some(FaultSnapshot {
+                period: 6656,
+                speed_rpm: 498.0,
+                speed_ref_rpm: 500.0,
+                i_a_a: None,
+                i_b_a: Some(1.5),
+                torque_nm: 0.1,
+                torque_ref_nm: 0.2,
+                flux_wb: 0.17,
+                dc_bus_v: 179.9,
+            }),
+        };
+        let mut out = String::new();
+        fault_detail(&mut out, &f);
+        assert!(
+            out.contains("active dc-bus-under-voltage (mask 0x00000080;"),
+            "{out}"
+        );
+        assert!(
+            out.contains("latched since the last clear mask 0x00400080"),
+            "{out}"
+        );
+        assert!(out.contains("warnings none"), "{out}");
+        assert!(out.contains("first fault at period 6656"), "{out}");
+        assert!(out.contains("i_a - A, i_b 1.50 A"), "{out}");
+        assert!(out.contains("DC bus 179.9 V"), "{out}");
+        // A daemon that reports none of them: no detail lines.
+        let mut quiet = String::new();
+        fault_detail(&mut quiet, &FaultStatus::default());
+        assert!(quiet.is_empty(), "{quiet}");
+    }
 }

@@ -4,8 +4,11 @@
 use super::CmdResult;
 use crate::config::DriveMode;
 use crate::shared::{lock, Shared};
-use pmsm_api::{BusStatus, FaultInfo, FaultStatus, LatencyUs, LoopStatus, ReplyBody, Status};
-use pmsm_rt::Percentiles;
+use crate::state::DriveState;
+use pmsm_api::{
+    BusStatus, FaultInfo, FaultSnapshot, FaultStatus, LatencyUs, LoopStatus, ReplyBody, Status,
+};
+use pmsm_rt::{FaultRecord, FaultSet, Percentiles, Warning, Warnings};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
@@ -52,16 +55,17 @@ pub fn build(shared: &Shared) -> Status {
         speed_setpoint_rpm: lock(&shared.setpoints).speed_rpm,
         load_nm: finite_or(load_nm, 0.0),
         last_command_id: shared.last_command_id(),
-        faults: FaultStatus {
-            latched: state.fault().map(|f| FaultInfo {
-                code: f.code(),
-                name: f.name().to_string(),
-                cia402_error_code: f.cia402_error_code(),
-                period: rt.period,
-            }),
-            count: rt.fault_trips,
-            ..FaultStatus::default()
-        },
+        faults: fault_status(
+            state,
+            rt.period,
+            rt.fault_trips,
+            &FaultRecord {
+                active: rt.active_faults,
+                latched: rt.latched_faults,
+                warnings: rt.warnings,
+                first: rt.first_fault,
+            },
+        ),
         loop_status: LoopStatus {
             periods: shared.link.periods().max(rt.periods),
             overruns: rt.overruns,
@@ -91,5 +95,116 @@ pub fn build(shared: &Shared) -> Status {
         }
         .to_string(),
         uptime_s: shared.started.elapsed().as_secs_f64(),
+    }
+}
+
+/// The faults of `state` (the newest drive state) and of the loop's fault
+/// record `r` as of its snapshot of `period`, with `trips` entries into
+/// Fault so far: the latched fault, the active and latched masks with the
+/// active names, the warnings, and the first fault's snapshot.
+fn fault_status(state: DriveState, period: u64, trips: u64, r: &FaultRecord) -> FaultStatus {
+    // The first fault's snapshot names the period it latched in; a fault
+    // the snapshot does not know yet (the state is fresher) has the
+    // snapshot's period.
+    let first = r.first.filter(|f| state.fault() == Some(f.code));
+    FaultStatus {
+        latched: state.fault().map(|f| FaultInfo {
+            code: f.code(),
+            name: f.name().to_string(),
+            cia402_error_code: f.cia402_error_code(),
+            period: first.map_or(period, |f| f.snapshot.period),
+        }),
+        count: trips,
+        active_mask: Some(r.active.0),
+        latched_mask: Some(r.latched.0),
+        active: Some(fault_names(r.active)),
+        warnings: Some(warning_names(r.warnings)),
+        snapshot: r.first.map(|f| snapshot(&f.snapshot)),
+    }
+}
+
+/// The names of the codes in `set`, in code order.
+pub fn fault_names(set: FaultSet) -> Vec<String> {
+    set.iter().map(|c| c.name().to_string()).collect()
+}
+
+/// The names of the warnings in `w`, in bit order.
+pub fn warning_names(w: Warnings) -> Vec<String> {
+    Warning::ALL
+        .into_iter()
+        .filter(|x| w.contains(*x))
+        .map(|x| x.name().to_string())
+        .collect()
+}
+
+/// A current of NaN (no Feedback in that period) is none on the wire.
+fn snapshot(s: &pmsm_rt::FaultSnapshot) -> FaultSnapshot {
+    let some = |v: f64| v.is_finite().then_some(v);
+    FaultSnapshot {
+        period: s.period,
+        speed_rpm: s.speed_rpm,
+        speed_ref_rpm: s.speed_ref_rpm,
+        i_a_a: some(s.i_a_a),
+        i_b_a: some(s.i_b_a),
+        torque_nm: s.torque_nm,
+        torque_ref_nm: s.torque_ref_nm,
+        flux_wb: s.flux_wb,
+        dc_bus_v: s.dc_bus_v,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pmsm_rt::{FaultCode, FirstFault};
+
+    #[test]
+    fn a_latched_fault_maps_to_its_masks_names_and_snapshot() {
+        let mut rt = FaultRecord::default();
+        rt.active.insert(FaultCode::DcBusUnderVoltage);
+        rt.latched.insert(FaultCode::DriveReportedFault);
+        rt.latched.insert(FaultCode::DcBusUnderVoltage);
+        rt.warnings = Warnings(Warning::TorqueLimit.bit() | Warning::CanErrorPassive.bit());
+        rt.first = Some(FirstFault {
+            code: FaultCode::DriveReportedFault,
+            snapshot: pmsm_rt::FaultSnapshot {
+                period: 6656,
+                speed_rpm: 498.0,
+                i_a_a: f64::NAN,
+                i_b_a: 1.5,
+                dc_bus_v: 179.9,
+                ..Default::default()
+            },
+        });
+        let f = fault_status(
+            DriveState::Fault(FaultCode::DriveReportedFault),
+            9000,
+            1,
+            &rt,
+        );
+        let latched = f.latched.expect("latched");
+        assert_eq!((latched.code, latched.period), (23, 6656));
+        assert_eq!(latched.name, "drive-reported-fault");
+        assert_eq!(latched.cia402_error_code, Some(0x1000));
+        assert_eq!(f.active_mask, Some(1 << 7));
+        assert_eq!(f.latched_mask, Some(1 << 7 | 1 << 22));
+        assert_eq!(f.active, Some(vec!["dc-bus-under-voltage".to_string()]));
+        assert_eq!(
+            f.warnings,
+            Some(vec![
+                "torque-limit".to_string(),
+                "can-error-passive".to_string()
+            ])
+        );
+        let snap = f.snapshot.expect("snapshot");
+        assert_eq!(
+            (snap.period, snap.i_a_a, snap.i_b_a),
+            (6656, None, Some(1.5))
+        );
+        // No fault: empty masks and lists, nothing latched.
+        let none = fault_status(DriveState::Running, 9000, 0, &FaultRecord::default());
+        assert!(none.latched.is_none() && none.snapshot.is_none());
+        assert_eq!((none.active_mask, none.latched_mask), (Some(0), Some(0)));
+        assert_eq!(none.active, Some(vec![]));
     }
 }
