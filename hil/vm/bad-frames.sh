@@ -48,8 +48,15 @@ send 011#0A0200000000D889
 send 011#0A05
 send 011#0A05000000000CE0
 send 011#0A050080000056D5
+# The drive's Feedbacks so far are counted apart: the flood's random ids hit the Feedback
+# id 0x021 too (1 frame in 2048), and those are not the drive's.
+sleep 0.3
+kill "$dump"
+wait "$dump" 2>/dev/null
 # A flood of foreign frames: random ids, lengths and data, as fast as it goes.
 cangen "$iface" -g 0 -I r -L r -D r -n 20000 || fail "cangen"
+candump -L -r 8388608 "$iface,021:7FF" >"$out/feedbacks-after.log" 2>>"$out/candump.err" &
+dump=$!
 sleep 0.5
 # The live stream goes on: sequence 5 is fresh and acted on.
 send 011#0A05000000000CEE
@@ -61,5 +68,5 @@ kill "$dump"
 wait "$dump" 2>/dev/null
 cat "$out/emu.txt"
 grep -q '^pmsm-emu: rejected commands' "$out/emu.txt" || fail "no summary from pmsm-emu"
-echo "bad-frames: $(grep -c ' 021#' "$out/feedbacks.log") Feedbacks on the drive's Feedback id"
+echo "bad-frames: $(grep -c ' 021#' "$out/feedbacks.log") Feedbacks before the flood, $(grep -c ' 021#' "$out/feedbacks-after.log") after it"
 echo "bad-frames: DONE (counts checked on the host)"

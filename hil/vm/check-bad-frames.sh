@@ -28,7 +28,11 @@ bad=$(sed -E 's/.* ([0-9]+) bad frames.*/\1/' <<<"$summary")
 # The wrong length, the bad CRC, the reserved bit, and whatever the flood put on 0x011
 # or on 0x700 and the LoadCommand id 0x031.
 ((bad >= 3)) || fail "$bad bad frames, expected at least 3"
-feedbacks=$(grep -c ' 021#' "$dir/feedbacks.log" || true)
-# Acted on: the five fresh Commands and the one after the flood, nothing else.
-((feedbacks == 6)) || fail "$feedbacks Feedbacks, expected 6 (one per fresh Command)"
-echo "check-bad-frames: $commands Commands decoded, 6 acted on, $bad bad frames, $rejected"
+# Acted on: the five fresh Commands before the flood and the one after it, nothing else
+# (the flood itself is not recorded: its random ids include the Feedback id).
+before=$(grep -c ' 021#' "$dir/feedbacks.log" || true)
+after=$(grep -c ' 021#' "$dir/feedbacks-after.log" || true)
+((before == 5 && after == 1)) ||
+    fail "$before Feedbacks before the flood and $after after it, expected 5 and 1 (one per fresh Command)"
+feedbacks=$((before + after))
+echo "check-bad-frames: $commands Commands decoded, $feedbacks acted on, $bad bad frames, $rejected"

@@ -398,6 +398,7 @@ fn free_running_loop_keeps_control_over_vcan() {
     let mut rows = vec![LoopRow::default(); periods as usize + 16];
     let mut n_rows = 0;
     let handle = rt_loop.start().unwrap();
+    let reader = handle.status_reader().clone();
     loop {
         let finished = handle.is_finished();
         for t in handle.telemetry().try_iter() {
@@ -412,6 +413,21 @@ fn free_running_loop_keeps_control_over_vcan() {
         std::thread::sleep(Duration::from_millis(env_u64("PMSM_READER_MS", 100)));
     }
     let stats = handle.join().unwrap();
+    // What the loop latched, and what it rejected of the drive's frames:
+    // a fault other than lost-feedback (which auto_reenable leaves) keeps
+    // the drive disabled for the rest of the run.
+    let end = reader.status();
+    println!(
+        "vcan faults: state {}, latched {:?}, first {:?}; feedback rejected: {} duplicate, {} stale, \
+         {} inconsistent, {} enable mismatches",
+        end.state,
+        end.latched_faults.iter().map(|c| c.name()).collect::<Vec<_>>(),
+        end.first_fault.map(|f| (f.code.name(), f.snapshot.period)),
+        stats.duplicate_feedback,
+        stats.stale_feedback,
+        stats.inconsistent_feedback,
+        stats.feedback_enable_mismatches
+    );
     std::thread::sleep(Duration::from_millis(100));
     let report = emu.finish().unwrap();
     write_diagnostics(&rows[..n_rows], &report);
