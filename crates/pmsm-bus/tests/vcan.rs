@@ -118,6 +118,10 @@ fn no_foreign_frame_slips_in_while_opening() {
 /// A receiver that does not read while 20000 frames arrive loses some
 /// (the socket's receive buffer is far smaller): `SO_RXQ_OVFL` reports
 /// every one of them, so received + dropped is exactly what was sent.
+/// The frames go out in bursts of 100 with a pause between: vcan hands
+/// each to the kernel's per-CPU backlog (`netdev_max_backlog`, 1000), and
+/// a burst beyond that is dropped there, before any socket, where no
+/// socket's counter sees it.
 #[test]
 fn receive_queue_drops_are_counted_from_so_rxq_ovfl() {
     use pmsm_bus::{BusError, BusEvents};
@@ -125,6 +129,9 @@ fn receive_queue_drops_are_counted_from_so_rxq_ovfl() {
     let mut rx = SocketCanBus::open(&ifname(), &[IdFilter::exact(0x300)]).unwrap();
     let mut sent = 0u64;
     for seq in 0..20_000 {
+        if seq % 100 == 0 {
+            std::thread::sleep(Duration::from_micros(500));
+        }
         match tx.send(&frame(0x300, seq)) {
             Ok(()) => sent += 1,
             // vcan has no transmit queue to fill, but stay honest if it did.
@@ -132,10 +139,17 @@ fn receive_queue_drops_are_counted_from_so_rxq_ovfl() {
             Err(e) => panic!("{e}"),
         }
     }
-    // One more after the flood, read last, carries the final counter.
+    // The kernel reports the drops with the next frame it queues: the
+    // frames kept in the full queue carry only the drops before them. So
+    // the queue is read empty first (once the backlog has been delivered),
+    // and then one more frame, which finds room, carries the final count.
+    std::thread::sleep(Duration::from_millis(50));
+    let mut received = 0u64;
+    while rx.try_recv().unwrap().is_some() {
+        received += 1;
+    }
     tx.send(&frame(0x300, u32::MAX)).unwrap();
     sent += 1;
-    let mut received = 0u64;
     while let Some(f) = rx
         .recv_deadline(Instant::now() + Duration::from_millis(200))
         .unwrap()
