@@ -97,6 +97,7 @@ mod command;
 mod config;
 mod error;
 mod flight;
+mod frame_check;
 mod histogram;
 mod loop_core;
 mod period;
@@ -107,6 +108,7 @@ mod standstill;
 mod state;
 mod stats;
 mod status;
+mod supervisor;
 mod telemetry;
 mod wire;
 
@@ -127,4 +129,8 @@ pub use sched::{RealtimeOutcome, RealtimeSetup};
 pub use state::{DriveCommand, FaultCode, LoopState, Refusal};
 pub use stats::{LoopStats, StopReason};
 pub use status::{BusCounters, LoopStatus, StatusReader};
+pub use supervisor::{
+    FaultLimits, FaultRecord, FaultSet, FaultSnapshot, Findings, FirstFault, OutputSignals,
+    Signals, Supervisor, Warning, Warnings,
+};
 pub use telemetry::Telemetry;

@@ -6,6 +6,7 @@
 use crate::command::CommandId;
 use crate::histogram::Percentiles;
 use crate::state::{FaultCode, LoopState, Refusal};
+use crate::supervisor::{FaultSet, FaultSnapshot, FirstFault, Warnings};
 use core::sync::atomic::{fence, AtomicU64, Ordering};
 use pmsm_bus::BusStats;
 use pmsm_control::ControllerKind;
@@ -103,6 +104,15 @@ pub struct LoopStatus {
     pub max_lag_ns: u64,
     /// The bus endpoint's counters.
     pub bus: BusCounters,
+    /// The fault conditions present in the last period.
+    pub active_faults: FaultSet,
+    /// Every fault tripped since the last clear.
+    pub latched_faults: FaultSet,
+    /// The limits acting in the last period (non-latching).
+    pub warnings: Warnings,
+    /// The first fault since the last clear, with the signals when it
+    /// latched.
+    pub first_fault: Option<FirstFault>,
 }
 
 impl LoopStatus {
@@ -141,11 +151,17 @@ impl LoopStatus {
             lag_ns: 0,
             max_lag_ns: 0,
             bus: BusCounters::default(),
+            active_faults: FaultSet::EMPTY,
+            latched_faults: FaultSet::EMPTY,
+            warnings: Warnings::default(),
+            first_fault: None,
         }
     }
 
     fn to_words(self) -> [u64; WORDS] {
         let p = self.wake_latency;
+        let first = self.first_fault;
+        let snap = first.map(|f| f.snapshot).unwrap_or_default();
         [
             self.period,
             self.periods,
@@ -187,6 +203,19 @@ impl LoopStatus {
             self.controller_steps,
             self.no_feedback_due,
             self.held_with_gates_off,
+            u64::from(self.active_faults.0),
+            u64::from(self.latched_faults.0),
+            u64::from(self.warnings.0),
+            first.map_or(0, |f| u64::from(f.code.code())),
+            snap.period,
+            snap.speed_rpm.to_bits(),
+            snap.speed_ref_rpm.to_bits(),
+            snap.i_a_a.to_bits(),
+            snap.i_b_a.to_bits(),
+            snap.torque_nm.to_bits(),
+            snap.torque_ref_nm.to_bits(),
+            snap.flux_wb.to_bits(),
+            snap.dc_bus_v.to_bits(),
         ]
     }
 
@@ -236,11 +265,28 @@ impl LoopStatus {
                 rx_queue_full_drops: w[34],
                 tx_queue_full: w[35],
             },
+            active_faults: FaultSet(w[40] as u32),
+            latched_faults: FaultSet(w[41] as u32),
+            warnings: Warnings(w[42] as u32),
+            first_fault: FaultCode::from_code(w[43] as u16).map(|code| FirstFault {
+                code,
+                snapshot: FaultSnapshot {
+                    period: w[44],
+                    speed_rpm: f64::from_bits(w[45]),
+                    speed_ref_rpm: f64::from_bits(w[46]),
+                    i_a_a: f64::from_bits(w[47]),
+                    i_b_a: f64::from_bits(w[48]),
+                    torque_nm: f64::from_bits(w[49]),
+                    torque_ref_nm: f64::from_bits(w[50]),
+                    flux_wb: f64::from_bits(w[51]),
+                    dc_bus_v: f64::from_bits(w[52]),
+                },
+            }),
         }
     }
 }
 
-const WORDS: usize = 40;
+const WORDS: usize = 53;
 
 /// The state as one word: the state's index, the fault code above it.
 pub(crate) fn state_word(s: LoopState) -> u64 {
@@ -271,6 +317,7 @@ fn refusal_word(r: Option<Refusal>) -> u64 {
         None => 0,
         Some(Refusal::QuickStopActive) => 2,
         Some(Refusal::FaultLatched(code)) => 1 | u64::from(code.code()) << 8,
+        Some(Refusal::FaultActive(code)) => 3 | u64::from(code.code()) << 8,
     }
 }
 
@@ -278,6 +325,7 @@ fn refusal_of_word(w: u64) -> Option<Refusal> {
     match w & 0xFF {
         1 => FaultCode::from_code((w >> 8) as u16).map(Refusal::FaultLatched),
         2 => Some(Refusal::QuickStopActive),
+        3 => FaultCode::from_code((w >> 8) as u16).map(Refusal::FaultActive),
         _ => None,
     }
 }
@@ -419,6 +467,23 @@ mod tests {
                 frames_sent: 11,
                 ..BusCounters::default()
             },
+            active_faults: FaultSet(0b101),
+            latched_faults: FaultSet(1 << 8),
+            warnings: Warnings(0b11),
+            first_fault: Some(FirstFault {
+                code: FaultCode::OverCurrent,
+                snapshot: FaultSnapshot {
+                    period: 6,
+                    speed_rpm: 900.0,
+                    speed_ref_rpm: 1000.0,
+                    i_a_a: 26.0,
+                    i_b_a: -13.0,
+                    torque_nm: 3.9,
+                    torque_ref_nm: 4.0,
+                    flux_wb: 0.09,
+                    dc_bus_v: 311.0,
+                },
+            }),
             ..LoopStatus::initial(ControllerKind::Pi)
         }
     }
@@ -451,7 +516,12 @@ mod tests {
         ] {
             assert_eq!(state_of_word(state_word(state)), state);
         }
-        for r in [None, Some(Refusal::QuickStopActive)] {
+        for r in [
+            None,
+            Some(Refusal::QuickStopActive),
+            Some(Refusal::FaultActive(FaultCode::InterfaceDown)),
+            Some(Refusal::FaultLatched(FaultCode::TxOverrun)),
+        ] {
             assert_eq!(refusal_of_word(refusal_word(r)), r);
         }
     }

@@ -245,7 +245,12 @@ mod tests {
     }
 
     fn heartbeat(state: NodeState, counter: u32) -> RawFrame {
-        Frame::Heartbeat(Heartbeat { state, counter }).encode(NodeId::CONTROLLER)
+        Frame::Heartbeat(Heartbeat {
+            state,
+            counter,
+            faults: pmsm_protocol::FaultFlags::NONE,
+        })
+        .encode(NodeId::CONTROLLER)
     }
 
     fn decode_all(bus: &mut InlineBus) -> Vec<Frame> {

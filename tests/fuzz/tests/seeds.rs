@@ -6,9 +6,9 @@
 
 use pmsm_api::{
     Action, BusStatus, ControllerKind, DumpSummary, DumpTrigger, ErrorCode, FaultInfo,
-    FaultStatus, Field, FieldStat, FlightRecorderStatus,
-    LatencyUs, LoopStatus, RecordFormat, RecordingSummary, Reply, ReplyBody, Request, RequestError,
-    ServerMessage, Status, TelemetryWindow,
+    FaultSnapshot, FaultStatus, Field, FieldStat, FlightRecorderStatus, LatencyUs, LoopStatus,
+    RecordFormat, RecordingSummary, Reply, ReplyBody, Request, RequestError, ServerMessage, Status,
+    TelemetryWindow,
 };
 use pmsm_core::VoltageVector;
 use pmsm_fuzz::emu::{check_emulator, FLAG_TICK};
@@ -36,6 +36,11 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
             drive,
         ),
         ("command-safe", Command::safe(255).into(), drive),
+        (
+            "command-fault-reset",
+            Command::safe(7).with_fault_reset().into(),
+            drive,
+        ),
         (
             "feedback",
             Feedback {
@@ -74,6 +79,7 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
                 state: DriveState::Safe,
                 watchdog_trips: 1,
                 bad_frames: 3,
+                sequence: 9,
             }
             .into(),
             drive,
@@ -83,6 +89,7 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
             Heartbeat {
                 state: NodeState::Operational,
                 counter: 12,
+                faults: FaultFlags::NONE,
             }
             .into(),
             NodeId::CONTROLLER,
@@ -92,6 +99,7 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
             Heartbeat {
                 state: NodeState::Stopped,
                 counter: 3,
+                faults: FaultFlags::WATCHDOG,
             }
             .into(),
             drive,
@@ -208,11 +216,26 @@ fn status() -> Status {
         faults: FaultStatus {
             latched: Some(FaultInfo {
                 code: 9,
-                name: "drive communication timeout".into(),
-                cia402_error_code: Some(0x8130),
+                name: "over-current".into(),
+                cia402_error_code: Some(0x2310),
                 period: 20_000,
             }),
             count: 1,
+            active_mask: Some(1 << 8),
+            latched_mask: Some(1 << 8 | 1 << 22),
+            active: Some(vec!["over-current".into()]),
+            warnings: Some(vec!["torque-limit".into(), "can-error-passive".into()]),
+            snapshot: Some(FaultSnapshot {
+                period: 20_000,
+                speed_rpm: 998.0,
+                speed_ref_rpm: 1000.0,
+                i_a_a: Some(12.5),
+                i_b_a: None,
+                torque_nm: 2.1,
+                torque_ref_nm: 2.4,
+                flux_wb: 0.175,
+                dc_bus_v: 311.0,
+            }),
         },
         loop_status: LoopStatus {
             periods: 200_000,
@@ -221,11 +244,17 @@ fn status() -> Status {
             lost_feedback: 2,
             late_feedback: 3,
             bad_frames: 4,
+            held_with_gates_off: 5,
             wake_latency_us: LatencyUs {
                 p50: 4.5,
                 p99: 12.0,
                 p999: 30.25,
                 max: 61.0,
+                range_us: 20_000.0,
+                beyond_range: 0,
+                p50_beyond_range: false,
+                p99_beyond_range: false,
+                p999_beyond_range: false,
             },
             lag_ms: 0.0,
             max_lag_ms: 0.5,
@@ -357,6 +386,9 @@ fn server_message_seeds() -> Vec<(String, Vec<u8>)> {
                 loop_dropped: 0,
                 state: "running".into(),
                 fault_code: 0,
+                active_mask: Some(0),
+                latched_mask: Some(0),
+                warnings_mask: Some(1),
                 last_command_id: Some(3),
                 values,
             }),
@@ -384,7 +416,14 @@ fn step(raw: &RawFrame, dt_us: u16, flags: u8) -> Vec<u8> {
 /// "stopped" heartbeat that ends the run.
 fn emulator_session(free_running: bool) -> Vec<u8> {
     let drive = node(1);
-    let heartbeat = |state| Heartbeat { state, counter: 0 }.encode_for(NodeId::CONTROLLER);
+    let heartbeat = |state| {
+        Heartbeat {
+            state,
+            counter: 0,
+            faults: FaultFlags::NONE,
+        }
+        .encode_for(NodeId::CONTROLLER)
+    };
     let mut input = vec![u8::from(free_running)];
     input.extend(step(&heartbeat(NodeState::BootUp), 0, FLAG_TICK));
     input.extend(step(&heartbeat(NodeState::Operational), 10, 0));

@@ -48,11 +48,12 @@ pub fn drive_status() -> impl Strategy<Value = DriveStatus> {
         any::<u16>(),
         0u8..=FaultFlags::ALL.bits(),
         any::<bool>(),
-        any::<u16>(),
-        any::<u16>(),
+        any::<u8>(),
+        any::<u8>(),
+        any::<u8>(),
     )
         .prop_map(
-            |(dc_bus_raw, faults, enabled, watchdog_trips, bad_frames)| DriveStatus {
+            |(dc_bus_raw, faults, enabled, watchdog_trips, bad_frames, sequence)| DriveStatus {
                 dc_bus_raw,
                 faults: FaultFlags::from_bits(faults).unwrap(),
                 state: if enabled {
@@ -62,6 +63,7 @@ pub fn drive_status() -> impl Strategy<Value = DriveStatus> {
                 },
                 watchdog_trips,
                 bad_frames,
+                sequence,
             },
         )
 }
@@ -102,7 +104,13 @@ pub fn node_state() -> impl Strategy<Value = NodeState> {
 }
 
 pub fn heartbeat() -> impl Strategy<Value = Heartbeat> {
-    (node_state(), any::<u32>()).prop_map(|(state, counter)| Heartbeat { state, counter })
+    (node_state(), any::<u32>(), 0u8..=FaultFlags::ALL.bits()).prop_map(|(state, counter, f)| {
+        Heartbeat {
+            state,
+            counter,
+            faults: FaultFlags::from_bits(f).unwrap_or(FaultFlags::NONE),
+        }
+    })
 }
 
 pub fn frame() -> impl Strategy<Value = Frame> {
