@@ -552,16 +552,25 @@ fn free_running_loop_keeps_control_over_vcan() {
         MIN_IN_BAND * 100.0
     );
     // Accounting: one wake-up per period sent plus the one that found the
-    // limit; each period sent stepped the controller or lost its feedback;
-    // the drive never saw more Commands than were sent (the last, safe one
+    // limit; each period sent stepped the controller, lost its feedback,
+    // had none due, or held with the gates off (its Feedback came while the
+    // drive was disabled or in Fault: on a host whose neighbours take the
+    // CPU, deadline misses trip the loop); the drive never saw more Commands than were sent (the last, safe one
     // included; an emulator that falls behind loses some in its socket
     // buffer: those show as its sequence gaps) and no damaged frame.
     assert_eq!(stats.periods, periods);
     assert_eq!(stats.wake_latency.count(), stats.periods + 1);
     assert_eq!(
         stats.periods,
-        stats.controller_steps + stats.lost_feedback + stats.no_feedback_due
+        stats.controller_steps
+            + stats.lost_feedback
+            + stats.no_feedback_due
+            + stats.held_with_gates_off,
+        "{stats:?}"
     );
+    if stats.fault_trips == 0 {
+        assert_eq!(stats.held_with_gates_off, 0, "gates on throughout");
+    }
     assert!(report.stats.commands <= stats.periods + 1);
     assert!(report.stats.commands > 0);
     assert_eq!(report.stats.bad_frames, 0);
