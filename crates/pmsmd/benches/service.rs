@@ -7,7 +7,10 @@
 //!   (pace max);
 //! - the loop's wake-up latency p50 / p99 / p99.9 / max at pace 1 with no
 //!   client, and with ten full-rate subscribers plus a client asking for
-//!   status in a tight loop, side by side.
+//!   status in a tight loop, side by side, beside the baseline of this
+//!   host: `cyclictest -m -t1 -p80 -i50` for as many periods (rt-tests; the
+//!   baseline row says so when it is not installed), with each row's ratio
+//!   to it.
 //!
 //! Optional argument: seconds per latency phase (default 5).
 
@@ -144,6 +147,61 @@ fn latency_phase(dir: &Path, name: &str, seconds: f64, load: bool) -> (LatencyUs
     )
 }
 
+/// The kernel's wake-up latency at the loop's period on this host, the
+/// floor the loop's figures are read against: `cyclictest` at SCHED_FIFO
+/// 80, 50 us, for `periods` periods; p50, p99, p99.9 and max in us.
+fn cyclictest_us(periods: u64) -> Result<[f64; 4], String> {
+    let out = std::process::Command::new("cyclictest")
+        .args(["-m", "-t1", "-p80", "-i50", "-q", "-h", "20000", "-l"])
+        .arg(periods.to_string())
+        .output()
+        .map_err(|e| format!("cyclictest: {e} (install rt-tests)"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "cyclictest failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ));
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let (mut bins, mut overflow, mut max_us) = (Vec::new(), 0u64, None);
+    for line in text.lines().map(str::trim) {
+        if let Some(rest) = line.strip_prefix("# Histogram Overflows:") {
+            overflow = rest
+                .split_whitespace()
+                .next()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0);
+        } else if let Some(rest) = line.strip_prefix("# Max Latencies:") {
+            max_us = rest
+                .split_whitespace()
+                .next()
+                .and_then(|v| v.parse::<f64>().ok());
+        } else if !line.starts_with('#') {
+            let mut f = line.split_whitespace();
+            if let (Some(Ok(us)), Some(Ok(n))) = (
+                f.next().map(str::parse::<f64>),
+                f.next().map(str::parse::<u64>),
+            ) {
+                bins.push((us, n));
+            }
+        }
+    }
+    let max_us = max_us.ok_or("cyclictest printed no maximum")?;
+    let total = bins.iter().map(|b| b.1).sum::<u64>() + overflow;
+    let q = |p: f64| {
+        let rank = p * total as f64;
+        let mut seen = 0;
+        for &(us, n) in &bins {
+            seen += n;
+            if seen as f64 >= rank {
+                return us;
+            }
+        }
+        max_us
+    };
+    Ok([q(0.5), q(0.99), q(0.999), max_us])
+}
+
 fn main() {
     let seconds: f64 = std::env::args()
         .skip(1)
@@ -152,19 +210,36 @@ fn main() {
     let dir = tempfile::tempdir().expect("temp dir");
     round_trips(dir.path());
     full_rate_subscriber(dir.path());
+    let baseline = cyclictest_us((seconds * 20_000.0) as u64);
     let (quiet, quiet_lag, _) = latency_phase(dir.path(), "quiet.sock", seconds, false);
     let (busy, busy_lag, got) = latency_phase(dir.path(), "busy.sock", seconds, true);
-    println!("loop wake-up latency at pace 1, {seconds} s each (us):");
+    println!("loop wake-up latency at pace 1, {seconds} s each (us; ratio to cyclictest):");
     println!("| clients | p50 | p99 | p99.9 | max | max lag ms |");
     println!("|---|---|---|---|---|---|");
-    println!(
-        "| none | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
-        quiet.p50, quiet.p99, quiet.p999, quiet.max, quiet_lag
-    );
-    println!(
-        "| 10 full-rate subscribers + status loop | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
-        busy.p50, busy.p99, busy.p999, busy.max, busy_lag
-    );
+    match &baseline {
+        Ok(b) => println!(
+            "| cyclictest -m -p80 -i50 (baseline) | {:.1} | {:.1} | {:.1} | {:.1} | |",
+            b[0], b[1], b[2], b[3]
+        ),
+        Err(e) => println!("| cyclictest (baseline) | {e} | | | | |"),
+    }
+    for (name, l, lag) in [
+        ("none", &quiet, quiet_lag),
+        ("10 full-rate subscribers + status loop", &busy, busy_lag),
+    ] {
+        let v = [l.p50, l.p99, l.p999, l.max];
+        let cell = |i: usize| match &baseline {
+            Ok(b) if b[i] > 0.0 => format!("{:.1} ({:.2}x)", v[i], v[i] / b[i]),
+            _ => format!("{:.1}", v[i]),
+        };
+        println!(
+            "| {name} | {} | {} | {} | {} | {lag:.2} |",
+            cell(0),
+            cell(1),
+            cell(2),
+            cell(3)
+        );
+    }
     println!(
         "(the ten subscribers received {:.0} samples/s together)",
         got as f64 / seconds
