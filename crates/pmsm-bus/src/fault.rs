@@ -340,6 +340,10 @@ impl<B: CanBus, H: FaultHook> CanBus for FaultyBus<B, H> {
     fn condition(&self) -> crate::BusCondition {
         self.inner.condition()
     }
+
+    fn answers_inline(&self) -> bool {
+        self.inner.answers_inline()
+    }
 }
 
 #[cfg(test)]

@@ -96,6 +96,13 @@ pub trait CanBus: Send {
     fn condition(&self) -> BusCondition {
         BusCondition::ErrorActive
     }
+    /// True when the answers to a frame are computed inside `send` (an
+    /// emulated drive served on the caller's thread): a receive then never
+    /// waits for another thread or the kernel, and a lockstep loop on it
+    /// never sleeps.
+    fn answers_inline(&self) -> bool {
+        false
+    }
 }
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
@@ -119,6 +126,9 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn condition(&self) -> BusCondition {
         (**self).condition()
+    }
+    fn answers_inline(&self) -> bool {
+        (**self).answers_inline()
     }
 }
 

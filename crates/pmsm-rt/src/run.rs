@@ -5,7 +5,7 @@ use crate::config::RtConfig;
 use crate::error::RtError;
 use crate::flight::{FlightReader, FlightRing};
 use crate::loop_core::{Channels, Core};
-use crate::sched::RealtimeSetup;
+use crate::sched::{LoopScheduling, RealtimeSetup};
 use crate::state::LoopState;
 use crate::stats::LoopStats;
 use crate::status::{LoopStatus, StatusBoard, StatusReader};
@@ -194,7 +194,10 @@ impl<B: CanBus + 'static> RtLoop<B> {
     }
 
     fn run(self) -> Result<LoopStats, RtError> {
-        let realtime = RealtimeSetup::apply(&self.config)?;
+        let realtime = RealtimeSetup::apply(&LoopScheduling {
+            config: &self.config,
+            answers_inline: self.bus.answers_inline(),
+        })?;
         pmsm_bus::prepare_thread_for_realtime();
         let RtLoop {
             config,

@@ -8,16 +8,44 @@ use crate::error::RtError;
 pub use pmsm_sched::{RealtimeOutcome, RealtimeSetup};
 use pmsm_sched::{RealtimePolicy, RealtimeRequest};
 
+/// The loop's scheduling: what its configuration asks for, on a bus that
+/// does or does not answer inline.
+pub(crate) struct LoopScheduling<'a> {
+    /// The loop's configuration.
+    pub config: &'a RtConfig,
+    /// The bus computes its answers inside `send` (`CanBus::answers_inline`).
+    pub answers_inline: bool,
+}
+
+impl RealtimePolicy for LoopScheduling<'_> {
+    type Error = RtError;
+
+    fn request(&self) -> RealtimeRequest {
+        // A lockstep loop without a pace on a bus that answers inline keeps
+        // no deadline and never sleeps: as SCHED_FIFO it would hold a core
+        // against every thread at a lower priority (the daemon's). Across
+        // threads or a socket it waits for each Feedback, and SCHED_FIFO
+        // keeps those wake-ups short.
+        let spins = self.config.mode == RtMode::Lockstep
+            && self.config.pace.is_none()
+            && self.answers_inline;
+        RealtimeRequest {
+            fifo_priority: (!spins).then_some(self.config.priority),
+            ..self.config.request()
+        }
+    }
+
+    fn report(&self, what: &'static str, outcome: &RealtimeOutcome) -> Result<(), RtError> {
+        self.config.report(what, outcome)
+    }
+}
+
 impl RealtimePolicy for RtConfig {
     type Error = RtError;
 
     fn request(&self) -> RealtimeRequest {
-        // A lockstep loop without a pace keeps no deadline and never
-        // sleeps: as SCHED_FIFO it would hold a core against every other
-        // thread at a lower priority (the daemon's, the emulator's).
-        let unpaced = self.mode == RtMode::Lockstep && self.pace.is_none();
         RealtimeRequest {
-            fifo_priority: (!unpaced).then_some(self.priority),
+            fifo_priority: Some(self.priority),
             cpu: self.cpu,
             lock_memory: self.lock_memory,
         }
@@ -84,14 +112,23 @@ mod tests {
     }
 
     #[test]
-    fn an_unpaced_lockstep_loop_asks_for_no_fifo_priority() {
+    fn only_an_unpaced_lockstep_loop_on_an_inline_bus_asks_for_no_fifo_priority() {
+        let fifo = |config: &RtConfig, answers_inline| {
+            LoopScheduling {
+                config,
+                answers_inline,
+            }
+            .request()
+            .fifo_priority
+        };
         let unpaced = RtConfig::lockstep();
-        assert_eq!(unpaced.request().fifo_priority, None);
+        assert_eq!(fifo(&unpaced, true), None);
+        assert_eq!(fifo(&unpaced, false), Some(unpaced.priority));
         let paced = RtConfig {
             pace: Some(1.0),
             ..RtConfig::lockstep()
         };
-        assert_eq!(paced.request().fifo_priority, Some(paced.priority));
-        assert_eq!(RtConfig::default().request().fifo_priority, Some(80));
+        assert_eq!(fifo(&paced, true), Some(paced.priority));
+        assert_eq!(fifo(&RtConfig::default(), true), Some(80));
     }
 }

@@ -190,6 +190,10 @@ impl CanBus for InlineBus {
         self.stats
     }
 
+    fn answers_inline(&self) -> bool {
+        true
+    }
+
     fn medium(&self) -> BusMedium {
         BusMedium::InProcess {
             modelled_bitrate_bps: None,

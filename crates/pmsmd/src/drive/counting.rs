@@ -2,7 +2,7 @@
 //! status can report the loop's bus while the loop runs (no lock, no
 //! allocation on the frame path).
 
-use pmsm_bus::{BusError, BusMedium, BusStats, CanBus, RawFrame};
+use pmsm_bus::{BusCondition, BusError, BusEvents, BusMedium, BusStats, CanBus, RawFrame};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
@@ -72,5 +72,63 @@ impl<B: CanBus> CanBus for CountingBus<B> {
 
     fn medium(&self) -> BusMedium {
         self.inner.medium()
+    }
+
+    // The loop learns of bus-off, error-passive, interface down and the
+    // like through these: a wrapper that dropped them would hide them.
+    fn take_events(&mut self) -> BusEvents {
+        self.inner.take_events()
+    }
+
+    fn condition(&self) -> BusCondition {
+        self.inner.condition()
+    }
+
+    fn answers_inline(&self) -> bool {
+        self.inner.answers_inline()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bus that has seen its interface go down.
+    struct Down(BusEvents);
+
+    impl CanBus for Down {
+        fn send(&mut self, _: &RawFrame) -> Result<(), BusError> {
+            Err(BusError::Closed)
+        }
+        fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
+            Ok(None)
+        }
+        fn recv_deadline(&mut self, _: Instant) -> Result<Option<RawFrame>, BusError> {
+            Ok(None)
+        }
+        fn stats(&self) -> BusStats {
+            BusStats::default()
+        }
+        fn medium(&self) -> BusMedium {
+            BusMedium::SocketCan { bitrate_bps: None }
+        }
+        fn take_events(&mut self) -> BusEvents {
+            std::mem::replace(&mut self.0, BusEvents::NONE)
+        }
+        fn condition(&self) -> BusCondition {
+            BusCondition::BusOff
+        }
+    }
+
+    #[test]
+    fn the_loop_sees_the_bus_events_through_the_counters() {
+        let mut bus = CountingBus::new(
+            Down(BusEvents::INTERFACE_DOWN),
+            Arc::new(BusCounters::default()),
+        );
+        assert_eq!(bus.take_events(), BusEvents::INTERFACE_DOWN);
+        assert_eq!(bus.take_events(), BusEvents::NONE, "each reported once");
+        assert_eq!(bus.condition(), BusCondition::BusOff);
+        assert!(!bus.answers_inline());
     }
 }

@@ -11,7 +11,7 @@
 
 use crate::config::Config;
 use crate::error::DaemonError;
-use pmsm_bus::{BusError, BusMedium, BusStats, CanBus};
+use pmsm_bus::{BusCondition, BusError, BusEvents, BusMedium, BusStats, CanBus};
 use pmsm_emu::{EmuConfig, EmuMode, Emulator, InlineBus, InlineDrive};
 use pmsm_plant::PlantConfig;
 use pmsm_protocol::{can_id, Function, NodeId, RawFrame};
@@ -125,5 +125,17 @@ impl CanBus for SimBus {
 
     fn medium(&self) -> BusMedium {
         self.inner.medium()
+    }
+
+    fn take_events(&mut self) -> BusEvents {
+        self.inner.take_events()
+    }
+
+    fn condition(&self) -> BusCondition {
+        self.inner.condition()
+    }
+
+    fn answers_inline(&self) -> bool {
+        self.inner.answers_inline()
     }
 }
