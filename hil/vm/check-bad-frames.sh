@@ -17,7 +17,7 @@ fail() {
     exit 1
 }
 rejected="$(grep '^pmsm-emu: rejected commands' "$emu")" || fail "no rejected-commands line"
-[[ "$rejected" == *": 1 repeated, 1 stale sequence, 2 outside a run" ]] ||
+[[ "$rejected" == *": 1 repeated, 1 stale sequence, 2 outside a run;"* ]] ||
     fail "expected 1 repeated, 1 stale, 2 outside a run: $rejected"
 summary="$(grep '^pmsm-emu: [0-9]* commands' "$emu")" || fail "no summary line"
 # 2 ignored before boot-up + 5 fresh + 2 rejected + 1 fresh after the flood decoded as

@@ -196,6 +196,11 @@ impl Emulator {
         self.stats.stale_commands += 1;
     }
 
+    /// Counts a receive that found the interface down or gone.
+    pub fn note_interface_down(&mut self) {
+        self.stats.interface_down_events += 1;
+    }
+
     /// Handles one received frame at CLOCK_MONOTONIC time `now_ns`. An
     /// error means the model could not follow (the plant refused to
     /// advance): the emulation is no longer true and must end.

@@ -335,10 +335,12 @@ fn run(args: Args) -> Result<(), Failure> {
         bus_stats
     )?;
     say!(
-        "pmsm-emu: rejected commands: {} repeated, {} stale sequence, {} outside a run",
+        "pmsm-emu: rejected commands: {} repeated, {} stale sequence, {} outside a run; \
+         {} receives found the interface down",
         s.repeated_commands,
         s.stale_sequence_commands,
-        s.commands_outside_run
+        s.commands_outside_run,
+        s.interface_down_events
     )?;
     if let Some(p) = &args.trace {
         say!(

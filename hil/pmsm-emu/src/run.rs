@@ -64,6 +64,7 @@ impl Emulator {
         let busy_poll = free_running && self.config().busy_poll;
         let period_ns = u64::try_from(wake_every.as_nanos()).unwrap_or(u64::MAX);
         let mut last_tick_ns = 0;
+        let mut down_since: Option<Instant> = None;
         let result = 'serve: loop {
             if stop.load(Ordering::Relaxed)
                 || limits.duration.is_some_and(|d| base.elapsed() >= d)
@@ -82,8 +83,32 @@ impl Emulator {
                 bus.recv_deadline(Instant::now() + wake_every)
             };
             let received = match polled {
-                Ok(r) => r,
+                Ok(r) => {
+                    if r.is_some() {
+                        if let Some(since) = down_since.take() {
+                            eprintln!(
+                                "pmsm-emu: the interface is back after {} ms",
+                                since.elapsed().as_millis()
+                            );
+                        }
+                    }
+                    r
+                }
                 Err(BusError::Closed) => break Ok(()),
+                // A pulled cable does not end a drive: it waits for the
+                // interface (its watchdog puts the gates off meanwhile).
+                Err(BusError::InterfaceDown { errno }) => {
+                    self.note_interface_down();
+                    if down_since.is_none() {
+                        eprintln!(
+                            "pmsm-emu: the interface is down ({}): waiting for it",
+                            std::io::Error::from_raw_os_error(errno)
+                        );
+                        down_since = Some(Instant::now());
+                    }
+                    std::thread::sleep(wake_every);
+                    None
+                }
                 Err(e) => break Err(EmuError::Bus(e)),
             };
             if let Some(raw) = received {
@@ -115,6 +140,10 @@ impl Emulator {
                         match bus.try_recv() {
                             Ok(r) => r,
                             Err(BusError::Closed) => None,
+                            Err(BusError::InterfaceDown { .. }) => {
+                                self.note_interface_down();
+                                None
+                            }
                             Err(e) => break 'serve Err(EmuError::Bus(e)),
                         }
                     } else {

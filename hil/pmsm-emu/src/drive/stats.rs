@@ -57,4 +57,8 @@ pub struct EmuStats {
     pub protection_trips: u64,
     /// Commands with the fault-reset bit that found a fault latched.
     pub fault_resets: u64,
+    /// Receives that said the interface is down or gone (ENETDOWN, ENXIO,
+    /// ENODEV): the drive waits for it to come back, as a drive does when
+    /// its cable is pulled, and its watchdog puts the gates off meanwhile.
+    pub interface_down_events: u64,
 }

@@ -1,0 +1,110 @@
+#!/usr/bin/env bash
+# Judges a soak run (hil/vm/soak.sh) from the files it left: every telemetry sample
+# accounted for (each window's period advance = samples + lost + loop-dropped), each
+# injected fault detected with its expected code and cleared back to control, the speed
+# in its band (5 % of the set-point, at least 50 rpm) in every window outside the fault
+# and profile-change windows; prints the faults and the loop's statistics. The last line
+# is the verdict: `soak: PASS|FAIL ...`, exit status 0|1 to match.
+# Usage: check-soak.sh <dir>   (a VM output root holding soak/, or the soak's own dir)
+set -euo pipefail
+
+root="${1:-${PMSM_VM_OUT:?output dir of the soak}}"
+dir="$root"
+[[ -f "$dir/events.txt" ]] || dir="$root/soak"
+python3 - "$dir" <<'PY'
+import csv, json, sys
+d = sys.argv[1]
+problems = []
+def say(*a):
+    print("soak:", *a)
+try:
+    run = open(f"{d}/run.txt").read().split()
+    seed, duration = run[1], run[3]
+    events = [l.split() for l in open(f"{d}/events.txt") if l.strip()]
+    rows = list(csv.DictReader(open(f"{d}/telemetry.csv")))
+    end = json.load(open(f"{d}/end.json"))
+except (OSError, IndexError, ValueError) as e:
+    print(f"soak: FAIL: the run left no usable files in {d}: {e}")
+    sys.exit(1)
+
+# Telemetry accounting.
+received = lost = dropped = unaccounted = 0
+for prev, row in zip(rows, rows[1:]):
+    s, l, g = int(row["samples"]), int(row["lost"]), int(row["loop_dropped"])
+    received += s; lost += l; dropped += g
+    unaccounted += int(row["period"]) - int(prev["period"]) - (s + l + g)
+span = int(rows[-1]["period"]) - int(rows[0]["period"]) if len(rows) > 1 else 0
+if len(rows) < 2:
+    problems.append("fewer than two telemetry windows")
+if unaccounted != 0:
+    problems.append(f"{unaccounted} telemetry samples unaccounted for")
+say(f"telemetry: {len(rows)} windows over {span} periods: {received} received, {lost} lost by the "
+    f"client, {dropped} dropped by the loop, {unaccounted} unaccounted")
+
+# Faults and the windows excluded from the band.
+excluded = []
+faults = []
+for e in events:
+    kind, p0, p1 = e[0], int(e[1]), int(e[2])
+    excluded.append((p0, p1))
+    if kind == "fault":
+        kv = dict(x.split("=", 1) for x in e[3:])
+        faults.append(kv | {"p0": p0, "p1": p1})
+detected = cleared = 0
+for f in faults:
+    ok_code = f["code"] == f["expect"]
+    detected += ok_code
+    back = f["state"] == "fault"
+    cleared += back
+    periods = int(f["latched_at"]) - f["p0"] if f["latched_at"] != "0" else None
+    say(f"fault {f['kind']} (held {f['hold_ms']} ms): code {f['code']} (expected {f['expect']}), latched "
+        f"<= {periods} periods after the status before it, seen {f['detect_ms']} ms after the injection, "
+        f"back in band {f['recover_ms']} ms later")
+    if not ok_code:
+        problems.append(f"{f['kind']}: code {f['code']}, expected {f['expect']}")
+    if not back:
+        problems.append(f"{f['kind']}: no fault seen (state {f['state']})")
+if not faults:
+    problems.append("no fault injected (run too short)")
+
+# The band, outside the excluded windows.
+checked = out = 0
+worst = 0.0
+for row in rows:
+    p = int(row["period"])
+    if any(a <= p <= b + 1000 for a, b in excluded) or row["state"] != "running":
+        continue
+    try:
+        ref = float(row["speed_ref_rpm"])
+        lo, hi = float(row["speed_rpm_min"]), float(row["speed_rpm_max"])
+    except (KeyError, ValueError):
+        continue
+    band = max(50.0, 0.05 * abs(ref))
+    dev = max(abs(lo - ref), abs(hi - ref))
+    worst = max(worst, dev)
+    checked += 1
+    if dev > band:
+        out += 1
+        if out <= 5:
+            say(f"out of band at period {p}: {lo:.1f} .. {hi:.1f} rpm around {ref:.1f}")
+if out:
+    problems.append(f"{out} of {checked} windows out of band")
+if checked == 0:
+    problems.append("no window to judge the band on")
+say(f"band: {checked} windows judged, {out} out of band, largest deviation {worst:.1f} rpm")
+
+lp = end["loop"]
+lat = lp["wake_latency_us"]
+say(f"loop: {lp['periods']} periods, {lp['overruns']} overruns, {lp['missed_periods']} missed, "
+    f"{lp['lost_feedback']} lost and {lp['late_feedback']} late feedbacks, {lp['bad_frames']} bad frames, "
+    f"{lp['telemetry_dropped']} telemetry dropped, wake-up latency p50 {lat['p50']:.1f} p99 {lat['p99']:.1f} "
+    f"max {lat['max']:.1f} us, {end['faults']['count']} faults latched, bus errors {end['bus']['errors']}")
+for p in problems:
+    say("problem:", p)
+verdict = "PASS" if not problems else "FAIL"
+print(f"soak: {verdict} seed {seed}, {duration} s: {span} periods, {received} samples received, "
+      f"{lost + dropped} counted dropped, {unaccounted} unaccounted; {len(faults)} faults injected, "
+      f"{detected} detected with their code, {cleared} cleared; {checked - out}/{checked} windows in band "
+      f"(worst {worst:.1f} rpm); {lp['overruns']} overruns, {lp['lost_feedback']} lost feedbacks")
+sys.exit(0 if not problems else 1)
+PY

@@ -1,0 +1,162 @@
+#!/bin/sh
+# The soak run (scripts/soak.sh): pmsm-emu free-running and `pmsmd --can` on one vcan for
+# PMSM_SOAK_DURATION seconds (default 600) with a changing set-point and load and, between
+# the changes, a randomly chosen injected fault: the link down for 50-500 ms (expected
+# interface-down, 19), pmsm-emu stopped (SIGSTOP) for 5-50 ms (the drive's answers stop:
+# lost-feedback, 1), a burst of forged DriveStatus frames with valid CRCs
+# (hil/vm/forged-drive-status.log: dc-bus-implausible, 22). Each fault is waited for in
+# status, then cleared (clear, enable, speed --wait). Telemetry is recorded throughout
+# (`pmsmctl monitor --csv`, 50 windows a second); the events go to events.txt in loop
+# periods. check-soak.sh judges it all. Random choices come from a seeded generator:
+# PMSM_SOAK_SEED (default: from the clock), printed.
+# Runs under busybox sh in the VM (hil/vm/suite-soak.txt) or natively on a machine with
+# vcan (scripts/soak.sh), with pmsm-emu, pmsmd, pmsmctl, canplayer on PATH.
+set -u
+
+out="${PMSM_VM_OUT:-/tmp/pmsm-soak}"
+iface="${PMSM_VCAN:-vcan0}"
+duration="${PMSM_SOAK_DURATION:-600}"
+seed="${PMSM_SOAK_SEED:-$(($(date +%s) % 100000))}"
+forged="${PMSM_SOAK_FORGED:-/payload/share/forged-drive-status.log}"
+sock="/tmp/pmsm-soak-$$.sock"
+mkdir -p "$out"
+: >"$out/events.txt"
+echo "soak: seed $seed, $duration s on $iface"
+echo "seed $seed duration $duration" >"$out/run.txt"
+
+fail() {
+    echo "soak: FAIL: $*"
+    [ -f "$out/pmsmd.log" ] && tail -n 20 "$out/pmsmd.log"
+    exit 1
+}
+ctl() { pmsmctl --socket "$sock" "$@"; }
+now_ms() { read -r up _ </proc/uptime && echo "${up%.*}${up#*.}0"; }
+# The next pseudo-random number, 0..32767 (an LCG, so that a seed repeats a run).
+rand() {
+    seed=$(((seed * 1103515245 + 12345) % 2147483648))
+    r=$((seed / 65536))
+}
+status() { ctl status --json >"$out/status.json" || fail "status"; }
+field() { sed -n "s/.*\"$1\":\"\{0,1\}\([a-z0-9.-]*\).*/\1/p" "$out/status.json"; }
+periods() { status && field periods; }
+alive() {
+    kill -0 "$daemon" 2>/dev/null || fail "pmsmd is gone"
+    kill -0 "$emu" 2>/dev/null || fail "pmsm-emu is gone"
+}
+recover() {
+    tries=0
+    until ctl clear >/dev/null 2>&1 && ctl enable >/dev/null 2>&1; do
+        tries=$((tries + 1))
+        [ "$tries" -lt 50 ] || fail "clear + enable refused 50 times"
+        sleep 0.1
+    done
+    ctl speed "$speed" --wait --timeout 30 >/dev/null || fail "speed $speed --wait after a clear"
+}
+
+[ -r "$forged" ] || fail "no forged-frame log at $forged"
+pmsm-emu --bus "$iface" --mode free-running --rt-priority 79 >"$out/emu.txt" 2>&1 &
+emu=$!
+daemon=
+monitor=
+trap 'kill $emu $daemon $monitor 2>/dev/null' EXIT
+# The drive first: it opens a run on pmsmd's boot-up heartbeat, and one sent before its
+# socket is open never reaches it (no run: no Feedback, no heartbeat).
+tries=0
+until grep -q '^pmsm-emu: node' "$out/emu.txt" 2>/dev/null; do
+    kill -0 "$emu" 2>/dev/null || fail "pmsm-emu exited at start"
+    tries=$((tries + 1))
+    [ "$tries" -lt 300 ] || fail "pmsm-emu did not start within 30 s"
+    sleep 0.1
+done
+sleep 0.3
+pmsmd --can "$iface" --socket "$sock" --rt-priority 80 --no-mlock >"$out/pmsmd.log" 2>&1 &
+daemon=$!
+tries=0
+until ctl status >/dev/null 2>&1; do
+    kill -0 "$daemon" 2>/dev/null || fail "pmsmd exited at start"
+    tries=$((tries + 1))
+    [ "$tries" -lt 300 ] || fail "pmsmd did not answer within 30 s"
+    sleep 0.1
+done
+speed=1000
+load=0
+ctl enable >/dev/null || fail "enable"
+ctl speed "$speed" --wait --timeout 30 >/dev/null || fail "speed $speed --wait"
+ctl monitor --rate 50 --csv "$out/telemetry.csv" --lines >/dev/null 2>"$out/monitor.err" &
+monitor=$!
+sleep 0.5
+
+end_ms=$(($(now_ms) + duration * 1000))
+step=0
+while [ "$(now_ms)" -lt "$end_ms" ]; do
+    alive
+    p0=$(periods)
+    rand
+    if [ $((step % 2)) -eq 0 ]; then
+        # The profile: a set-point of 600..1400 rpm, a load of 0..2 N m ramped over 0.2 s.
+        speed=$((600 + (r % 9) * 100))
+        rand
+        load="$((r % 5 / 2)).$((r % 2 * 5))"
+        ctl load "$load" --rise 0.2 >/dev/null || fail "load $load"
+        ctl speed "$speed" --wait --timeout 30 >/dev/null || fail "speed $speed --wait"
+        sleep 0.4
+        echo "profile $p0 $(periods) speed=$speed load=$load" >>"$out/events.txt"
+    else
+        kind=$((r % 3))
+        rand
+        t0=$(now_ms)
+        case $kind in
+        0)
+            what=link-down expect=19 ms=$((50 + r % 451))
+            ip link set "$iface" down || fail "ip link set down"
+            sleep "$((ms / 1000)).$(printf %03d $((ms % 1000)))"
+            ip link set "$iface" up || fail "ip link set up"
+            ;;
+        1)
+            what=drive-stopped expect=1 ms=$((5 + r % 46))
+            kill -STOP "$emu"
+            sleep "0.$(printf %03d "$ms")"
+            kill -CONT "$emu"
+            ;;
+        *)
+            what=forged-drive-status expect=22 ms=0
+            canplayer -t -I "$forged" "$iface=vcan0" || fail "canplayer"
+            ;;
+        esac
+        tries=0
+        state=
+        while :; do
+            status
+            state=$(field state)
+            [ "$state" = fault ] && break
+            tries=$((tries + 1))
+            [ "$tries" -lt 50 ] || break
+            sleep 0.02
+        done
+        t1=$(now_ms)
+        code=$(sed -n 's/.*"latched":{"code":\([0-9]*\).*/\1/p' "$out/status.json")
+        at=$(sed -n 's/.*"latched":{[^}]*"period":\([0-9]*\).*/\1/p' "$out/status.json")
+        cp "$out/status.json" "$out/fault-$step.json"
+        if [ "$state" = fault ]; then
+            recover
+        fi
+        t2=$(now_ms)
+        echo "fault $p0 $(periods) kind=$what expect=$expect code=${code:-0} latched_at=${at:-0}" \
+            "hold_ms=$ms detect_ms=$((t1 - t0)) recover_ms=$((t2 - t1)) state=$state" >>"$out/events.txt"
+    fi
+    step=$((step + 1))
+done
+
+sleep 0.2
+kill -TERM "$monitor"
+wait "$monitor"
+monitor=
+ctl status --json >"$out/end.json" || fail "status at the end"
+kill -TERM "$daemon"
+wait "$daemon"
+rc=$?
+[ "$rc" -eq 0 ] || fail "pmsmd exited $rc after SIGTERM"
+kill "$emu" 2>/dev/null
+wait "$emu" 2>/dev/null
+cat "$out/monitor.err"
+echo "soak: $step steps (checked by check-soak.sh)"
