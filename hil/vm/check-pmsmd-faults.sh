@@ -33,6 +33,11 @@ def say(*a):
 INTERFACE_DOWN = 19
 GATES_OFF = ("fault", "disabled", "ready")
 
+with open(f"{d}/start-trips.txt") as ft:
+    start_trips = int(ft.read().strip() or 0)
+if start_trips:
+    say(f"start: {start_trips} trip(s) before the first speed --wait held: "
+        + ", ".join(str(load(f"start-trip-{i}")["faults"].get("latched")) for i in range(1, start_trips + 1)))
 # a. link down / up
 before = load("a-before")
 downs = [load(f"a-down-{i}") for i in range(5)]

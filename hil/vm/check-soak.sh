@@ -20,6 +20,7 @@ def say(*a):
 try:
     run = open(f"{d}/run.txt").read().split()
     seed, duration = run[1], run[3]
+    start_trips = int(run[5]) if len(run) > 5 else 0
     events = [l.split() for l in open(f"{d}/events.txt") if l.strip()]
     rows = list(csv.DictReader(open(f"{d}/telemetry.csv")))
     end = json.load(open(f"{d}/end.json"))
@@ -47,6 +48,11 @@ faults = []
 for e in events:
     kind, p0, p1 = e[0], int(e[1]), int(e[2])
     excluded.append((p0, p1))
+    if kind == "unexpected":
+        kv = dict(x.split("=", 1) for x in e[3:])
+        problems.append(f"a fault nobody injected: code {kv['code']} at a change to {kv['speed']} rpm, "
+                        f"{kv['load']} N m (periods {p0}..{p1})")
+        continue
     if kind == "fault":
         kv = dict(x.split("=", 1) for x in e[3:])
         faults.append(kv | {"p0": p0, "p1": p1})
@@ -99,6 +105,8 @@ say(f"loop: {lp['periods']} periods, {lp['overruns']} overruns, {lp['missed_peri
     f"{lp['lost_feedback']} lost and {lp['late_feedback']} late feedbacks, {lp['bad_frames']} bad frames, "
     f"{lp['telemetry_dropped']} telemetry dropped, wake-up latency p50 {lat['p50']:.1f} p99 {lat['p99']:.1f} "
     f"max {lat['max']:.1f} us, {end['faults']['count']} faults latched, bus errors {end['bus']['errors']}")
+if start_trips:
+    say(f"start: {start_trips} trip(s) before the first speed --wait held (cleared, retried)")
 for p in problems:
     say("problem:", p)
 verdict = "PASS" if not problems else "FAIL"

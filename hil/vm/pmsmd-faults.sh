@@ -54,6 +54,13 @@ recover() {
     cat "$out/speed-$1.txt"
 }
 
+# The loop (FIFO 80) and the drive (FIFO 79) share the guest's one CPU: the kernel's RT
+# throttling (95 % of each second by default) would stall both at once for 50 ms.
+# PMSM_RT_UNTHROTTLE=0 keeps the kernel's setting.
+if [ "${PMSM_RT_UNTHROTTLE:-1}" = 1 ] && [ -w /proc/sys/kernel/sched_rt_runtime_us ]; then
+    echo "RT throttling was $(cat /proc/sys/kernel/sched_rt_runtime_us) us/s; now off"
+    echo -1 >/proc/sys/kernel/sched_rt_runtime_us
+fi
 pmsm-emu --bus "$iface" --mode free-running --rt-priority 79 >"$out/emu.txt" 2>&1 &
 emu=$!
 daemon=
@@ -78,8 +85,17 @@ until ctl status >/dev/null 2>&1; do
     [ "$tries" -lt 300 ] || fail "pmsmd did not answer on $sock within 30 s"
     sleep 0.1
 done
-ctl enable || fail "enable"
-ctl speed 1000 --wait --timeout 30 >"$out/speed-start.txt" || fail "speed 1000 --wait"
+# Into control; a trip on the way (seen: lost-feedback on the guest's one CPU) is
+# counted in start-trips.txt and cleared, at most four times.
+trips=0
+until ctl enable >/dev/null && ctl speed 1000 --wait --timeout 30 >"$out/speed-start.txt"; do
+    trips=$((trips + 1))
+    [ "$trips" -lt 5 ] || fail "no control after $trips trips at the start"
+    ctl status --json >"$out/start-trip-$trips.json"
+    sleep 0.2
+    ctl clear || true
+done
+echo "$trips" >"$out/start-trips.txt"
 cat "$out/speed-start.txt"
 
 # a. The link down for a second, then up.

@@ -54,6 +54,13 @@ recover() {
 }
 
 [ -r "$forged" ] || fail "no forged-frame log at $forged"
+# The loop (FIFO 80) and the drive (FIFO 79) share the guest's one CPU: the kernel's RT
+# throttling (95 % of each second by default) would stall both at once for 50 ms.
+# PMSM_RT_UNTHROTTLE=0 keeps the kernel's setting.
+if [ "${PMSM_RT_UNTHROTTLE:-1}" = 1 ] && [ -w /proc/sys/kernel/sched_rt_runtime_us ]; then
+    echo "RT throttling was $(cat /proc/sys/kernel/sched_rt_runtime_us) us/s; now off"
+    echo -1 >/proc/sys/kernel/sched_rt_runtime_us
+fi
 pmsm-emu --bus "$iface" --mode free-running --rt-priority 79 >"$out/emu.txt" 2>&1 &
 emu=$!
 daemon=
@@ -80,8 +87,14 @@ until ctl status >/dev/null 2>&1; do
 done
 speed=1000
 load=0
-ctl enable >/dev/null || fail "enable"
-ctl speed "$speed" --wait --timeout 30 >/dev/null || fail "speed $speed --wait"
+trips=0
+until ctl enable >/dev/null && ctl speed "$speed" --wait --timeout 30 >/dev/null; do
+    trips=$((trips + 1))
+    [ "$trips" -lt 5 ] || fail "no control after $trips trips at the start"
+    sleep 0.2
+    ctl clear || true
+done
+echo "start_trips $trips" >>"$out/run.txt"
 ctl monitor --rate 50 --csv "$out/telemetry.csv" --lines >/dev/null 2>"$out/monitor.err" &
 monitor=$!
 sleep 0.5
@@ -98,9 +111,17 @@ while [ "$(now_ms)" -lt "$end_ms" ]; do
         rand
         load="$((r % 5 / 2)).$((r % 2 * 5))"
         ctl load "$load" --rise 0.2 >/dev/null || fail "load $load"
-        ctl speed "$speed" --wait --timeout 30 >/dev/null || fail "speed $speed --wait"
-        sleep 0.4
-        echo "profile $p0 $(periods) speed=$speed load=$load" >>"$out/events.txt"
+        if ctl speed "$speed" --wait --timeout 30 >/dev/null; then
+            sleep 0.4
+            echo "profile $p0 $(periods) speed=$speed load=$load" >>"$out/events.txt"
+        else
+            # A fault nobody injected: recorded (check-soak.sh fails on it), cleared.
+            status
+            cp "$out/status.json" "$out/unexpected-$step.json"
+            code=$(sed -n 's/.*"latched":{"code":\([0-9]*\).*/\1/p' "$out/status.json")
+            recover
+            echo "unexpected $p0 $(periods) code=${code:-0} speed=$speed load=$load" >>"$out/events.txt"
+        fi
     else
         kind=$((r % 3))
         rand
