@@ -55,9 +55,10 @@ recover() {
 
 [ -r "$forged" ] || fail "no forged-frame log at $forged"
 # The loop (FIFO 80) and the drive (FIFO 79) share the guest's one CPU: the kernel's RT
-# throttling (95 % of each second by default) would stall both at once for 50 ms.
-# PMSM_RT_UNTHROTTLE=0 keeps the kernel's setting.
-if [ "${PMSM_RT_UNTHROTTLE:-1}" = 1 ] && [ -w /proc/sys/kernel/sched_rt_runtime_us ]; then
+# throttling (95 % of each second by default) may stall both at once for 50 ms.
+# PMSM_RT_UNTHROTTLE=1 turns it off (on one vCPU under icount that starved the shell: the
+# loop and the drive took the whole CPU); the default keeps the kernel's setting.
+if [ "${PMSM_RT_UNTHROTTLE:-0}" = 1 ] && [ -w /proc/sys/kernel/sched_rt_runtime_us ]; then
     echo "RT throttling was $(cat /proc/sys/kernel/sched_rt_runtime_us) us/s; now off"
     echo -1 >/proc/sys/kernel/sched_rt_runtime_us
 fi

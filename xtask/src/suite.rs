@@ -405,7 +405,7 @@ mod tests {
     #[test]
     fn the_repository_suites_parse() {
         let vm_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../hil/vm");
-        for name in ["suite.txt", "suite-icount.txt"] {
+        for name in ["suite.txt", "suite-icount.txt", "suite-soak.txt"] {
             let text = std::fs::read_to_string(vm_dir.join(name)).expect("suite file");
             let suite = Suite::parse(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
             suite
