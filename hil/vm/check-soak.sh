@@ -25,7 +25,7 @@ try:
     rows = list(csv.DictReader(open(f"{d}/telemetry.csv")))
     end = json.load(open(f"{d}/end.json"))
 except (OSError, IndexError, ValueError) as e:
-    print(f"soak: FAIL: the run left no usable files in {d}: {e}")
+    print(f"soak: FAIL the run left no usable files in {d}: {e}")
     sys.exit(1)
 
 # Telemetry accounting.
