@@ -107,8 +107,16 @@ fn full_rate_subscriber(dir: &Path) {
     d.shutdown().expect("shutdown");
 }
 
-fn latency_phase(dir: &Path, name: &str, seconds: f64, load: bool) -> (LatencyUs, f64, u64) {
-    let d = Daemon::start(config(dir, name, Pace::Factor(1.0))).expect("daemon");
+fn latency_phase(
+    dir: &Path,
+    name: &str,
+    seconds: f64,
+    load: bool,
+    cpu: Option<usize>,
+) -> (LatencyUs, f64, u64) {
+    let mut c = config(dir, name, Pace::Factor(1.0));
+    c.realtime.cpu = cpu;
+    let d = Daemon::start(c).expect("daemon");
     let path = d.socket_path().to_path_buf();
     let stop = Arc::new(AtomicBool::new(false));
     let mut threads = Vec::new();
@@ -117,6 +125,9 @@ fn latency_phase(dir: &Path, name: &str, seconds: f64, load: bool) -> (LatencyUs
         for _ in 0..10 {
             let (path, stop, received) = (path.clone(), stop.clone(), received.clone());
             threads.push(std::thread::spawn(move || {
+                // Clients keep off the loop's CPU, as on a controller that
+                // reserves it.
+                pmsmd::affinity::exclude_cpu(cpu);
                 let mut sub = connect(&path).subscribe(20_000.0, None).expect("subscribe");
                 while !stop.load(Ordering::Relaxed) {
                     if let Ok(w) = sub.next_window() {
@@ -127,6 +138,7 @@ fn latency_phase(dir: &Path, name: &str, seconds: f64, load: bool) -> (LatencyUs
         }
         let (path, stop) = (path.clone(), stop.clone());
         threads.push(std::thread::spawn(move || {
+            pmsmd::affinity::exclude_cpu(cpu);
             let mut c = connect(&path);
             while !stop.load(Ordering::Relaxed) {
                 let _ = c.status();
@@ -150,10 +162,14 @@ fn latency_phase(dir: &Path, name: &str, seconds: f64, load: bool) -> (LatencyUs
 /// The kernel's wake-up latency at the loop's period on this host, the
 /// floor the loop's figures are read against: `cyclictest` at SCHED_FIFO
 /// 80, 50 us, for `periods` periods; p50, p99, p99.9 and max in us.
-fn cyclictest_us(periods: u64) -> Result<[f64; 4], String> {
-    let out = std::process::Command::new("cyclictest")
-        .args(["-m", "-t1", "-p80", "-i50", "-q", "-h", "20000", "-l"])
-        .arg(periods.to_string())
+fn cyclictest_us(periods: u64, cpu: Option<usize>) -> Result<[f64; 4], String> {
+    let mut command = std::process::Command::new("cyclictest");
+    command.args(["-m", "-t1", "-p80", "-i50", "-q", "-h", "20000", "-l"]);
+    command.arg(periods.to_string());
+    if let Some(cpu) = cpu {
+        command.arg(format!("-a{cpu}"));
+    }
+    let out = command
         .output()
         .map_err(|e| format!("cyclictest: {e} (install rt-tests)"))?;
     if !out.status.success() {
@@ -210,35 +226,50 @@ fn main() {
     let dir = tempfile::tempdir().expect("temp dir");
     round_trips(dir.path());
     full_rate_subscriber(dir.path());
-    let baseline = cyclictest_us((seconds * 20_000.0) as u64);
-    let (quiet, quiet_lag, _) = latency_phase(dir.path(), "quiet.sock", seconds, false);
-    let (busy, busy_lag, got) = latency_phase(dir.path(), "busy.sock", seconds, true);
-    println!("loop wake-up latency at pace 1, {seconds} s each (us; ratio to cyclictest):");
-    println!("| clients | p50 | p99 | p99.9 | max | max lag ms |");
-    println!("|---|---|---|---|---|---|");
-    match &baseline {
-        Ok(b) => println!(
-            "| cyclictest -m -p80 -i50 (baseline) | {:.1} | {:.1} | {:.1} | {:.1} | |",
-            b[0], b[1], b[2], b[3]
-        ),
-        Err(e) => println!("| cyclictest (baseline) | {e} | | | | |"),
-    }
-    for (name, l, lag) in [
-        ("none", &quiet, quiet_lag),
-        ("10 full-rate subscribers + status loop", &busy, busy_lag),
-    ] {
-        let v = [l.p50, l.p99, l.p999, l.max];
-        let cell = |i: usize| match &baseline {
-            Ok(b) if b[i] > 0.0 => format!("{:.1} ({:.2}x)", v[i], v[i] / b[i]),
-            _ => format!("{:.1}", v[i]),
-        };
-        println!(
-            "| {name} | {} | {} | {} | {} | {lag:.2} |",
-            cell(0),
-            cell(1),
-            cell(2),
-            cell(3)
-        );
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // Unpinned, then (with two CPUs or more) the loop and cyclictest on the
+    // last CPU, the daemon's other threads and the clients off it.
+    let placements: Vec<Option<usize>> = if cpus >= 2 {
+        vec![None, Some(cpus - 1)]
+    } else {
+        vec![None]
+    };
+    let mut got = 0;
+    for cpu in placements {
+        let baseline = cyclictest_us((seconds * 20_000.0) as u64, cpu);
+        let (quiet, quiet_lag, _) = latency_phase(dir.path(), "quiet.sock", seconds, false, cpu);
+        let (busy, busy_lag, received) = latency_phase(dir.path(), "busy.sock", seconds, true, cpu);
+        got = received;
+        match cpu {
+            None => println!("loop wake-up latency at pace 1, {seconds} s each, no CPU pinned (us; ratio to cyclictest):"),
+            Some(c) => println!("loop wake-up latency at pace 1, {seconds} s each, loop and cyclictest on CPU {c}, clients and the daemon's other threads off it (us; ratio to cyclictest):"),
+        }
+        println!("| clients | p50 | p99 | p99.9 | max | max lag ms |");
+        println!("|---|---|---|---|---|---|");
+        match &baseline {
+            Ok(b) => println!(
+                "| cyclictest -m -p80 -i50 (baseline) | {:.1} | {:.1} | {:.1} | {:.1} | |",
+                b[0], b[1], b[2], b[3]
+            ),
+            Err(e) => println!("| cyclictest (baseline) | {e} | | | | |"),
+        }
+        for (name, l, lag) in [
+            ("none", &quiet, quiet_lag),
+            ("10 full-rate subscribers + status loop", &busy, busy_lag),
+        ] {
+            let v = [l.p50, l.p99, l.p999, l.max];
+            let cell = |i: usize| match &baseline {
+                Ok(b) if b[i] > 0.0 => format!("{:.1} ({:.2}x)", v[i], v[i] / b[i]),
+                _ => format!("{:.1}", v[i]),
+            };
+            println!(
+                "| {name} | {} | {} | {} | {} | {lag:.2} |",
+                cell(0),
+                cell(1),
+                cell(2),
+                cell(3)
+            );
+        }
     }
     println!(
         "(the ten subscribers received {:.0} samples/s together)",

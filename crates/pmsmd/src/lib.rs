@@ -20,7 +20,7 @@
 //! (the protocol).
 #![deny(missing_docs)]
 
-mod affinity;
+pub mod affinity;
 pub mod cli;
 mod cmd;
 pub mod config;
