@@ -8,10 +8,12 @@
 #   5. tests/fuzz/run.sh                 (each fuzz target for PMSM_FUZZ_SECONDS, default 30;
 #                                         installs cargo-fuzz when missing)
 #   6. scripts/vcan-vm.sh                (vcan tests in qemu VMs: hil/vm/suite.txt, suite-icount.txt)
+#   7. scripts/soak.sh                   (a short soak: PMSM_SOAK_SECONDS, default 5, of guest time
+#                                         with faults injected from seed PMSM_SOAK_SEED, default 1)
 # "scripts/test.sh vm clippy" runs only those steps (always in the order above).
 # Stops at the first failing step, says which, and prints a summary with the time of each step
 # and the lines "host: N passed, M failed", "fuzz: N passed, M failed" (targets) and
-# "vm: N passed, M failed".
+# "vm: N passed, M failed", and the soak's verdict line.
 #
 # Environment: PMSM_STEP_TIMEOUT (seconds per step, default 1800); the PMSM_VM_* variables
 # of scripts/vcan-vm.sh; the PMSM_FUZZ_* variables of tests/fuzz/run.sh.
@@ -85,6 +87,9 @@ collect_counts() {
     if [[ -f "$logs/vm.log" ]] && grep -q '^vm: ' "$logs/vm.log"; then
         counts+=("$(grep '^vm: ' "$logs/vm.log" | tail -n1)")
     fi
+    if [[ -f "$logs/soak.log" ]] && grep -q -E '^soak: (PASS|FAIL)' "$logs/soak.log"; then
+        counts+=("$(grep -E '^soak: (PASS|FAIL)' "$logs/soak.log" | tail -n1)")
+    fi
 }
 
 install_tools() {
@@ -104,10 +109,10 @@ install_tools() {
     echo "tools: $(qemu-system-x86_64 --version | head -n1); $(cargo --version); cantools $(python3 -c 'import cantools; print(cantools.__version__)')"
 }
 
-wanted=" ${*:-tools fmt clippy test fuzz vm} "
+wanted=" ${*:-tools fmt clippy test fuzz vm soak} "
 for arg in "$@"; do
-    [[ " tools fmt clippy test fuzz vm " == *" $arg "* ]] || {
-        echo "usage: scripts/test.sh [tools|fmt|clippy|test|fuzz|vm]...  (no argument: all, in this order)" >&2
+    [[ " tools fmt clippy test fuzz vm soak " == *" $arg "* ]] || {
+        echo "usage: scripts/test.sh [tools|fmt|clippy|test|fuzz|vm|soak]...  (no argument: all, in this order)" >&2
         exit 2
     }
 done
@@ -119,6 +124,7 @@ selected clippy && step clippy cargo clippy --workspace --all-targets --all-feat
 selected test && step test cargo test --workspace --no-fail-fast
 selected fuzz && step fuzz tests/fuzz/run.sh
 selected vm && step vm scripts/vcan-vm.sh
+selected soak && step soak scripts/soak.sh --duration "${PMSM_SOAK_SECONDS:-5}" --seed "${PMSM_SOAK_SEED:-1}"
 collect_counts
 took=$((SECONDS - run_start))
 finish "test.sh: all selected steps passed in $((took / 60))m$((took % 60))s"
