@@ -61,7 +61,8 @@ if [[ "$where" == native ]]; then
     set +e
     PATH="$PWD/target/release:$PATH" PMSM_VM_OUT="$out" PMSM_VCAN="$iface" \
         PMSM_SOAK_DURATION="$duration" PMSM_SOAK_SEED="$seed" \
-        PMSM_SOAK_FORGED="$PWD/hil/vm/forged-drive-status.log" sh hil/vm/soak.sh
+        PMSM_SOAK_FORGED="$PWD/hil/vm/forged-drive-status.log" \
+            PMSM_START_SERVICE="$PWD/hil/vm/start-service.sh" sh hil/vm/soak.sh
     run=$?
     hil/vm/check-soak.sh "$out" | tee "$out/verdict.txt"
     check=${PIPESTATUS[0]}

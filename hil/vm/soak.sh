@@ -54,38 +54,12 @@ recover() {
 }
 
 [ -r "$forged" ] || fail "no forged-frame log at $forged"
-# The loop (FIFO 80) and the drive (FIFO 79) share the guest's one CPU: the kernel's RT
-# throttling (95 % of each second by default) may stall both at once for 50 ms.
-# PMSM_RT_UNTHROTTLE=1 turns it off (on one vCPU under icount that starved the shell: the
-# loop and the drive took the whole CPU); the default keeps the kernel's setting.
-if [ "${PMSM_RT_UNTHROTTLE:-0}" = 1 ] && [ -w /proc/sys/kernel/sched_rt_runtime_us ]; then
-    echo "RT throttling was $(cat /proc/sys/kernel/sched_rt_runtime_us) us/s; now off"
-    echo -1 >/proc/sys/kernel/sched_rt_runtime_us
-fi
-pmsm-emu --bus "$iface" --mode free-running --rt-priority 79 >"$out/emu.txt" 2>&1 &
-emu=$!
+emu=
 daemon=
 monitor=
 trap 'kill $emu $daemon $monitor 2>/dev/null' EXIT
-# The drive first: it opens a run on pmsmd's boot-up heartbeat, and one sent before its
-# socket is open never reaches it (no run: no Feedback, no heartbeat).
-tries=0
-until grep -q '^pmsm-emu: node' "$out/emu.txt" 2>/dev/null; do
-    kill -0 "$emu" 2>/dev/null || fail "pmsm-emu exited at start"
-    tries=$((tries + 1))
-    [ "$tries" -lt 300 ] || fail "pmsm-emu did not start within 30 s"
-    sleep 0.1
-done
-sleep 0.3
-pmsmd --can "$iface" --socket "$sock" --rt-priority 80 --no-mlock >"$out/pmsmd.log" 2>&1 &
-daemon=$!
-tries=0
-until ctl status >/dev/null 2>&1; do
-    kill -0 "$daemon" 2>/dev/null || fail "pmsmd exited at start"
-    tries=$((tries + 1))
-    [ "$tries" -lt 300 ] || fail "pmsmd did not answer within 30 s"
-    sleep 0.1
-done
+. "${PMSM_START_SERVICE:-/payload/share/start-service.sh}"
+start_drive_and_daemon
 speed=1000
 load=0
 trips=0
