@@ -115,8 +115,12 @@ fn stop_command_ends_the_run_and_the_drive_acknowledges() {
 
 #[test]
 fn disable_sends_safe_commands_and_enable_resumes_from_a_reset_controller() {
+    // Paced at real time and stopped by the test: an unpaced loop with an
+    // end of its own could finish before a test thread the host keeps
+    // waiting has sent the enable.
     let rt = RtConfig {
-        max_periods: Some(3000),
+        pace: Some(1.0),
+        telemetry_capacity: 32_768,
         ..RtConfig::lockstep()
     };
     let rig = common::rig(rt, common::lockstep_emu(), EmuLimits::default());
@@ -125,17 +129,21 @@ fn disable_sends_safe_commands_and_enable_resumes_from_a_reset_controller() {
     c.enable().unwrap();
     let telemetry = rig.rt.telemetry();
     let handle = rig.rt.start().unwrap();
-    while handle.periods_done() < 1000 {
-        std::thread::sleep(Duration::from_micros(200));
-    }
+    let wait_for_period = |n: u64| {
+        while handle.periods_done() < n {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    };
+    wait_for_period(1000);
     handle.commander().disable().unwrap();
-    while handle.periods_done() < 2000 {
-        std::thread::sleep(Duration::from_micros(200));
-    }
+    wait_for_period(handle.periods_done() + 1000);
     handle.commander().enable().unwrap();
+    wait_for_period(handle.periods_done() + 1000);
+    handle.commander().stop().unwrap();
     let stats = handle.join().unwrap();
     let _ = rig.emu.finish();
     let t: Vec<_> = telemetry.try_iter().collect();
+    assert_eq!(stats.telemetry_dropped, 0);
     // Disabled from Running: ready to switch on, gates off.
     let disabled: Vec<_> = t.iter().filter(|x| x.state == LoopState::Ready).collect();
     assert!(!disabled.is_empty());

@@ -30,8 +30,11 @@ fn speed_rpm(t: &Telemetry) -> f64 {
 
 #[test]
 fn a_command_id_is_acknowledged_and_recorded_as_applied() {
+    // Tests that talk to a running loop pace it at real time and stop it
+    // themselves: an unpaced loop with an end of its own could finish
+    // before a test thread the host keeps waiting has sent its request.
     let rt = RtConfig {
-        max_periods: Some(3000),
+        pace: Some(1.0),
         telemetry_capacity: 32_768,
         ..RtConfig::lockstep()
     };
@@ -54,13 +57,16 @@ fn a_command_id_is_acknowledged_and_recorded_as_applied() {
     wait_for_period(&handle, 1000);
     // Commands without an id get no ack, and leave the record alone.
     handle.commander().set_speed(600.0).unwrap();
+    wait_for_period(&handle, handle.periods_done() + 2000);
+    handle.commander().stop().unwrap();
     let stats = handle.join().unwrap();
     let _ = rig.emu.finish();
     let t: Vec<_> = telemetry.try_iter().collect();
+    assert_eq!(stats.telemetry_dropped, 0);
+    assert_eq!(t.len() as u64, stats.periods);
     assert!(t.iter().all(|x| x.last_applied_id == 2));
-    assert!(t[2999].speed_setpoint_rpm == 600.0);
+    assert!(t.last().unwrap().speed_setpoint_rpm == 600.0);
     assert_eq!(stats.acks_dropped, 0);
-    assert_eq!(stats.periods, 3000);
 }
 
 #[test]
@@ -117,7 +123,7 @@ fn a_ramp_moves_the_reference_at_its_rate_and_feeds_it_forward() {
 #[test]
 fn a_quick_stop_ramps_to_zero_then_disables_at_standstill_and_refuses_enable_meanwhile() {
     let rt = RtConfig {
-        max_periods: Some(12_000),
+        pace: Some(1.0),
         quick_stop_decel_rpm_s: 10_000.0,
         telemetry_capacity: 32_768,
         ..RtConfig::lockstep()
@@ -136,6 +142,8 @@ fn a_quick_stop_ramps_to_zero_then_disables_at_standstill_and_refuses_enable_mea
     let stop_at = ack_of(&handle, 10);
     assert_eq!(stop_at.outcome, Outcome::Applied);
     let refused = ack_of(&handle, 11);
+    wait_for_period(&handle, stop_at.period + 8000);
+    handle.commander().stop().unwrap();
     let stats = handle.join().unwrap();
     let _ = rig.emu.finish();
     let t: Vec<_> = telemetry.try_iter().collect();
@@ -191,7 +199,7 @@ fn a_quick_stop_stays_active_while_the_motor_is_not_at_standstill() {
     // counts as stopped: the drive stays in QuickStop with its gates on to
     // the end, where before it disabled as soon as the reference was zero.
     let rt = RtConfig {
-        max_periods: Some(12_000),
+        pace: Some(1.0),
         quick_stop_decel_rpm_s: 10_000.0,
         standstill_rpm: 1e-6,
         telemetry_capacity: 32_768,
@@ -207,6 +215,8 @@ fn a_quick_stop_stays_active_while_the_motor_is_not_at_standstill() {
     wait_for_period(&handle, 4000);
     handle.commander().send(10, Request::QuickStop).unwrap();
     let stop_at = ack_of(&handle, 10);
+    wait_for_period(&handle, stop_at.period + 8000);
+    handle.commander().stop().unwrap();
     let _ = handle.join().unwrap();
     let _ = rig.emu.finish();
     let t: Vec<_> = telemetry.try_iter().collect();
@@ -231,7 +241,7 @@ fn a_lost_feedback_fault_latches_until_cleared_and_enable_is_refused_with_its_re
     let rt = RtConfig {
         feedback_timeout: Duration::from_millis(50),
         max_consecutive_lost: 5,
-        max_periods: Some(20_000),
+        pace: Some(1.0),
         telemetry_capacity: 32_768,
         ..RtConfig::lockstep()
     };
@@ -366,12 +376,15 @@ const SWITCH_SPEED_BAND_RPM: f64 = 15.0;
 #[test]
 fn every_controller_switch_at_steady_state_is_bumpless() {
     // 1000 rpm, 2 N m from 0.2 s, FTC+FTDO; from 0.5 s a switch every
-    // 0.1 s along SWITCH_TOUR.
+    // 0.1 s along SWITCH_TOUR. The loop runs at real time and until this
+    // thread stops it: unpaced, with an end of its own, it could finish
+    // before a thread the host keeps waiting has sent the last switch.
+    // The telemetry holds 3.3 s, twice what the tour needs.
     let spacing = 2000u64;
     let first = 10_000u64;
     let end = first + spacing * SWITCH_TOUR.len() as u64;
     let rt = RtConfig {
-        max_periods: Some(end + 1000),
+        pace: Some(1.0),
         telemetry_capacity: 65_536,
         ..RtConfig::lockstep()
     };
@@ -405,12 +418,20 @@ fn every_controller_switch_at_steady_state_is_bumpless() {
         switched.push((from, kind, ack.period as usize));
         from = kind;
     }
-    wait_for_period(&handle, end);
+    let last_switch = switched.last().expect("a switch").2 as u64;
+    wait_for_period(&handle, end.max(last_switch + 1600));
     assert_eq!(handle.status().controller, ControllerKind::FtcFtdo);
     handle.commander().stop().unwrap();
     let stats = handle.join().unwrap();
     let _ = rig.emu.finish();
     let t: Vec<_> = telemetry.try_iter().collect();
+    assert!(
+        t.len() > last_switch as usize + 1500,
+        "{} samples kept, the last switch at period {last_switch}: this thread fell \
+         {} periods behind the tour",
+        t.len(),
+        last_switch - (end - spacing)
+    );
     for (from, kind, k) in switched {
         let before = t[k - 1].torque_ref_nm().unwrap();
         let after = t[k].torque_ref_nm().unwrap();
