@@ -122,6 +122,53 @@ impl MachineState {
             theta_m_rad: self.theta_m_rad + h * k.theta_m_rad,
         }
     }
+
+    /// The classic RK4 increment over a step, `sixth` = h / 6:
+    /// sixth (k1 + 2 k2 + 2 k3 + k4), component by component.
+    #[inline(always)]
+    fn rk4_increment(
+        sixth: f64,
+        k1: &MachineState,
+        k2: &MachineState,
+        k3: &MachineState,
+        k4: &MachineState,
+    ) -> MachineState {
+        let weigh = |a: f64, b: f64, c: f64, d: f64| sixth * (a + 2.0 * b + 2.0 * c + d);
+        MachineState {
+            i_alpha_a: weigh(k1.i_alpha_a, k2.i_alpha_a, k3.i_alpha_a, k4.i_alpha_a),
+            i_beta_a: weigh(k1.i_beta_a, k2.i_beta_a, k3.i_beta_a, k4.i_beta_a),
+            omega_m_rad_s: weigh(
+                k1.omega_m_rad_s,
+                k2.omega_m_rad_s,
+                k3.omega_m_rad_s,
+                k4.omega_m_rad_s,
+            ),
+            theta_m_rad: weigh(
+                k1.theta_m_rad,
+                k2.theta_m_rad,
+                k3.theta_m_rad,
+                k4.theta_m_rad,
+            ),
+        }
+    }
+
+    fn plus_increment(&self, d: &MachineState) -> MachineState {
+        MachineState {
+            i_alpha_a: self.i_alpha_a + d.i_alpha_a,
+            i_beta_a: self.i_beta_a + d.i_beta_a,
+            omega_m_rad_s: self.omega_m_rad_s + d.omega_m_rad_s,
+            theta_m_rad: self.theta_m_rad + d.theta_m_rad,
+        }
+    }
+}
+
+/// Energy the step draws from the DC bus, J: the power 1.5 u.i at the
+/// four RK4 stages, weighed as RK4 weighs them (`sixth` = h / 6).
+#[inline(always)]
+fn rk4_bus_energy_j(u: AlphaBeta, sixth: f64, stages: [&MachineState; 4]) -> f64 {
+    let p = |y: &MachineState| 1.5 * (u.alpha * y.i_alpha_a + u.beta * y.i_beta_a);
+    let [x1, x2, x3, x4] = stages;
+    sixth * (p(x1) + 2.0 * p(x2) + 2.0 * p(x3) + p(x4))
 }
 
 /// What the terminals impose on the winding during one step.
@@ -243,24 +290,8 @@ fn rk4_step_in(
     let x4 = x.plus(&k3, h_s);
     let k4 = derivative(m, e, &x4, load(h_s, x4.omega_m_rad_s), locked);
     let sixth = h_s / 6.0;
-    let u = e.voltage();
-    let p = |y: &MachineState| 1.5 * (u.alpha * y.i_alpha_a + u.beta * y.i_beta_a);
-    let bus_energy_j = sixth * (p(x) + 2.0 * p(&x2) + 2.0 * p(&x3) + p(&x4));
-    let next = MachineState {
-        i_alpha_a: x.i_alpha_a
-            + sixth * (k1.i_alpha_a + 2.0 * k2.i_alpha_a + 2.0 * k3.i_alpha_a + k4.i_alpha_a),
-        i_beta_a: x.i_beta_a
-            + sixth * (k1.i_beta_a + 2.0 * k2.i_beta_a + 2.0 * k3.i_beta_a + k4.i_beta_a),
-        omega_m_rad_s: x.omega_m_rad_s
-            + sixth
-                * (k1.omega_m_rad_s
-                    + 2.0 * k2.omega_m_rad_s
-                    + 2.0 * k3.omega_m_rad_s
-                    + k4.omega_m_rad_s),
-        theta_m_rad: x.theta_m_rad
-            + sixth
-                * (k1.theta_m_rad + 2.0 * k2.theta_m_rad + 2.0 * k3.theta_m_rad + k4.theta_m_rad),
-    };
+    let bus_energy_j = rk4_bus_energy_j(e.voltage(), sixth, [x, &x2, &x3, &x4]);
+    let next = x.plus_increment(&MachineState::rk4_increment(sixth, &k1, &k2, &k3, &k4));
     (next, bus_energy_j)
 }
 
@@ -322,24 +353,14 @@ pub(crate) fn rk4_step_vector(
     let t4 = trig.rotated(k.np * (h_s * k3.theta_m_rad));
     let k4 = derivative_vector(k, u, &x4, t4, load(h_s, x4.omega_m_rad_s), locked);
     let sixth = h_s / 6.0;
-    let p = |y: &MachineState| 1.5 * (u.alpha * y.i_alpha_a + u.beta * y.i_beta_a);
-    let bus_energy_j = sixth * (p(x) + 2.0 * p(&x2) + 2.0 * p(&x3) + p(&x4));
-    let dtheta =
-        sixth * (k1.theta_m_rad + 2.0 * k2.theta_m_rad + 2.0 * k3.theta_m_rad + k4.theta_m_rad);
-    let next = MachineState {
-        i_alpha_a: x.i_alpha_a
-            + sixth * (k1.i_alpha_a + 2.0 * k2.i_alpha_a + 2.0 * k3.i_alpha_a + k4.i_alpha_a),
-        i_beta_a: x.i_beta_a
-            + sixth * (k1.i_beta_a + 2.0 * k2.i_beta_a + 2.0 * k3.i_beta_a + k4.i_beta_a),
-        omega_m_rad_s: x.omega_m_rad_s
-            + sixth
-                * (k1.omega_m_rad_s
-                    + 2.0 * k2.omega_m_rad_s
-                    + 2.0 * k3.omega_m_rad_s
-                    + k4.omega_m_rad_s),
-        theta_m_rad: x.theta_m_rad + dtheta,
-    };
-    (next, bus_energy_j, trig.rotated(k.np * dtheta))
+    let bus_energy_j = rk4_bus_energy_j(u, sixth, [x, &x2, &x3, &x4]);
+    let increment = MachineState::rk4_increment(sixth, &k1, &k2, &k3, &k4);
+    let next = x.plus_increment(&increment);
+    (
+        next,
+        bus_energy_j,
+        trig.rotated(k.np * increment.theta_m_rad),
+    )
 }
 
 #[cfg(test)]
