@@ -53,7 +53,7 @@ pub use id::{
     can_id, controller_rx_filters, drive_rx_filters, load_stand_rx_filters, Function,
     InvalidNodeId, NodeId,
 };
-pub use load::{LoadCommand, LoadFeedback, LoadState};
+pub use load::{LoadCommand, LoadFeedback, LoadInstant, LoadState};
 pub use raw::{RawFrame, MAX_STANDARD_ID};
 pub use sequence::{
     check_sequence, freshness, Freshness, FreshnessFilter, SequenceError, SequenceTracker,

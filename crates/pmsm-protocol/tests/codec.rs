@@ -5,7 +5,7 @@ mod common;
 use common::*;
 use pmsm_protocol::{
     can_id, check_sequence, frame_bits, worst_case_frame_bits, Command, DecodeError, Frame,
-    Function, NodeId, RawFrame, SequenceTracker, FRAME_LEN,
+    Function, LoadCommand, LoadInstant, NodeId, RawFrame, SequenceTracker, FRAME_LEN,
 };
 use proptest::prelude::*;
 
@@ -183,11 +183,6 @@ fn reserved_bits_are_rejected_even_with_a_good_crc() {
             Err(DecodeError::ReservedBitsSet)
         );
     }
-    // LoadCommand byte 5 bit 1.
-    assert_eq!(
-        Frame::decode(&sealed(0x031, [0, 0, 0, 0, 0, 0x02, 0, 0])),
-        Err(DecodeError::ReservedBitsSet)
-    );
     // Feedback bits 22..=23 of the angle word.
     let feedback = RawFrame {
         id: 0x021,
@@ -247,4 +242,46 @@ fn command_wire_bytes_by_hand() {
     assert_eq!(raw.id, 0x011);
     assert_eq!(raw.len, 8);
     assert_eq!(raw.data, [0x0D, 0x2A, 0, 0, 0, 0, 0x00, 0x4B]);
+}
+
+#[test]
+fn load_command_instant_wire_bytes_by_hand() {
+    // 2 N m (2000 = 0x07D0), a step, sequence 5, enabled, 18.5 us into the
+    // period: 37 steps of 500 ns in byte 5 bits 1..=7, so byte 5 = 1 | 37 << 1
+    // = 0x4B. CRC-16/CCITT-FALSE of the id (31 00) and D0 07 00 00 05 4B is
+    // 0xF50B (bitwise, in scripts/pmsm_can.py), stored little-endian.
+    let instant = LoadInstant::from_ns(18_500).unwrap();
+    assert_eq!(instant.raw(), 37);
+    let m = LoadCommand::new(2.0, 0, true, 5).at_instant(instant);
+    let raw = Frame::LoadCommand(m).encode(NodeId::new(1).unwrap());
+    assert_eq!(raw.id, 0x031);
+    assert_eq!(raw.data, [0xD0, 0x07, 0, 0, 0x05, 0x4B, 0x0B, 0xF5]);
+    assert_eq!(
+        Frame::decode(&raw),
+        Ok((NodeId::new(1).unwrap(), Frame::LoadCommand(m)))
+    );
+    assert_eq!(m.instant.ns(), 18_500);
+}
+
+#[test]
+fn load_command_instants_beyond_the_period_are_refused_even_with_a_good_crc() {
+    for raw_instant in (LoadInstant::MAX_RAW + 1)..=127 {
+        for enable in [0u8, 1] {
+            let byte5 = enable | raw_instant << 1;
+            assert_eq!(
+                Frame::decode(&sealed(0x031, [0xD0, 0x07, 0, 0, 0, byte5, 0, 0])),
+                Err(DecodeError::OutOfRange {
+                    field: "LoadCommand.instant",
+                    value: raw_instant
+                }),
+                "raw instant {raw_instant}"
+            );
+        }
+    }
+    // The last step inside the period decodes.
+    let last = sealed(0x031, [0, 0, 0, 0, 0, LoadInstant::MAX_RAW << 1, 0, 0]);
+    let Ok((_, Frame::LoadCommand(m))) = Frame::decode(&last) else {
+        panic!("the 49.5 us instant must decode");
+    };
+    assert_eq!(m.instant.ns(), 49_500);
 }

@@ -9,7 +9,7 @@ use pmsm_core::scaling::{current_from_raw, ENCODER_COUNTS_PER_REV};
 use pmsm_core::VoltageVector;
 use pmsm_protocol::{
     Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Heartbeat, LoadCommand,
-    LoadFeedback, LoadState, NodeId, NodeState, RawFrame,
+    LoadFeedback, LoadInstant, LoadState, NodeId, NodeState, RawFrame,
 };
 use proptest::strategy::{Strategy, ValueTree};
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
@@ -32,7 +32,8 @@ fn expected_signals(frame: &Frame, raw: &RawFrame) -> Map<String, Value> {
         }),
         Frame::LoadCommand(l) => json!({
             "TorqueTarget": l.torque_target_nm(), "RiseTime": l.rise_time_ms,
-            "Sequence": l.sequence, "Enable": flag(l.enable), "Reserved": 0, "Crc": crc,
+            "Sequence": l.sequence, "Enable": flag(l.enable), "Instant": l.instant.ns(),
+            "Crc": crc,
         }),
         Frame::LoadFeedback(l) => json!({
             "TorqueMeasured": l.torque_measured_nm(), "TorqueTarget": l.torque_target_nm(),
@@ -92,10 +93,10 @@ fn edge_frames() -> Vec<(NodeId, Frame)> {
         assert_eq!(feedback.i_a_a(), current_from_raw(i_a));
         frames.push((node(1), feedback.into()));
     }
-    for (torque, rise, enable, seq) in [
-        (i16::MIN, 0u16, false, 0u8),
-        (i16::MAX, u16::MAX, true, 255),
-        (2000, 5, true, 7),
+    for (torque, rise, enable, seq, instant) in [
+        (i16::MIN, 0u16, false, 0u8, 0u8),
+        (i16::MAX, u16::MAX, true, 255, LoadInstant::MAX_RAW),
+        (2000, 5, true, 7, 37),
     ] {
         frames.push((
             node(1),
@@ -104,6 +105,7 @@ fn edge_frames() -> Vec<(NodeId, Frame)> {
                 rise_time_ms: rise,
                 enable,
                 sequence: seq,
+                instant: LoadInstant::from_raw(instant).unwrap(),
             }
             .into(),
         ));

@@ -4,7 +4,8 @@ use arbitrary::Arbitrary;
 use pmsm_core::VoltageVector;
 use pmsm_protocol::{
     frame_bits, worst_case_frame_bits, Command, DriveState, DriveStatus, FaultFlags, Feedback,
-    Frame, Heartbeat, LoadCommand, LoadFeedback, LoadState, NodeId, NodeState, RawFrame,
+    Frame, Heartbeat, LoadCommand, LoadFeedback, LoadInstant, LoadState, NodeId, NodeState,
+    RawFrame,
 };
 
 /// Bytes of a raw-frame input: id (u16 LE), len (u8), then up to 8 data
@@ -87,6 +88,7 @@ pub enum AnyMessage {
         rise_time_ms: u16,
         enable: bool,
         sequence: u8,
+        instant_raw: u8,
     },
     LoadFeedback {
         torque_measured_raw: i16,
@@ -156,11 +158,14 @@ impl AnyMessage {
                 rise_time_ms,
                 enable,
                 sequence,
+                instant_raw,
             } => Frame::LoadCommand(LoadCommand {
                 torque_target_raw,
                 rise_time_ms,
                 enable,
                 sequence,
+                instant: LoadInstant::from_raw(instant_raw % (LoadInstant::MAX_RAW + 1))
+                    .expect("0..=MAX_RAW are instants"),
             }),
             AnyMessage::LoadFeedback {
                 torque_measured_raw,

@@ -4,7 +4,7 @@
 use pmsm_core::VoltageVector;
 use pmsm_protocol::{
     Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Heartbeat, LoadCommand,
-    LoadFeedback, LoadState, NodeId, NodeState,
+    LoadFeedback, LoadInstant, LoadState, NodeId, NodeState,
 };
 use proptest::prelude::*;
 
@@ -69,14 +69,22 @@ pub fn drive_status() -> impl Strategy<Value = DriveStatus> {
 }
 
 pub fn load_command() -> impl Strategy<Value = LoadCommand> {
-    (any::<i16>(), any::<u16>(), any::<bool>(), any::<u8>()).prop_map(
-        |(torque_target_raw, rise_time_ms, enable, sequence)| LoadCommand {
-            torque_target_raw,
-            rise_time_ms,
-            enable,
-            sequence,
-        },
+    (
+        any::<i16>(),
+        any::<u16>(),
+        any::<bool>(),
+        any::<u8>(),
+        0..=LoadInstant::MAX_RAW,
     )
+        .prop_map(
+            |(torque_target_raw, rise_time_ms, enable, sequence, instant)| LoadCommand {
+                torque_target_raw,
+                rise_time_ms,
+                enable,
+                sequence,
+                instant: LoadInstant::from_raw(instant).expect("in range by construction"),
+            },
+        )
 }
 
 pub fn load_state() -> impl Strategy<Value = LoadState> {
