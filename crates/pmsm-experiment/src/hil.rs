@@ -24,10 +24,13 @@
 //! period k+1, so a run of N samples takes N+1 periods; the trace keeps
 //! the first N (the emulator's extra row is the state at t_N).
 //!
-//! Load instants: the load command travels just before the Command of the
-//! period it acts in, and the drive applies it at that period's boundary,
-//! so HIL places load steps on period boundaries only (a scenario with a
-//! sub-period instant is refused; the load-instant sweep stays offline).
+//! Load instants: the load command travels just before Command k and
+//! carries its instant within the period (`pmsm_protocol::LoadInstant`,
+//! 500 ns/LSB); the drive applies it that long after the boundary t_k, on
+//! its plant clock in integer picoseconds, where the offline runner's
+//! scheduled step lands. So every instant of the load-instant sweep runs
+//! over the bus, bit for bit the offline run; an instant off the frame's
+//! grid (or a torque off its 1 mN m grid) is refused, never moved.
 
 use crate::offline::ClosedLoopConfig;
 use crate::runner::{progress_stride, ClosedLoopRunner, ControllerKind, RunError};
@@ -37,7 +40,9 @@ use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
 use pmsm_control::DriveController;
 use pmsm_core::scaling::{torque_from_raw, torque_to_raw};
 use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, EmuRun, Emulator, InlineBus};
-use pmsm_rt::{controller_filters, LoopStats, RtConfig, RtHandle, RtLoop};
+use pmsm_core::SAMPLE_PERIOD_S;
+use pmsm_plant::time_s_to_ps;
+use pmsm_rt::{controller_filters, LoadInstant, LoopStats, RtConfig, RtHandle, RtLoop};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -169,27 +174,55 @@ impl HilRunner {
     }
 }
 
-/// The period whose boundary the scenario's load step falls on.
-fn load_period(scenario: &Scenario, kind: ControllerKind) -> Result<u64, RunError> {
-    let k = scenario.load_step_at_s / scenario.sample_period_s;
-    let rounded = k.round();
-    if (k - rounded).abs() > 1e-6 {
+/// Where the scenario's load step lands as the LoadCommand frame carries
+/// it: the period k whose Command it travels before, and its instant after
+/// the boundary t_k. Exact on the plant clock (integer picoseconds, as the
+/// offline plant schedules the step), or refused.
+fn load_period(scenario: &Scenario, kind: ControllerKind) -> Result<(u64, LoadInstant), RunError> {
+    if scenario.sample_period_s != SAMPLE_PERIOD_S {
         return Err(RunError::setup(
             kind,
             format!(
-                "HIL places load steps on period boundaries only: {} s is {k:.3} periods \
-                 (the load-instant sweep runs offline)",
-                scenario.load_step_at_s
+                "the emulated drive runs {SAMPLE_PERIOD_S} s periods, the scenario {} s",
+                scenario.sample_period_s
             ),
         ));
     }
+    let (Some(at_ps), Some(period_ps)) = (
+        time_s_to_ps(scenario.load_step_at_s),
+        time_s_to_ps(scenario.sample_period_s),
+    ) else {
+        return Err(RunError::setup(
+            kind,
+            format!(
+                "the load instant {} s is not on the plant clock",
+                scenario.load_step_at_s
+            ),
+        ));
+    };
+    let (period, within_ps) = (at_ps / period_ps, at_ps % period_ps);
+    let instant = (within_ps % 1_000 == 0)
+        .then(|| LoadInstant::from_ns(within_ps / 1_000))
+        .flatten()
+        .ok_or_else(|| {
+            RunError::setup(
+                kind,
+                format!(
+                    "the load instant {} s is {within_ps} ps into period {period}: the \
+                     LoadCommand frame carries instants within the period in steps of {} ns \
+                     only, and a load is never moved",
+                    scenario.load_step_at_s,
+                    LoadInstant::LSB_NS
+                ),
+            )
+        })?;
     if torque_from_raw(torque_to_raw(scenario.load_torque_nm)) != scenario.load_torque_nm {
         return Err(RunError::setup(
             kind,
             "the load torque must lie on the 1 mN m grid of the LoadCommand frame",
         ));
     }
-    Ok(rounded as u64)
+    Ok((period, instant))
 }
 
 impl ClosedLoopRunner for HilRunner {
@@ -323,13 +356,14 @@ impl ClosedLoopRunner for HilRunner {
 }
 
 /// The loop on its thread, with the run's set-point, enable and load step
-/// queued for period 0.
+/// (sent before Command `load_at.0`, acting `load_at.1` after its
+/// boundary) queued for period 0.
 fn start_loop<B: CanBus + 'static>(
     rt: RtConfig,
     bus: B,
     drive: DriveController,
     scenario: &Scenario,
-    load_at: u64,
+    load_at: (u64, LoadInstant),
 ) -> Result<RtHandle, RunError> {
     let rt_loop =
         RtLoop::new(rt, bus, drive).map_err(|e| RunError::transport("building the loop", e))?;
@@ -337,7 +371,9 @@ fn start_loop<B: CanBus + 'static>(
     let queued = commander
         .set_speed(scenario.speed_ref_rpm)
         .and_then(|()| commander.enable())
-        .and_then(|()| commander.load_step_at(scenario.load_torque_nm, 0.0, Some(load_at)));
+        .and_then(|()| {
+            commander.load_step_within(scenario.load_torque_nm, 0.0, Some(load_at.0), load_at.1)
+        });
     queued.map_err(|e| RunError::transport("queueing the run's commands", e))?;
     rt_loop
         .start()

@@ -7,7 +7,7 @@
 use pmsm_control::ActuationDelay;
 use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
 use pmsm_experiment::offline::{ClosedLoopConfig, OfflineRunner};
-use pmsm_experiment::{ClosedLoopRunner, ControllerKind, RunError, Scenario};
+use pmsm_experiment::{ClosedLoopRunner, ControllerKind, LoadSweep, RunError, Scenario, Trace};
 
 fn inline() -> HilBus {
     HilBus::Sim { emu_trace: None }
@@ -93,15 +93,114 @@ fn assert_hil_equals_offline(delay: ActuationDelay, bus: HilBus) {
     }
 }
 
+/// Every instant of the paper's load-instant sweep (eight fractions of a
+/// period over almost three periods) crosses the bus in the LoadCommand
+/// frame, and the drive applies it where the offline plant does: the trace
+/// is bit for bit the offline one at every offset, at one and at two
+/// samples of delay. A shortened scenario (load at 40 ms of 60 ms) keeps
+/// the 4 x 8 x 2 runs quick; the sweep's instants are the paper's.
 #[test]
-fn sub_period_load_instants_are_refused_with_a_reason() {
-    let scenario = Scenario::paper().with_load_step_at(0.3 + 0.37 * 50e-6);
+fn every_sweep_instant_over_the_bus_equals_offline_at_one_and_two_samples_of_delay() {
+    let base = Scenario {
+        duration_s: 0.06,
+        load_step_at_s: 0.04,
+        ripple_window_start_s: 0.03,
+        ..Scenario::paper()
+    };
+    let sweep = LoadSweep::paper(&base);
+    assert_eq!(sweep.offsets_s.len(), 8);
+    for delay in [ActuationDelay::OneSample, ActuationDelay::TwoSample] {
+        let config = ClosedLoopConfig::paper_with_delay(delay);
+        let mut hil = HilRunner::new(HilConfig {
+            closed_loop: config,
+            ..HilConfig::paper(inline())
+        });
+        for &offset in &sweep.offsets_s {
+            let scenario = base.with_load_step_at(base.load_step_at_s + offset);
+            for kind in ControllerKind::ALL {
+                let offline = OfflineRunner::new(config)
+                    .run(&scenario, kind, &|_| {})
+                    .expect("offline run");
+                let over_bus = hil.run(&scenario, kind, &|_| {}).expect("HIL run");
+                let what = format!("{kind:?}, {delay:?}, offset {offset:e} s");
+                assert_traces_equal(&over_bus, &offline, &what);
+                // The load did land inside the run, between two samples
+                // except at offset 0.
+                let k = offline
+                    .load_torque_nm
+                    .iter()
+                    .position(|&t| t != 0.0)
+                    .expect("the load acted");
+                let landed_s = scenario.load_step_at_s;
+                assert!(offline.time_s[k] >= landed_s, "{what}");
+                assert!(offline.time_s[k - 1] < landed_s, "{what}");
+            }
+        }
+    }
+}
+
+/// A threaded drive places a sub-period instant the same way (one offset,
+/// one controller: the drive code is the same, only the thread differs).
+#[test]
+fn a_threaded_drive_places_a_sub_period_instant_as_offline() {
+    let base = Scenario {
+        duration_s: 0.06,
+        load_step_at_s: 0.04,
+        ripple_window_start_s: 0.03,
+        ..Scenario::paper()
+    };
+    let scenario = base.with_load_step_at(0.04 + 0.37 * base.sample_period_s);
+    let config = ClosedLoopConfig::paper();
+    let offline = OfflineRunner::new(config)
+        .run(&scenario, ControllerKind::FtcFtdo, &|_| {})
+        .expect("offline run");
+    let mut hil = HilRunner::new(HilConfig::paper(threaded()));
+    let over_bus = hil
+        .run(&scenario, ControllerKind::FtcFtdo, &|_| {})
+        .expect("HIL run");
+    assert_traces_equal(&over_bus, &offline, "threaded, 0.37 Ts");
+}
+
+fn assert_traces_equal(over_bus: &Trace, offline: &Trace, what: &str) {
+    assert_eq!(over_bus.len(), offline.len(), "{what}");
+    let columns = [
+        ("time", &over_bus.time_s, &offline.time_s),
+        ("speed", &over_bus.speed_rpm, &offline.speed_rpm),
+        ("torque", &over_bus.torque_em_nm, &offline.torque_em_nm),
+        ("torque ref", &over_bus.torque_ref_nm, &offline.torque_ref_nm),
+        ("load", &over_bus.load_torque_nm, &offline.load_torque_nm),
+        ("flux", &over_bus.flux_wb, &offline.flux_wb),
+    ];
+    for (name, a, b) in columns {
+        if let Some(k) = (0..a.len()).find(|&k| a[k].to_bits() != b[k].to_bits()) {
+            panic!("{what}: {name} differs at k={k}: {} over the bus, {} offline", a[k], b[k]);
+        }
+    }
+}
+
+#[test]
+fn load_instants_the_frame_cannot_carry_are_refused_with_a_reason() {
+    // 0.123 Ts = 6.15 us into the period: off the 500 ns grid.
+    let scenario = Scenario::paper().with_load_step_at(0.3 + 0.123 * 50e-6);
     for bus in [inline(), threaded()] {
         let mut hil = HilRunner::new(HilConfig::paper(bus));
         match hil.run(&scenario, ControllerKind::Pi, &|_| {}) {
-            Err(RunError::Setup { reason, .. }) => assert!(reason.contains("period boundaries")),
+            Err(RunError::Setup { reason, .. }) => {
+                assert!(reason.contains("steps of 500 ns"), "{reason}");
+                assert!(reason.contains("never moved"), "{reason}");
+            }
             other => panic!("expected a setup error, got {other:?}"),
         }
+    }
+    // A torque off the 1 mN m grid is refused too.
+    let scenario = Scenario {
+        load_torque_nm: 2.0005,
+        ..Scenario::paper()
+    };
+    let mut hil = HilRunner::new(HilConfig::paper(inline()));
+    match hil.run(&scenario, ControllerKind::Pi, &|_| {}) {
+        Err(RunError::Setup { reason, .. }) => assert!(reason.contains("1 mN m grid"), "{reason}"),
+        other => panic!("expected a setup error, got {other:?}"),
     }
 }
 

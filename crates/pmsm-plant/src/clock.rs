@@ -9,6 +9,13 @@ pub(crate) const PS_PER_S: f64 = 1e12;
 /// Furthest time the plant clock and the load schedule accept, s.
 pub const MAX_TIME_S: f64 = 1.0e6;
 
+/// Seconds to picoseconds, rounded to the nearest: the plant clock's
+/// instant for `seconds` (what a load event at `seconds` is scheduled at);
+/// `None` for negative, non-finite or beyond `MAX_TIME_S`.
+pub fn time_s_to_ps(seconds: f64) -> Option<u64> {
+    s_to_ps(seconds)
+}
+
 /// Seconds to picoseconds, rounded; `None` for negative, non-finite or
 /// beyond `MAX_TIME_S`.
 pub(crate) fn s_to_ps(seconds: f64) -> Option<u64> {

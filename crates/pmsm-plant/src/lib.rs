@@ -52,7 +52,7 @@ pub mod limits;
 pub mod load;
 pub mod plant;
 
-pub use clock::MAX_TIME_S;
+pub use clock::{time_s_to_ps, MAX_TIME_S};
 pub use config::{CurrentSensorModel, EncoderModel, PlantConfig};
 pub use error::{LimitsError, LoadError, PlantError};
 pub use inverter::{gates_off_limit_speed_rad_s, InverterCommand};

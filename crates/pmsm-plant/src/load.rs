@@ -16,7 +16,7 @@
 
 use pmsm_core::scaling;
 
-use crate::clock::{s_to_ps, span_s, MAX_TIME_S};
+use crate::clock::{ps_to_s, s_to_ps, span_s, MAX_TIME_S};
 use crate::error::LoadError;
 
 /// Rating of the stand: commands above this magnitude are refused.
@@ -167,8 +167,26 @@ impl LoadStand {
                 rise_time_s,
             } => (at_s, torque_nm, rise_time_s),
         };
+        let at_ps = s_to_ps(at_s).ok_or(LoadError::Time(at_s))?;
+        self.schedule_at_ps(at_ps, torque_nm, rise_time_s)
+    }
+
+    /// [`LoadStand::schedule`] at an instant of the plant clock in integer
+    /// picoseconds ([`crate::time_s_to_ps`] of the instant `schedule` would
+    /// take): a receiver that knows the instant as a period boundary plus an
+    /// offset places it exactly where the scheduled event lands, with no
+    /// rounding of its own. A ramp when `rise_time_s > 0`.
+    pub fn schedule_at_ps(
+        &mut self,
+        at_ps: u64,
+        torque_nm: f64,
+        rise_time_s: f64,
+    ) -> Result<(), LoadError> {
+        if ps_to_s(at_ps) > MAX_TIME_S {
+            return Err(LoadError::Time(ps_to_s(at_ps)));
+        }
         let pending = Pending {
-            at_ps: s_to_ps(at_s).ok_or(LoadError::Time(at_s))?,
+            at_ps,
             torque_nm: check_torque(torque_nm)?,
             rise_ps: rise_to_ps(rise_time_s)?,
         };
@@ -416,6 +434,28 @@ mod tests {
         );
         assert!((s.torque_at(1_000_000_000_000, 1.0, 0.0) - 2.0).abs() < 1e-15);
         assert_eq!(s.torque_at(1_000_000_000_000, 5.0, 0.0), 3.0);
+    }
+
+    #[test]
+    fn scheduling_in_picoseconds_is_scheduling_at_that_instant() {
+        let at_s = 0.3 + 0.37 * pmsm_core::SAMPLE_PERIOD_S;
+        let mut by_s = LoadStand::new();
+        by_s.schedule(LoadEvent::Step {
+            at_s,
+            torque_nm: 2.0,
+        })
+        .unwrap();
+        let mut by_ps = LoadStand::new();
+        let at_ps = crate::time_s_to_ps(at_s).unwrap();
+        assert_eq!(at_ps, 300_018_500_000);
+        by_ps.schedule_at_ps(at_ps, 2.0, 0.0).unwrap();
+        assert_eq!(by_s.pending, by_ps.pending);
+        assert_eq!(by_s.next_breakpoint_after(0), Some(at_ps));
+        assert!(matches!(
+            by_ps.schedule_at_ps(u64::MAX, 2.0, 0.0),
+            Err(LoadError::Time(_))
+        ));
+        assert_eq!(by_ps.pending_events(), 1);
     }
 
     #[test]

@@ -153,6 +153,12 @@ impl Plant {
         ps_to_s(self.time_ps)
     }
 
+    /// Plant time in integer picoseconds (the clock itself, see
+    /// [`crate::time_s_to_ps`]).
+    pub fn time_ps(&self) -> u64 {
+        self.time_ps
+    }
+
     /// The sensors at the present boundary, through the configured models.
     pub fn sample(&self) -> SensorSample {
         let (ia, ib, _) = inverse_clarke(AlphaBeta::new(self.x.i_alpha_a, self.x.i_beta_a));

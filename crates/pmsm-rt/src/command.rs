@@ -5,6 +5,7 @@ use crate::state::{DriveCommand, Refusal};
 use crossbeam_channel::{Sender, TrySendError};
 use pmsm_control::AnySpeedController;
 use pmsm_core::scaling::TORQUE_LSB_NM;
+pub use pmsm_protocol::LoadInstant;
 
 /// Most commands the loop takes off its channel in one period; the rest
 /// wait for the next period (bounded work per period).
@@ -35,7 +36,7 @@ pub enum Request {
     },
     /// Command the load stand: `torque_nm` reached after `rise_time_s`
     /// (0: a step), sent just before Command `at_period` (`None`: the next
-    /// period).
+    /// period), acting `instant` after that period's boundary.
     Load {
         /// Load torque, N m.
         torque_nm: f64,
@@ -43,6 +44,8 @@ pub enum Request {
         rise_time_s: f64,
         /// Period to send it in.
         at_period: Option<u64>,
+        /// Where after the boundary it acts (the frame's 500 ns grid).
+        instant: LoadInstant,
     },
     /// Start the drive (state machine: docs/faults.md, `state.rs`).
     Enable,
@@ -96,6 +99,7 @@ pub(crate) enum RtCommand {
         torque_nm: f64,
         rise_time_ms: u16,
         at_period: Option<u64>,
+        instant: LoadInstant,
     },
     Drive(DriveCommand),
     SwitchController(AnySpeedController),
@@ -200,7 +204,8 @@ impl RtCommander {
                 torque_nm,
                 rise_time_s,
                 at_period,
-            } => check_load(torque_nm, rise_time_s, at_period)?,
+                instant,
+            } => check_load(torque_nm, rise_time_s, at_period, instant)?,
             Request::Enable => RtCommand::Drive(DriveCommand::Enable),
             Request::Disable => RtCommand::Drive(DriveCommand::Disable),
             Request::QuickStop => RtCommand::Drive(DriveCommand::QuickStop),
@@ -254,12 +259,26 @@ impl RtCommander {
         rise_time_s: f64,
         at_period: Option<u64>,
     ) -> Result<(), CommandError> {
+        self.load_step_within(torque_nm, rise_time_s, at_period, LoadInstant::BOUNDARY)
+    }
+
+    /// [`RtCommander::load_step_at`] acting `instant` after the boundary
+    /// of period `at_period` (docs/protocol.md, "When a LoadCommand takes
+    /// effect"): the load lands at `at_period * Ts + instant`.
+    pub fn load_step_within(
+        &self,
+        torque_nm: f64,
+        rise_time_s: f64,
+        at_period: Option<u64>,
+        instant: LoadInstant,
+    ) -> Result<(), CommandError> {
         self.send(
             0,
             Request::Load {
                 torque_nm,
                 rise_time_s,
                 at_period,
+                instant,
             },
         )
     }
@@ -294,6 +313,7 @@ fn check_load(
     torque_nm: f64,
     rise_time_s: f64,
     at_period: Option<u64>,
+    instant: LoadInstant,
 ) -> Result<RtCommand, CommandError> {
     // Half an LSB of slack: the frame rounds to the 1 mN m grid.
     if !(torque_nm.is_finite() && torque_nm.abs() <= MAX_LOAD_TORQUE_NM + 0.5 * TORQUE_LSB_NM) {
@@ -306,6 +326,7 @@ fn check_load(
         torque_nm,
         rise_time_ms: (rise_time_s * 1e3).round() as u16,
         at_period,
+        instant,
     })
 }
 
@@ -370,6 +391,8 @@ mod tests {
         )
         .unwrap();
         c.load_step_at(2.0, 0.0105, Some(7)).unwrap();
+        let instant = LoadInstant::from_ns(18_500).unwrap();
+        c.load_step_within(2.0, 0.0, Some(8), instant).unwrap();
         let first = rx.try_recv().unwrap();
         assert_eq!(first.id, 7);
         assert_eq!(
@@ -384,7 +407,17 @@ mod tests {
             RtCommand::LoadStep {
                 torque_nm: 2.0,
                 rise_time_ms: 11,
-                at_period: Some(7)
+                at_period: Some(7),
+                instant: LoadInstant::BOUNDARY,
+            }
+        );
+        assert_eq!(
+            command(rx.try_recv().unwrap()),
+            RtCommand::LoadStep {
+                torque_nm: 2.0,
+                rise_time_ms: 0,
+                at_period: Some(8),
+                instant,
             }
         );
         c.stop().unwrap();

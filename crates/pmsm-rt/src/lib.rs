@@ -114,7 +114,8 @@ mod wire;
 
 pub use clock::MonoClock;
 pub use command::{
-    Ack, CommandError, CommandId, Outcome, Request, RtCommander, MAX_COMMANDS_PER_PERIOD,
+    Ack, CommandError, CommandId, LoadInstant, Outcome, Request, RtCommander,
+    MAX_COMMANDS_PER_PERIOD,
 };
 pub use config::{RtConfig, RtMode};
 pub use error::RtError;

@@ -31,6 +31,7 @@ pub(crate) struct PendingLoad {
     pub(crate) torque_nm: f64,
     pub(crate) rise_time_ms: u16,
     pub(crate) at_period: Option<u64>,
+    pub(crate) instant: pmsm_protocol::LoadInstant,
 }
 
 /// The Command whose Feedback the loop steps on next (two-sample schedule).
@@ -334,11 +335,13 @@ impl<'m, B: CanBus> Core<'m, B> {
                 torque_nm,
                 rise_time_ms,
                 at_period,
+                instant,
             } => {
                 self.pending_load = Some(PendingLoad {
                     torque_nm,
                     rise_time_ms,
                     at_period,
+                    instant,
                 })
             }
             RtCommand::Drive(c) => self.apply_drive_command(c)?,

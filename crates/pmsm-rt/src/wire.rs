@@ -90,7 +90,8 @@ impl<B: CanBus> Core<'_, B> {
             return;
         }
         self.pending_load = None;
-        let cmd = LoadCommand::new(load.torque_nm, load.rise_time_ms, true, self.load_sequence);
+        let cmd = LoadCommand::new(load.torque_nm, load.rise_time_ms, true, self.load_sequence)
+            .at_instant(load.instant);
         self.load_sequence = self.load_sequence.wrapping_add(1);
         self.send(Frame::LoadCommand(cmd), self.node());
     }

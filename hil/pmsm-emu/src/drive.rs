@@ -8,7 +8,8 @@
 //! one period; free-running: the wall-clock time since the last advance),
 //! (2) latch Command k's vector (the gates off when disabled or tripped),
 //! (3) sample, answer Feedback k, record the true state. A LoadCommand takes
-//! effect at the boundary the next Command's advance ends at.
+//! effect its instant (`LoadCommand::instant`, inside the period) after the
+//! boundary the next Command's advance ends at.
 //!
 //! Every "no decision" case blocks the gate pulses (pulse inhibit) rather
 //! than applying V0: V0 is an active short circuit that brakes a spinning
@@ -42,7 +43,9 @@ use crate::trace::EmuRun;
 use expiry::{Expiry, VectorExpiry};
 use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
-use pmsm_plant::{InverterCommand, LoadEvent as PlantLoad, Plant, PlantError, MAX_ADVANCE_S};
+use pmsm_plant::{
+    time_s_to_ps, InverterCommand, LoadError, Plant, PlantError, MAX_ADVANCE_S,
+};
 use pmsm_protocol::{
     Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Freshness, Function, Heartbeat,
     LoadFeedback, LoadState, NodeId, NodeState, RawFrame,
@@ -389,24 +392,31 @@ impl Emulator {
         Ok(())
     }
 
-    /// A LoadCommand received since the last Command acts from the end of
-    /// the advance about to run (the boundary of this Command).
+    /// A LoadCommand received since the last Command acts its instant
+    /// after the end of the advance about to run (the boundary of this
+    /// Command): scheduled on the plant clock in integer picoseconds, where
+    /// the offline runner's `LoadEvent` at the same instant lands, so the
+    /// plant splits its integration at the very same picosecond.
     fn schedule_pending_load(&mut self, dt_s: f64) {
         let Some(l) = self.run.pending_load.take() else {
             return;
         };
-        let at_s = self.plant.time_s() + dt_s;
         let torque_nm = if l.enable { l.torque_target_nm() } else { 0.0 };
-        let cmd = if l.rise_time_ms == 0 {
-            PlantLoad::Step { at_s, torque_nm }
-        } else {
-            PlantLoad::Ramp {
-                at_s,
-                torque_nm,
-                rise_time_s: f64::from(l.rise_time_ms) * 1e-3,
-            }
+        let rise_time_s = f64::from(l.rise_time_ms) * 1e-3;
+        let at_ps = time_s_to_ps(dt_s).and_then(|dt_ps| {
+            self.plant
+                .time_ps()
+                .checked_add(dt_ps)?
+                .checked_add(u64::from(l.instant.ns()) * 1_000)
+        });
+        let scheduled = match at_ps {
+            Some(at_ps) => self
+                .plant
+                .load_stand()
+                .schedule_at_ps(at_ps, torque_nm, rise_time_s),
+            None => Err(LoadError::Time(self.plant.time_s() + dt_s)),
         };
-        match self.plant.load_stand().schedule(cmd) {
+        match scheduled {
             Ok(()) => {
                 self.last_load_sequence = l.sequence;
                 self.run.load_refused = false;

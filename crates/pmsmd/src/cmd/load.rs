@@ -33,6 +33,7 @@ pub async fn run(shared: &Arc<Shared>, id: Option<u64>, nm: f64, rise_s: Option<
                 torque_nm: nm,
                 rise_time_s: rise,
                 at_period: None,
+                instant: pmsm_rt::LoadInstant::BOUNDARY,
             },
         )
         .await?;
