@@ -82,11 +82,6 @@ impl SharedHil {
                 s.round_trip_p50_ns as f64 / 1e3
             );
         }
-        println!(
-            "hil: the load-instant sweep runs offline only (over the bus a load command acts \
-             at a period boundary, so HIL cannot place sub-period instants); the drop range \
-             above is the nominal instant's"
-        );
     }
 }
 

@@ -4,26 +4,67 @@
 mod common;
 
 use common::{pmsmctl, scratch, stderr, stdout};
+use serde_json::Value;
+use std::collections::BTreeSet;
 
+/// Keys of the report that are about the path the runs took, not about
+/// the experiment: the wall-clock performance, and the runner's name. Every
+/// other value must be the same whichever bus ran the experiment.
+const PATH_KEYS: [&str; 2] = ["performance", "scenario.runner"];
+
+/// Every value of `a` and `b` under `path` equal (numbers bit for bit as
+/// JSON prints them), recursively, except the keys of `PATH_KEYS`; the
+/// differences found, as `path: a != b`.
+fn differences(path: &str, a: &Value, b: &Value, out: &mut Vec<String>) {
+    if PATH_KEYS.contains(&path) {
+        return;
+    }
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let keys: BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            for key in keys {
+                let sub = if path.is_empty() {
+                    key.clone()
+                } else {
+                    format!("{path}.{key}")
+                };
+                match (x.get(key), y.get(key)) {
+                    (Some(u), Some(v)) => differences(&sub, u, v, out),
+                    (u, v) => {
+                        if !PATH_KEYS.contains(&sub.as_str()) {
+                            out.push(format!("{sub}: {u:?} != {v:?}"));
+                        }
+                    }
+                }
+            }
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            for (i, (u, v)) in x.iter().zip(y).enumerate() {
+                differences(&format!("{path}[{i}]"), u, v, out);
+            }
+        }
+        _ if a == b => {}
+        _ => out.push(format!("{path}: {a} != {b}")),
+    }
+}
+
+fn read_json(p: &std::path::Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// The default run (`--bus sim`, the full 4 x 8 sweep through the real-time
+/// loop and the emulated drive) and the offline run (`--bus none`) give
+/// the same report: every key, every value, but the path's own.
 #[test]
-fn sim_is_the_default_and_keeps_the_json_keys_of_the_offline_run() {
+fn bus_none_and_bus_sim_reports_agree_on_every_key_but_the_paths_own() {
     let dir = scratch("hil");
     let hil_json = dir.join("hil.json");
     let offline_json = dir.join("offline.json");
-    let emu_trace = dir.join("emu.csv");
-    let out = pmsmctl(&[
-        "experiment",
-        "paper",
-        "--json",
-        hil_json.to_str().unwrap(),
-        "--emu-trace",
-        emu_trace.to_str().unwrap(),
-    ]);
+    let out = pmsmctl(&["experiment", "paper", "--json", hil_json.to_str().unwrap()]);
     assert!(out.status.success(), "{}", stderr(&out));
     let stdout = stdout(&out);
     assert!(stdout.contains("hil-sim"), "{stdout}");
     assert!(stdout.contains("throughput"), "{stdout}");
-    assert!(stdout.contains("sweep runs offline only"), "{stdout}");
     // The budget of the bus in use, once: the in-process bus has no bit
     // rate, so nothing to warn about.
     let log = stderr(&out);
@@ -44,25 +85,67 @@ fn sim_is_the_default_and_keeps_the_json_keys_of_the_offline_run() {
         offline_json.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
-    let read = |p: &std::path::Path| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-    };
-    let (hil, offline) = (read(&hil_json), read(&offline_json));
-    let keys =
-        |v: &serde_json::Value| -> Vec<String> { v.as_object().unwrap().keys().cloned().collect() };
-    assert_eq!(keys(&hil), keys(&offline));
-    for (name, c) in offline["controllers"].as_object().unwrap() {
-        assert_eq!(keys(&hil["controllers"][name]), keys(c), "{name}");
+    let (hil, offline) = (read_json(&hil_json), read_json(&offline_json));
+    // The full sweep ran on both: 8 runs per controller and variant.
+    for variant in ["controllers", "compensated"] {
+        for (name, c) in offline[variant].as_object().unwrap() {
+            assert_eq!(c["sweep_runs"], 8, "{variant}.{name}");
+        }
     }
-    for (name, c) in offline["compensated"].as_object().unwrap() {
-        assert_eq!(keys(&hil["compensated"][name]), keys(c), "{name}");
+    assert_eq!(hil["scenario"]["runner"], "hil-sim");
+    assert_eq!(offline["scenario"]["runner"], "offline");
+    assert!(hil["performance"]["periods"].as_u64().unwrap() > 0);
+    let mut found = Vec::new();
+    differences("", &hil, &offline, &mut found);
+    assert!(found.is_empty(), "--bus sim and --bus none differ:\n{}", found.join("\n"));
+    // The comparison can fail: a changed metric is found.
+    let mut changed = hil.clone();
+    changed["controllers"]["pi"]["drop_rpm"] = serde_json::json!(0.0);
+    let mut found = Vec::new();
+    differences("", &changed, &offline, &mut found);
+    assert_eq!(found.len(), 1, "{found:?}");
+    assert!(found[0].starts_with("controllers.pi.drop_rpm"), "{found:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `--sweep nominal` runs one load instant per controller on the bus,
+/// and the emulator's trace holds exactly those runs.
+#[test]
+fn a_nominal_sweep_over_the_bus_writes_one_emulator_run_per_controller_and_variant() {
+    let dir = scratch("hil-nominal");
+    let json = dir.join("hil.json");
+    let emu_trace = dir.join("emu.csv");
+    let out = pmsmctl(&[
+        "experiment",
+        "paper",
+        "--sweep",
+        "nominal",
+        "--json",
+        json.to_str().unwrap(),
+        "--emu-trace",
+        emu_trace.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let report = read_json(&json);
+    let controllers = report["controllers"].as_object().unwrap();
+    for (name, c) in controllers {
+        assert_eq!(c["sweep_runs"], 1, "{name}");
     }
+    assert_eq!(report["scenario"]["load_sweep_offsets_s"], serde_json::json!([0.0]));
     // One run per controller and DTC variant in the emulator's trace,
     // 12 000 rows each.
     let csv = std::fs::read_to_string(&emu_trace).unwrap();
-    let controllers = offline["controllers"].as_object().unwrap().len();
-    assert_eq!(csv.lines().count(), 1 + 2 * controllers * 12_000);
+    assert_eq!(csv.lines().count(), 1 + 2 * controllers.len() * 12_000);
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn an_unknown_sweep_is_refused_with_the_choices() {
+    let out = pmsmctl(&["experiment", "paper", "--sweep", "some"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = stderr(&out);
+    assert!(err.contains("full or nominal"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]

@@ -49,9 +49,15 @@ pub struct PaperArgs {
     /// `none` = plant and controller in this process (offline); a SocketCAN
     /// interface such as `vcan0` = the loop against a separate
     /// `pmsm-emu --mode lockstep --bus vcan0 --trace PATH` (pass the same
-    /// PATH as --emu-trace). HIL runs the nominal load instant only.
+    /// PATH as --emu-trace). Every bus runs the same plan (see --sweep).
     #[arg(long, value_name = "BUS", default_value = "sim", value_parser = BusSpec::from_str)]
     pub bus: BusSpec,
+    /// Load instants per controller: `full` = the paper's eight-instant
+    /// sweep (the drop and recovery figures are its mean and range);
+    /// `nominal` = the nominal instant alone (8x fewer runs; the drop
+    /// range is then that one run's). The same on every bus.
+    #[arg(long, value_name = "full|nominal", default_value = "full", value_parser = SweepSpec::from_str)]
+    pub sweep: SweepSpec,
     /// The emulator's true-state trace: with a SocketCAN bus, the file
     /// `pmsm-emu --trace` writes (read back after each run); with `sim`,
     /// written here in the same format.
@@ -65,6 +71,27 @@ pub struct PaperArgs {
     /// Worker threads for the runs (default: the machine's cores).
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=256))]
     pub jobs: Option<u16>,
+}
+
+/// Which load instants each controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SweepSpec {
+    /// The paper's eight-instant sweep (`LoadSweep::paper`).
+    Full,
+    /// The nominal instant alone (`LoadSweep::nominal_only`).
+    Nominal,
+}
+
+impl FromStr for SweepSpec {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "full" => Ok(SweepSpec::Full),
+            "nominal" => Ok(SweepSpec::Nominal),
+            other => Err(format!("unknown sweep '{other}': use full or nominal")),
+        }
+    }
 }
 
 /// Where the closed loop runs. A string rather than a fixed list: CAN
@@ -138,13 +165,13 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
         ..config
     };
     let hil = crate::hil::hil_bus(args)?.map(|bus| SharedHil::new(bus, config));
-    let plan = if hil.is_some() {
-        ExperimentPlan {
+    // One plan whatever the bus: every key of the report means one thing.
+    let plan = match args.sweep {
+        SweepSpec::Full => ExperimentPlan::paper(),
+        SweepSpec::Nominal => ExperimentPlan {
             sweep: LoadSweep::nominal_only(),
             ..ExperimentPlan::paper()
-        }
-    } else {
-        ExperimentPlan::paper()
+        },
     };
     let limits =
         physical_limits(&plan.scenario, &config).context("cannot compute the physical limits")?;
