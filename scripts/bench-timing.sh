@@ -32,7 +32,7 @@ echo "== pmsm-rt loop, free-running, in-process bus, $periods periods"
 (cd "$repo" && cargo bench -q -p pmsm-rt --bench loop_timing -- "$periods") | tee "$work/loop.txt"
 
 echo "== lockstep throughput, paper scenario through the HIL path (in-process bus)"
-(cd "$repo" && cargo run -q --release -p pmsmctl -- experiment paper --bus sim 2>/dev/null) |
+(cd "$repo" && cargo run -q --release -p pmsmctl -- experiment paper --sweep nominal --bus sim 2>/dev/null) |
     grep '^hil ' | tee "$work/throughput.txt"
 
 python3 - "$work/cyclictest.txt" "$work/loop.txt" <<'PY'

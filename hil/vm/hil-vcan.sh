@@ -25,14 +25,18 @@ emu=$!
 trap 'kill $dump $emu 2>/dev/null' EXIT
 sleep 1
 
-pmsmctl experiment paper --bus "$iface" --emu-trace "$out/emu-vcan.csv" \
+# --sweep nominal: one load instant per controller (8 runs, not the full sweep's 64),
+# so the suite under TCG takes the time it took before the sweep ran over the bus. The
+# sub-period instants over the bus are checked on the host (hil_lockstep, pmsmctl's hil
+# test); here the point is two processes over vcan.
+pmsmctl experiment paper --sweep nominal --bus "$iface" --emu-trace "$out/emu-vcan.csv" \
     --json "$out/vcan.json" >"$out/pmsmctl-vcan.txt" 2>"$out/pmsmctl-vcan.err" ||
     { cat "$out/pmsmctl-vcan.err" "$out/emu.txt"; fail "pmsmctl over $iface"; }
 kill "$emu" "$dump"
 wait "$emu" "$dump" 2>/dev/null
 cat "$out/emu.txt"
 
-pmsmctl experiment paper --bus sim --emu-trace "$out/emu-sim.csv" \
+pmsmctl experiment paper --sweep nominal --bus sim --emu-trace "$out/emu-sim.csv" \
     --json "$out/sim.json" >"$out/pmsmctl-sim.txt" 2>"$out/pmsmctl-sim.err" ||
     { cat "$out/pmsmctl-sim.err"; fail "pmsmctl --bus sim"; }
 
