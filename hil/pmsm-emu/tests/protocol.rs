@@ -4,7 +4,8 @@ use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
 use pmsm_emu::{EmuConfig, EmuMode, Emulator, Event};
 use pmsm_plant::{LoadEvent as PlantLoad, Plant, PlantConfig};
 use pmsm_protocol::{
-    Command, DriveState, FaultFlags, Frame, Heartbeat, LoadCommand, NodeId, NodeState, RawFrame,
+    Command, DriveState, FaultFlags, Frame, Heartbeat, LoadCommand, LoadInstant, NodeId, NodeState,
+    RawFrame,
 };
 
 const PERIOD_NS: u64 = 50_000;
@@ -264,6 +265,39 @@ fn load_command_acts_from_the_boundary_of_the_next_command() {
     feed(&mut e, &command(VoltageVector::V2, true, 10), 0);
     assert_eq!(e.stats().load_commands_refused, 1);
     assert_eq!(e.plant().state().load_command_nm, 1.5);
+}
+
+#[test]
+fn load_command_acts_its_instant_after_the_boundary_where_the_offline_step_lands() {
+    // Offline: a step scheduled 0.37 Ts (18.5 us, 37 steps of 500 ns) after
+    // t_5, inside the period [t_5, t_6].
+    let at_s = 5.0 * SAMPLE_PERIOD_S + 0.37 * SAMPLE_PERIOD_S;
+    let mut plant = Plant::new(PlantConfig::default());
+    plant
+        .load_stand()
+        .schedule(PlantLoad::Step {
+            at_s,
+            torque_nm: 1.5,
+        })
+        .unwrap();
+    let mut e = emu(EmuMode::Lockstep, 200);
+    let instant = LoadInstant::from_ns(18_500).unwrap();
+    for k in 0..10u8 {
+        if k == 5 {
+            let l = LoadCommand::new(1.5, 0, true, 0).at_instant(instant);
+            feed(&mut e, &Frame::LoadCommand(l).encode(node()), 0);
+        }
+        feed(&mut e, &command(VoltageVector::V2, true, k), 0);
+        if k > 0 {
+            plant.advance_period(VoltageVector::V2);
+        } else {
+            plant.advance(0.0, VoltageVector::V2);
+        }
+        // Bit for bit the offline plant, the split inside period 5 included.
+        assert_eq!(e.plant().state(), plant.state(), "k = {k}");
+        let expected_nm = if k >= 6 { 1.5 } else { 0.0 };
+        assert_eq!(e.plant().state().load_command_nm, expected_nm, "k = {k}");
+    }
 }
 
 #[test]
