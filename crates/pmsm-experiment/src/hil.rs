@@ -39,8 +39,8 @@ use crate::trace::{Trace, TracePoint};
 use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
 use pmsm_control::DriveController;
 use pmsm_core::scaling::{torque_from_raw, torque_to_raw};
-use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, EmuRun, Emulator, InlineBus};
 use pmsm_core::SAMPLE_PERIOD_S;
+use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, EmuRun, Emulator, InlineBus};
 use pmsm_plant::time_s_to_ps;
 use pmsm_rt::{controller_filters, LoadInstant, LoopStats, RtConfig, RtHandle, RtLoop};
 use std::path::PathBuf;
@@ -201,7 +201,8 @@ fn load_period(scenario: &Scenario, kind: ControllerKind) -> Result<(u64, LoadIn
         ));
     };
     let (period, within_ps) = (at_ps / period_ps, at_ps % period_ps);
-    let instant = (within_ps % 1_000 == 0)
+    let instant = within_ps
+        .is_multiple_of(1_000)
         .then(|| LoadInstant::from_ns(within_ps / 1_000))
         .flatten()
         .ok_or_else(|| {

@@ -167,13 +167,20 @@ fn assert_traces_equal(over_bus: &Trace, offline: &Trace, what: &str) {
         ("time", &over_bus.time_s, &offline.time_s),
         ("speed", &over_bus.speed_rpm, &offline.speed_rpm),
         ("torque", &over_bus.torque_em_nm, &offline.torque_em_nm),
-        ("torque ref", &over_bus.torque_ref_nm, &offline.torque_ref_nm),
+        (
+            "torque ref",
+            &over_bus.torque_ref_nm,
+            &offline.torque_ref_nm,
+        ),
         ("load", &over_bus.load_torque_nm, &offline.load_torque_nm),
         ("flux", &over_bus.flux_wb, &offline.flux_wb),
     ];
     for (name, a, b) in columns {
         if let Some(k) = (0..a.len()).find(|&k| a[k].to_bits() != b[k].to_bits()) {
-            panic!("{what}: {name} differs at k={k}: {} over the bus, {} offline", a[k], b[k]);
+            panic!(
+                "{what}: {name} differs at k={k}: {} over the bus, {} offline",
+                a[k], b[k]
+            );
         }
     }
 }

@@ -58,7 +58,7 @@ impl LoadInstant {
     /// (never rounded: a load landing elsewhere than asked would be a
     /// silently different experiment).
     pub const fn from_ns(ns: u64) -> Option<LoadInstant> {
-        if ns % Self::LSB_NS as u64 != 0 {
+        if !ns.is_multiple_of(Self::LSB_NS as u64) {
             return None;
         }
         let raw = ns / Self::LSB_NS as u64;
@@ -247,13 +247,19 @@ mod tests {
             period_ns
         );
         assert_eq!(LoadInstant::from_ns(period_ns), None);
-        assert_eq!(LoadInstant::from_ns(period_ns - 500).map(LoadInstant::raw), Some(99));
+        assert_eq!(
+            LoadInstant::from_ns(period_ns - 500).map(LoadInstant::raw),
+            Some(99)
+        );
     }
 
     #[test]
     fn instants_off_the_grid_are_not_rounded() {
         assert_eq!(LoadInstant::from_ns(0), Some(LoadInstant::BOUNDARY));
-        assert_eq!(LoadInstant::from_ns(18_500).map(LoadInstant::ns), Some(18_500));
+        assert_eq!(
+            LoadInstant::from_ns(18_500).map(LoadInstant::ns),
+            Some(18_500)
+        );
         assert_eq!(LoadInstant::from_ns(18_501), None);
         assert_eq!(LoadInstant::from_ns(250), None);
         assert_eq!(LoadInstant::from_ns(u64::MAX), None);

@@ -97,7 +97,11 @@ fn bus_none_and_bus_sim_reports_agree_on_every_key_but_the_paths_own() {
     assert!(hil["performance"]["periods"].as_u64().unwrap() > 0);
     let mut found = Vec::new();
     differences("", &hil, &offline, &mut found);
-    assert!(found.is_empty(), "--bus sim and --bus none differ:\n{}", found.join("\n"));
+    assert!(
+        found.is_empty(),
+        "--bus sim and --bus none differ:\n{}",
+        found.join("\n")
+    );
     // The comparison can fail: a changed metric is found.
     let mut changed = hil.clone();
     changed["controllers"]["pi"]["drop_rpm"] = serde_json::json!(0.0);
@@ -131,7 +135,10 @@ fn a_nominal_sweep_over_the_bus_writes_one_emulator_run_per_controller_and_varia
     for (name, c) in controllers {
         assert_eq!(c["sweep_runs"], 1, "{name}");
     }
-    assert_eq!(report["scenario"]["load_sweep_offsets_s"], serde_json::json!([0.0]));
+    assert_eq!(
+        report["scenario"]["load_sweep_offsets_s"],
+        serde_json::json!([0.0])
+    );
     // One run per controller and DTC variant in the emulator's trace,
     // 12 000 rows each.
     let csv = std::fs::read_to_string(&emu_trace).unwrap();

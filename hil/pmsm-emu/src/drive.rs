@@ -43,9 +43,7 @@ use crate::trace::EmuRun;
 use expiry::{Expiry, VectorExpiry};
 use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
 use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
-use pmsm_plant::{
-    time_s_to_ps, InverterCommand, LoadError, Plant, PlantError, MAX_ADVANCE_S,
-};
+use pmsm_plant::{time_s_to_ps, InverterCommand, LoadError, Plant, PlantError, MAX_ADVANCE_S};
 use pmsm_protocol::{
     Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Freshness, Function, Heartbeat,
     LoadFeedback, LoadState, NodeId, NodeState, RawFrame,
