@@ -29,8 +29,8 @@ pub use client::{Client, ClientError, Subscription};
 pub use dump::{DumpSummary, DumpTrigger, FlightRecorderStatus, DUMP_HEADER_PREFIX};
 pub use error::{ErrorCode, RequestError};
 pub use reply::{
-    BusStatus, FaultInfo, FaultSnapshot, FaultStatus, LatencyUs, LoopStatus, RecordingSummary,
-    Reply, ReplyBody, ReplyError, ServerMessage, Status,
+    BusStatus, FaultInfo, FaultSnapshot, FaultStatus, FrameCounters, LatencyUs, LoopStatus,
+    RecordingSummary, Reply, ReplyBody, ReplyError, ServerMessage, Status,
 };
 pub use request::{parse_request, Action, RecordFormat, Request, MAX_LINE_BYTES};
 pub use socket_path::default_socket_path;

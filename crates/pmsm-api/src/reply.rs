@@ -280,8 +280,12 @@ pub struct LoopStatus {
     pub lost_feedback: u64,
     /// Feedbacks that came after their deadline.
     pub late_feedback: u64,
-    /// Frames that failed to decode.
+    /// Frames that failed to decode (the sum of `frames.bad_crc`,
+    /// `bad_length`, `malformed` and `unknown_id`).
     pub bad_frames: u64,
+    /// The frames the loop rejected or set aside, class by class.
+    #[serde(default)]
+    pub frames: FrameCounters,
     /// Periods whose Feedback came while the gates were off (disabled,
     /// ready, fault): the controller held, nothing to step.
     #[serde(default)]
@@ -294,6 +298,40 @@ pub struct LoopStatus {
     pub max_lag_ms: f64,
     /// Telemetry samples the loop could not publish (channel full).
     pub telemetry_dropped: u64,
+}
+
+/// What the loop rejected or set aside of the frames it received, class by
+/// class (`pmsm_rt::FrameCounters`, docs/control-socket.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct FrameCounters {
+    /// CRC-16 mismatch.
+    pub bad_crc: u64,
+    /// A length other than 8 bytes.
+    pub bad_length: u64,
+    /// A reserved bit set, or a field value with no meaning.
+    pub malformed: u64,
+    /// An id of no function of the protocol.
+    pub unknown_id: u64,
+    /// Feedbacks answering no Command in flight (stale or forged): rejected.
+    pub stale_feedback: u64,
+    /// Second Feedbacks for a period already answered: a conflict (fault
+    /// `conflicting-frames`).
+    pub duplicate_feedback: u64,
+    /// Feedbacks latching another vector than their Command: rejected.
+    pub inconsistent_feedback: u64,
+    /// Feedbacks whose enabled bit contradicts their Command.
+    pub feedback_enable_mismatches: u64,
+    /// DriveStatus frames with a repeated or stale sequence: rejected.
+    pub stale_drive_status: u64,
+    /// DriveStatus frames whose DC bus jumped beyond the slew bound:
+    /// rejected (fault `dc-bus-implausible`).
+    pub implausible_drive_status: u64,
+    /// Frames of other nodes, or of functions the controller does not use.
+    pub ignored: u64,
+    /// Boot-up heartbeats of the drive while the loop ran: the drive
+    /// restarted (the loop announced itself again).
+    pub drive_restarts: u64,
 }
 
 /// The bus as the loop's endpoint sees it.

@@ -149,6 +149,10 @@ pub struct TelemetryWindow {
     /// (`pmsm_rt::Warning`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warnings_mask: Option<u32>,
+    /// The code of the first fault since the last clear, at the last
+    /// sample (0: none; docs/faults.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_fault: Option<u16>,
     /// The id of the last command the loop applied, if any.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub last_command_id: Option<u64>,

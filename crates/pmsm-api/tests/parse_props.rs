@@ -192,6 +192,7 @@ fn telemetry_window() -> impl Strategy<Value = TelemetryWindow> {
                     active_mask: masks.map(|m| m.0),
                     latched_mask: masks.map(|m| m.1),
                     warnings_mask: masks.map(|m| m.2),
+                    first_fault: masks.map(|m| m.0 as u16),
                     last_command_id,
                     values: values.into_iter().collect::<BTreeMap<_, _>>(),
                 }

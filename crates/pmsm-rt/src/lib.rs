@@ -128,7 +128,7 @@ pub use run::{controller_filters, RtHandle, RtLoop};
 pub use sched::{RealtimeOutcome, RealtimeSetup};
 pub use state::{DriveCommand, FaultCode, LoopState, Refusal};
 pub use stats::{LoopStats, StopReason};
-pub use status::{BusCounters, LoopStatus, StatusReader};
+pub use status::{BusCounters, FrameCounters, LoopStatus, StatusReader};
 pub use supervisor::{
     FaultLimits, FaultRecord, FaultSet, FaultSnapshot, Findings, FirstFault, OutputSignals,
     Signals, Supervisor, Warning, Warnings,

@@ -503,6 +503,7 @@ impl<B: CanBus> Core<'_, B> {
             lost_feedback: s.lost_feedback,
             late_feedback: s.late_feedback,
             bad_frames: s.bad_frames,
+            frames: s.frame_counters(),
             bus_errors: s.bus_errors,
             send_failures: s.send_failures,
             telemetry_dropped: s.telemetry_dropped,

@@ -3,8 +3,9 @@
 use crate::histogram::{LatencyHistogram, Percentiles};
 use crate::policy::{Action, Decision};
 use crate::sched::RealtimeSetup;
+use crate::status::FrameCounters;
 use pmsm_bus::BusStats;
-use pmsm_protocol::DriveStatus;
+use pmsm_protocol::{DecodeError, DriveStatus};
 
 /// Why the loop ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -73,8 +74,17 @@ pub struct LoopStats {
     pub acks_dropped: u64,
     /// Paced lockstep: the largest lag behind the paced grid, ns.
     pub max_lag_ns: u64,
-    /// Frames that failed to decode (counted, ignored).
+    /// Frames that failed to decode (counted, ignored): the sum of the
+    /// four classes below.
     pub bad_frames: u64,
+    /// Frames whose CRC-16 did not match.
+    pub bad_crc_frames: u64,
+    /// Frames of a length other than 8.
+    pub bad_length_frames: u64,
+    /// Frames with a reserved bit set or a field value with no meaning.
+    pub malformed_frames: u64,
+    /// Frames on an id of no function of the protocol.
+    pub unknown_id_frames: u64,
     /// Feedbacks for a period already answered (a duplicate or a forgery:
     /// the conflict is a fault).
     pub duplicate_feedback: u64,
@@ -93,6 +103,10 @@ pub struct LoopStats {
     pub implausible_drive_status: u64,
     /// Frames from other nodes or of functions the controller does not use.
     pub ignored_frames: u64,
+    /// Boot-up heartbeats of the drive while the loop ran (after the
+    /// start-up handshake): the drive restarted and the loop announced
+    /// itself again.
+    pub drive_restarts: u64,
     /// Receive errors of the bus (other than closed).
     pub bus_errors: u64,
     /// Bus sends refused (queue full): the frame was not sent.
@@ -143,6 +157,37 @@ impl LoopStats {
             Action::CoastUnpowered { periods, .. } => self.coasted_unpowered_periods += periods,
             Action::Resync => self.controller_resyncs += 1,
             Action::Hold | Action::Enable { .. } => {}
+        }
+    }
+
+    /// Counts a frame that failed to decode, by its class.
+    pub(crate) fn count_bad_frame(&mut self, e: &DecodeError) {
+        self.bad_frames += 1;
+        match e {
+            DecodeError::BadCrc { .. } => self.bad_crc_frames += 1,
+            DecodeError::WrongLength { .. } => self.bad_length_frames += 1,
+            DecodeError::UnknownId(_) => self.unknown_id_frames += 1,
+            DecodeError::ReservedBitsSet
+            | DecodeError::BadVector(_)
+            | DecodeError::OutOfRange { .. } => self.malformed_frames += 1,
+        }
+    }
+
+    /// The frame counters of the status snapshot.
+    pub fn frame_counters(&self) -> FrameCounters {
+        FrameCounters {
+            bad_crc: self.bad_crc_frames,
+            bad_length: self.bad_length_frames,
+            malformed: self.malformed_frames,
+            unknown_id: self.unknown_id_frames,
+            stale_feedback: self.stale_feedback,
+            duplicate_feedback: self.duplicate_feedback,
+            inconsistent_feedback: self.inconsistent_feedback,
+            feedback_enable_mismatches: self.feedback_enable_mismatches,
+            stale_drive_status: self.stale_drive_status,
+            implausible_drive_status: self.implausible_drive_status,
+            ignored: self.ignored_frames,
+            drive_restarts: self.drive_restarts,
         }
     }
 

@@ -36,6 +36,39 @@ impl From<&BusStats> for BusCounters {
     }
 }
 
+/// What the loop rejected or set aside of the frames it received, class by
+/// class (the `LoopStats` counters of the same names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FrameCounters {
+    /// Frames whose CRC-16 did not match (`LoopStats::bad_crc_frames`).
+    pub bad_crc: u64,
+    /// Frames of a length other than 8 (`LoopStats::bad_length_frames`).
+    pub bad_length: u64,
+    /// Frames with a reserved bit set or a field value with no meaning
+    /// (`LoopStats::malformed_frames`).
+    pub malformed: u64,
+    /// Frames on an id of no function of the protocol
+    /// (`LoopStats::unknown_id_frames`).
+    pub unknown_id: u64,
+    /// Feedbacks answering no Command in flight: stale or forged, rejected.
+    pub stale_feedback: u64,
+    /// Second Feedbacks for a period already answered (a conflict: fault).
+    pub duplicate_feedback: u64,
+    /// Feedbacks latching another vector than their Command: rejected.
+    pub inconsistent_feedback: u64,
+    /// Feedbacks whose enabled bit contradicts their Command.
+    pub feedback_enable_mismatches: u64,
+    /// DriveStatus frames with a repeated or stale sequence: rejected.
+    pub stale_drive_status: u64,
+    /// DriveStatus frames with a DC-bus jump beyond the slew bound:
+    /// rejected.
+    pub implausible_drive_status: u64,
+    /// Frames of other nodes, or of functions the controller does not use.
+    pub ignored: u64,
+    /// Boot-up heartbeats of the drive while the loop ran: drive restarts.
+    pub drive_restarts: u64,
+}
+
 /// One snapshot of the loop (see `LoopStats` for what each counter counts).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopStatus {
@@ -51,8 +84,11 @@ pub struct LoopStatus {
     pub lost_feedback: u64,
     /// Feedbacks that came after their deadline.
     pub late_feedback: u64,
-    /// Frames that failed to decode.
+    /// Frames that failed to decode (the sum of `frames.bad_crc`,
+    /// `bad_length`, `malformed` and `unknown_id`).
     pub bad_frames: u64,
+    /// The frames rejected or set aside, class by class.
+    pub frames: FrameCounters,
     /// Receive errors of the bus.
     pub bus_errors: u64,
     /// Sends the bus refused.
@@ -126,6 +162,7 @@ impl LoopStatus {
             lost_feedback: 0,
             late_feedback: 0,
             bad_frames: 0,
+            frames: FrameCounters::default(),
             bus_errors: 0,
             send_failures: 0,
             telemetry_dropped: 0,
@@ -162,6 +199,7 @@ impl LoopStatus {
         let p = self.wake_latency;
         let first = self.first_fault;
         let snap = first.map(|f| f.snapshot).unwrap_or_default();
+        let f = self.frames;
         [
             self.period,
             self.periods,
@@ -216,6 +254,18 @@ impl LoopStatus {
             snap.torque_ref_nm.to_bits(),
             snap.flux_wb.to_bits(),
             snap.dc_bus_v.to_bits(),
+            f.bad_crc,
+            f.bad_length,
+            f.malformed,
+            f.unknown_id,
+            f.stale_feedback,
+            f.duplicate_feedback,
+            f.inconsistent_feedback,
+            f.feedback_enable_mismatches,
+            f.stale_drive_status,
+            f.implausible_drive_status,
+            f.ignored,
+            f.drive_restarts,
         ]
     }
 
@@ -228,6 +278,20 @@ impl LoopStatus {
             lost_feedback: w[4],
             late_feedback: w[5],
             bad_frames: w[6],
+            frames: FrameCounters {
+                bad_crc: w[53],
+                bad_length: w[54],
+                malformed: w[55],
+                unknown_id: w[56],
+                stale_feedback: w[57],
+                duplicate_feedback: w[58],
+                inconsistent_feedback: w[59],
+                feedback_enable_mismatches: w[60],
+                stale_drive_status: w[61],
+                implausible_drive_status: w[62],
+                ignored: w[63],
+                drive_restarts: w[64],
+            },
             bus_errors: w[7],
             send_failures: w[8],
             telemetry_dropped: w[9],
@@ -286,7 +350,7 @@ impl LoopStatus {
     }
 }
 
-const WORDS: usize = 53;
+const WORDS: usize = 65;
 
 /// The state as one word: the state's index, the fault code above it.
 pub(crate) fn state_word(s: LoopState) -> u64 {
@@ -463,6 +527,20 @@ mod tests {
             },
             max_lag_ns: 5,
             held_with_gates_off: 12,
+            frames: FrameCounters {
+                bad_crc: 1,
+                bad_length: 2,
+                malformed: 3,
+                unknown_id: 4,
+                stale_feedback: 5,
+                duplicate_feedback: 6,
+                inconsistent_feedback: 7,
+                feedback_enable_mismatches: 8,
+                stale_drive_status: 9,
+                implausible_drive_status: 10,
+                ignored: 11,
+                drive_restarts: 12,
+            },
             bus: BusCounters {
                 frames_sent: 11,
                 ..BusCounters::default()

@@ -259,7 +259,7 @@ impl<B: CanBus> Core<'_, B> {
                 Ok((node, frame)) => {
                     self.handle_other(node, frame);
                 }
-                Err(_) => self.stats.bad_frames += 1,
+                Err(e) => self.stats.count_bad_frame(&e),
             }
         }
     }
@@ -323,7 +323,7 @@ impl<B: CanBus> Core<'_, B> {
                             }
                         }
                     }
-                    Err(_) => self.stats.bad_frames += 1,
+                    Err(e) => self.stats.count_bad_frame(&e),
                 },
                 Ok(None) => {}
                 Err(e) => return Err(e.into()),

@@ -108,6 +108,7 @@ mod tests {
             active_mask: None,
             latched_mask: None,
             warnings_mask: None,
+            first_fault: None,
             last_command_id: None,
             values: [
                 (

@@ -63,6 +63,7 @@ fn window(seq: u64) -> TelemetryWindow {
         active_mask: None,
         latched_mask: None,
         warnings_mask: None,
+        first_fault: None,
         last_command_id: None,
         values: [
             (pmsm_api::Field::SpeedRpm, FieldStat::new(500.0)),

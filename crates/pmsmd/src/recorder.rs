@@ -2,7 +2,10 @@
 //! or JSON lines. Samples the recorder did not get (it fell behind the
 //! broadcast) are counted, marked where they are missing, and reported in
 //! the reply and in the file's last line. A shutdown ends a recording
-//! early: the file is flushed and says it is incomplete.
+//! early: the file is flushed and says it is incomplete. Each sample
+//! carries the drive state, the latched fault code, the fault masks
+//! (active, latched since the last clear: bit `code - 1`) and the first
+//! fault since the last clear.
 
 use crate::sample::{field_index, Sample};
 use crate::shared::Shared;
@@ -31,7 +34,8 @@ fn io_error(path: &str, e: std::io::Error) -> RequestError {
 impl Writer {
     fn header(&mut self) -> std::io::Result<()> {
         if self.format == RecordFormat::Csv {
-            let mut line = String::from("period,t_s,state");
+            let mut line =
+                String::from("period,t_s,state,fault_code,active_mask,latched_mask,first_fault");
             for (f, _) in &self.fields {
                 line.push(',');
                 line.push_str(f.name());
@@ -45,7 +49,17 @@ impl Writer {
         let t_s = s.period as f64 * pmsm_core::SAMPLE_PERIOD_S;
         match self.format {
             RecordFormat::Csv => {
-                write!(self.out, "{},{t_s},{}", s.period, s.state.name())?;
+                let f = &s.faults;
+                write!(
+                    self.out,
+                    "{},{t_s},{},{},{},{},{}",
+                    s.period,
+                    s.state.name(),
+                    crate::state::fault_code(s.state),
+                    f.active_mask,
+                    f.latched_mask,
+                    f.first_fault
+                )?;
                 for (_, i) in &self.fields {
                     let v = s.values[*i];
                     if v.is_finite() {
@@ -61,6 +75,13 @@ impl Writer {
                 obj.insert("period".into(), s.period.into());
                 obj.insert("t_s".into(), t_s.into());
                 obj.insert("state".into(), s.state.name().into());
+                obj.insert(
+                    "fault_code".into(),
+                    crate::state::fault_code(s.state).into(),
+                );
+                obj.insert("active_mask".into(), s.faults.active_mask.into());
+                obj.insert("latched_mask".into(), s.faults.latched_mask.into());
+                obj.insert("first_fault".into(), s.faults.first_fault.into());
                 for (f, i) in &self.fields {
                     let v = s.values[*i];
                     let value = serde_json::Number::from_f64(v)

@@ -35,6 +35,8 @@ pub struct SampleFaults {
     pub latched_mask: u32,
     /// Limits acting.
     pub warnings_mask: u32,
+    /// The code of the first fault since the last clear, 0 if none.
+    pub first_fault: u16,
 }
 
 impl Sample {
@@ -67,6 +69,7 @@ impl Sample {
                 active_mask: t.active_faults.0,
                 latched_mask: t.latched_faults.0,
                 warnings_mask: t.warnings.0,
+                first_fault: t.first_fault.map_or(0, |f| f.code.code()),
             },
         }
     }

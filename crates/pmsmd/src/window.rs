@@ -163,6 +163,7 @@ impl Decimator {
             active_mask: Some(last.faults.active_mask),
             latched_mask: Some(last.faults.latched_mask),
             warnings_mask: Some(last.faults.warnings_mask),
+            first_fault: Some(last.faults.first_fault),
             last_command_id: last.last_command_id,
             values,
         });

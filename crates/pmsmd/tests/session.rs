@@ -54,16 +54,20 @@ fn finish_recording(
     assert!(reply.ok, "{reply:?}");
     let summary = reply.body.recording.expect("a recording summary");
     assert_eq!(summary.lost, 0, "{summary:?}");
-    std::fs::read_to_string(file)
-        .expect("the recording")
-        .lines()
-        .skip(1)
+    let text = std::fs::read_to_string(file).expect("the recording");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let te_ref = header
+        .iter()
+        .position(|c| *c == "te_ref_nm")
+        .expect("a te_ref_nm column");
+    lines
         .filter(|l| !l.starts_with('#'))
         .map(|l| {
             let cols: Vec<&str> = l.split(',').collect();
             (
                 cols[0].parse().expect("a period"),
-                cols[3].parse().expect("Te*"),
+                cols[te_ref].parse().expect("Te*"),
             )
         })
         .collect()

@@ -6,7 +6,7 @@
 
 use pmsm_api::{
     Action, BusStatus, ControllerKind, DumpSummary, DumpTrigger, ErrorCode, FaultInfo,
-    FaultSnapshot, FaultStatus, Field, FieldStat, FlightRecorderStatus, LatencyUs, LoopStatus,
+    FaultSnapshot, FaultStatus, Field, FieldStat, FlightRecorderStatus, FrameCounters, LatencyUs, LoopStatus,
     RecordFormat, RecordingSummary, Reply, ReplyBody, Request, RequestError, ServerMessage, Status,
     TelemetryWindow,
 };
@@ -244,6 +244,16 @@ fn status() -> Status {
             lost_feedback: 2,
             late_feedback: 3,
             bad_frames: 4,
+            frames: FrameCounters {
+                bad_crc: 1,
+                bad_length: 1,
+                malformed: 1,
+                unknown_id: 1,
+                stale_feedback: 2,
+                duplicate_feedback: 1,
+                ignored: 7,
+                ..FrameCounters::default()
+            },
             held_with_gates_off: 5,
             wake_latency_us: LatencyUs {
                 p50: 4.5,
@@ -389,6 +399,7 @@ fn server_message_seeds() -> Vec<(String, Vec<u8>)> {
                 active_mask: Some(0),
                 latched_mask: Some(0),
                 warnings_mask: Some(1),
+                first_fault: Some(9),
                 last_command_id: Some(3),
                 values,
             }),

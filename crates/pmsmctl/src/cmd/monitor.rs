@@ -238,7 +238,7 @@ impl View {
             .as_ref()
             .map_or("?".to_string(), |s| s.controller.clone());
         let mut header = vec![format!(
-            "pmsmd  t = {:.3} s   state {}   controller {}   fault {}",
+            "pmsmd  t = {:.3} s   state {}   controller {}   fault {}   faults {}",
             w.t_s,
             w.state,
             controller,
@@ -246,7 +246,8 @@ impl View {
                 "none".to_string()
             } else {
                 w.fault_code.to_string()
-            }
+            },
+            fault_column(w).unwrap_or_else(|| "none".to_string())
         )];
         header.push(values_line(w));
         if let Some(s) = &self.status {
@@ -352,20 +353,57 @@ fn values_line(w: &TelemetryWindow) -> String {
     )
 }
 
-/// The line printed per window when stdout is not a terminal.
+/// The line printed per window when stdout is not a terminal; the fault
+/// column last, present when a mask or the first fault is non-zero.
 pub fn line(w: &TelemetryWindow) -> String {
-    format!(
+    let mut l = format!(
         "t={:.4}s state={} fault={} {} lost={}",
         w.t_s,
         w.state,
         w.fault_code,
         values_line(w),
         w.lost
-    )
+    );
+    if let Some(f) = fault_column(w) {
+        let _ = write!(l, " faults={f}");
+    }
+    l
+}
+
+/// The names of the codes in `mask` (bit `code - 1`), comma-separated;
+/// a bit no code has is shown as its number.
+fn mask_names(mask: u32) -> String {
+    (0..32)
+        .filter(|b| mask & 1 << b != 0)
+        .map(|b| code_name(b as u16 + 1))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+fn code_name(code: u16) -> String {
+    pmsm_rt::FaultCode::from_code(code).map_or_else(|| format!("code-{code}"), |c| c.name().into())
+}
+
+/// `active:NAMES;latched:NAMES;first:NAME` of the parts that are
+/// non-zero, `None` when all are (or the daemon sends no masks).
+pub fn fault_column(w: &TelemetryWindow) -> Option<String> {
+    let mut parts = Vec::new();
+    if let Some(m) = w.active_mask.filter(|m| *m != 0) {
+        parts.push(format!("active:{}", mask_names(m)));
+    }
+    if let Some(m) = w.latched_mask.filter(|m| *m != 0) {
+        parts.push(format!("latched:{}", mask_names(m)));
+    }
+    if let Some(c) = w.first_fault.filter(|c| *c != 0) {
+        parts.push(format!("first:{}", code_name(c)));
+    }
+    (!parts.is_empty()).then(|| parts.join(";"))
 }
 
 fn csv_header() -> String {
-    let mut h = String::from("t_s,period,state,fault_code,samples,lost,loop_dropped");
+    let mut h = String::from(
+        "t_s,period,state,fault_code,active_mask,latched_mask,first_fault,samples,lost,loop_dropped",
+    );
     for f in ALL_FIELDS {
         let _ = write!(h, ",{0},{0}_min,{0}_max", f.name());
     }
@@ -373,9 +411,19 @@ fn csv_header() -> String {
 }
 
 fn csv_row(w: &TelemetryWindow) -> String {
+    let opt = |v: Option<u32>| v.map_or(String::new(), |v| v.to_string());
     let mut r = format!(
-        "{},{},{},{},{},{},{}",
-        w.t_s, w.period, w.state, w.fault_code, w.samples, w.lost, w.loop_dropped
+        "{},{},{},{},{},{},{},{},{},{}",
+        w.t_s,
+        w.period,
+        w.state,
+        w.fault_code,
+        opt(w.active_mask),
+        opt(w.latched_mask),
+        opt(w.first_fault.map(u32::from)),
+        w.samples,
+        w.lost,
+        w.loop_dropped
     );
     for f in ALL_FIELDS {
         match w.values.get(&f) {
@@ -403,6 +451,7 @@ fn terminal_size() -> (usize, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::collections::BTreeMap;
 
     #[test]
     fn csv_rows_have_the_header_columns() {
@@ -418,6 +467,7 @@ mod tests {
             active_mask: None,
             latched_mask: None,
             warnings_mask: None,
+            first_fault: None,
             last_command_id: Some(2),
             values: [(Field::SpeedRpm, FieldStat::new(999.0))].into(),
         };
@@ -426,5 +476,36 @@ mod tests {
             csv_header().split(',').count()
         );
         assert!(line(&w).starts_with("t=0.1000s state=running fault=0 speed 999.0 rpm"));
+        assert!(!line(&w).contains("faults="), "{}", line(&w));
+    }
+
+    #[test]
+    fn the_fault_column_names_the_codes_of_the_masks() {
+        let w = TelemetryWindow {
+            seq: 0,
+            period: 0,
+            t_s: 0.0,
+            samples: 1,
+            lost: 0,
+            loop_dropped: 0,
+            state: "fault".into(),
+            fault_code: 23,
+            active_mask: Some(1 << 8),
+            latched_mask: Some(1 << 8 | 1 << 22 | 1 << 31),
+            warnings_mask: Some(0),
+            first_fault: Some(23),
+            last_command_id: None,
+            values: BTreeMap::new(),
+        };
+        assert!(
+            line(&w).ends_with(
+                " faults=active:over-current;latched:over-current,drive-reported-fault,code-32;first:drive-reported-fault"
+            ),
+            "{}",
+            line(&w)
+        );
+        let row = csv_row(&w);
+        assert!(row.starts_with("0,0,fault,23,256,"), "{row}");
+        assert_eq!(row.split(',').count(), csv_header().split(',').count());
     }
 }

@@ -62,6 +62,23 @@ pub fn summary(s: &Status) -> String {
         "loop        {} periods, {} overruns ({} periods missed), feedback {} lost / {} late, {} bad frames, {} telemetry samples dropped",
         l.periods, l.overruns, l.missed_periods, l.lost_feedback, l.late_feedback, l.bad_frames, l.telemetry_dropped
     );
+    let f = &l.frames;
+    let _ = writeln!(
+        out,
+        "frames      bad: {} CRC, {} length, {} malformed, {} unknown id; feedback rejected: {} stale, {} duplicate, {} inconsistent, {} enable mismatches; drive status rejected: {} stale, {} implausible; {} ignored; {} drive restarts",
+        f.bad_crc,
+        f.bad_length,
+        f.malformed,
+        f.unknown_id,
+        f.stale_feedback,
+        f.duplicate_feedback,
+        f.inconsistent_feedback,
+        f.feedback_enable_mismatches,
+        f.stale_drive_status,
+        f.implausible_drive_status,
+        f.ignored,
+        f.drive_restarts
+    );
     let w = &l.wake_latency_us;
     let _ = writeln!(
         out,

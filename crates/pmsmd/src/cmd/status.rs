@@ -6,7 +6,8 @@ use crate::config::DriveMode;
 use crate::shared::{lock, Shared};
 use crate::state::DriveState;
 use pmsm_api::{
-    BusStatus, FaultInfo, FaultSnapshot, FaultStatus, LatencyUs, LoopStatus, ReplyBody, Status,
+    BusStatus, FaultInfo, FaultSnapshot, FaultStatus, FrameCounters, LatencyUs, LoopStatus,
+    ReplyBody, Status,
 };
 use pmsm_rt::{FaultRecord, FaultSet, Percentiles, Warning, Warnings};
 use std::sync::atomic::Ordering;
@@ -31,6 +32,23 @@ fn latency_us(p: Percentiles) -> LatencyUs {
         p50_beyond_range: p.beyond_range(0.5),
         p99_beyond_range: p.beyond_range(0.99),
         p999_beyond_range: p.beyond_range(0.999),
+    }
+}
+
+fn frame_counters(f: &pmsm_rt::FrameCounters) -> FrameCounters {
+    FrameCounters {
+        bad_crc: f.bad_crc,
+        bad_length: f.bad_length,
+        malformed: f.malformed,
+        unknown_id: f.unknown_id,
+        stale_feedback: f.stale_feedback,
+        duplicate_feedback: f.duplicate_feedback,
+        inconsistent_feedback: f.inconsistent_feedback,
+        feedback_enable_mismatches: f.feedback_enable_mismatches,
+        stale_drive_status: f.stale_drive_status,
+        implausible_drive_status: f.implausible_drive_status,
+        ignored: f.ignored,
+        drive_restarts: f.drive_restarts,
     }
 }
 
@@ -78,6 +96,7 @@ pub fn build(shared: &Shared) -> Status {
             lost_feedback: rt.lost_feedback,
             late_feedback: rt.late_feedback,
             bad_frames: rt.bad_frames,
+            frames: frame_counters(&rt.frames),
             held_with_gates_off: rt.held_with_gates_off,
             wake_latency_us: latency_us(rt.wake_latency),
             lag_ms: rt.lag_ns as f64 * 1e-6,
@@ -164,6 +183,43 @@ fn snapshot(s: &pmsm_rt::FaultSnapshot) -> FaultSnapshot {
 mod tests {
     use super::*;
     use pmsm_rt::{FaultCode, FirstFault, LatencyHistogram};
+
+    #[test]
+    fn every_frame_counter_reaches_its_own_key() {
+        let f = pmsm_rt::FrameCounters {
+            bad_crc: 1,
+            bad_length: 2,
+            malformed: 3,
+            unknown_id: 4,
+            stale_feedback: 5,
+            duplicate_feedback: 6,
+            inconsistent_feedback: 7,
+            feedback_enable_mismatches: 8,
+            stale_drive_status: 9,
+            implausible_drive_status: 10,
+            ignored: 11,
+            drive_restarts: 12,
+        };
+        let json = serde_json::to_value(frame_counters(&f)).unwrap();
+        let keys = [
+            "bad_crc",
+            "bad_length",
+            "malformed",
+            "unknown_id",
+            "stale_feedback",
+            "duplicate_feedback",
+            "inconsistent_feedback",
+            "feedback_enable_mismatches",
+            "stale_drive_status",
+            "implausible_drive_status",
+            "ignored",
+            "drive_restarts",
+        ];
+        assert_eq!(json.as_object().unwrap().len(), keys.len(), "{json}");
+        for (n, key) in keys.iter().enumerate() {
+            assert_eq!(json[key], n as u64 + 1, "{key} in {json}");
+        }
+    }
 
     #[test]
     fn a_percentile_beyond_the_histogram_is_flagged_not_made_up() {

@@ -1,0 +1,170 @@
+//! Every class of frame the loop rejects or sets aside is counted apart,
+//! and the status snapshot carries each count (what `pmsmd status` shows).
+//! One lockstep run: a forger on the in-process bus sends one frame of each
+//! class it can make from what it hears; a hook on the drive's side changes
+//! the bits of two of the drive's own Feedbacks.
+
+mod common;
+
+use pmsm_bus::{CanBus, FaultAction, FaultyBus, IdFilter, InProcessBus, InProcessConfig, RawFrame};
+use pmsm_emu::{EmuLimits, Emulator};
+use pmsm_protocol::{can_id, crc16, DriveStatus, Frame, Function, NodeId};
+use pmsm_rt::{controller_filters, FrameCounters, LoopStats, LoopStatus, RtConfig, RtLoop};
+use std::time::{Duration, Instant};
+
+const PERIODS: u64 = 3000;
+/// An id of no function of the protocol (function 0x12).
+const UNKNOWN_ID: u16 = 0x123;
+
+fn drive() -> NodeId {
+    RtConfig::lockstep().node
+}
+
+/// The next frame of `function` the forger hears (within 10 s).
+fn hear(ep: &mut pmsm_bus::InProcessEndpoint, function: Function) -> Option<(RawFrame, Frame)> {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while let Ok(Some(raw)) = ep.recv_deadline(deadline) {
+        if let Ok((_, frame)) = Frame::decode(&raw) {
+            if frame.function() == function {
+                return Some((raw, frame));
+            }
+        }
+    }
+    None
+}
+
+/// One frame of each class, from what the forger hears of the drive.
+fn forge(mut ep: pmsm_bus::InProcessEndpoint) {
+    // The second status: the run is under way, the next is 400 periods
+    // off (the first, of the boot-up, is followed at once by period 0's).
+    let _ = hear(&mut ep, Function::DriveStatus);
+    let Some((status_raw, Frame::DriveStatus(status))) = hear(&mut ep, Function::DriveStatus)
+    else {
+        return;
+    };
+    // The same DriveStatus again: a repeated sequence.
+    let _ = ep.send(&status_raw);
+    // A DriveStatus with one bit off: its CRC-16 fails.
+    let mut bad_crc = status_raw;
+    bad_crc.data[0] ^= 0x01;
+    let _ = ep.send(&bad_crc);
+    // Five bytes of a DriveStatus.
+    let mut short = status_raw;
+    short.len = 5;
+    let _ = ep.send(&short);
+    // A sealed DriveStatus with a reserved fault bit set: malformed.
+    let mut reserved = status_raw;
+    reserved.data[2] |= 0x40;
+    let crc = crc16(reserved.id, &reserved.data[..6]);
+    reserved.data[6..8].copy_from_slice(&crc.to_le_bytes());
+    let _ = ep.send(&reserved);
+    // An id no function uses.
+    if let Some(raw) = RawFrame::new(UNKNOWN_ID, &[0; 8]) {
+        let _ = ep.send(&raw);
+    }
+    // A sealed heartbeat of another node: not ours to act on.
+    let other = NodeId::new(9).expect("node 9");
+    let _ = ep.send(&Frame::Heartbeat(pmsm_protocol::Heartbeat::default()).encode(other));
+    // A fresh sequence with the DC bus 211 V away: implausible.
+    let mut low = DriveStatus {
+        sequence: status.sequence.wrapping_add(1),
+        ..status
+    };
+    low.set_dc_bus_v(100.0);
+    let _ = ep.send(&Frame::DriveStatus(low).encode(drive()));
+    // A copy of a Feedback right after the drive's: a second answer.
+    for _ in 0..700 {
+        if hear(&mut ep, Function::Feedback).is_none() {
+            return;
+        }
+    }
+    if let Some((raw, _)) = hear(&mut ep, Function::Feedback) {
+        let _ = ep.send(&raw);
+    }
+}
+
+/// Feedbacks 900..=903 of the drive latch V7 whatever was sent (with the
+/// gates off since the first forgery's fault, V0 was); Feedback 1500 says
+/// "enabled" while the loop keeps the gates off.
+fn drive_hook() -> impl FnMut(&mut RawFrame) -> FaultAction {
+    let mut n = 0u32;
+    move |f: &mut RawFrame| {
+        if matches!(Frame::decode(f), Ok((_, Frame::Feedback(_)))) {
+            n += 1;
+            if n == 1500 {
+                f.data[6] |= 0b0001_0000;
+            }
+            if (900..=903).contains(&n) {
+                f.data[6] |= 0b0000_1110;
+            }
+        }
+        FaultAction::Deliver
+    }
+}
+
+fn run() -> (LoopStats, LoopStatus) {
+    let rt = RtConfig {
+        feedback_timeout: Duration::from_millis(200),
+        max_periods: Some(PERIODS),
+        shutdown_timeout: Duration::from_millis(50),
+        ..RtConfig::lockstep()
+    };
+    let bus = InProcessBus::new(InProcessConfig {
+        queue_capacity: 4096,
+        ..InProcessConfig::default()
+    });
+    let emulator = Emulator::new(common::lockstep_emu()).expect("emulator");
+    let emu_endpoint = FaultyBus::new(bus.endpoint(&emulator.rx_filters()), drive_hook());
+    let emu = emulator
+        .spawn(emu_endpoint, EmuLimits::default())
+        .expect("emulator thread");
+    let forger_endpoint = bus.endpoint(&[
+        IdFilter::exact(can_id(Function::Feedback, rt.node)),
+        IdFilter::exact(can_id(Function::DriveStatus, rt.node)),
+    ]);
+    let forger = std::thread::spawn(move || forge(forger_endpoint));
+    std::thread::sleep(Duration::from_millis(50));
+    // The loop also hears the unknown id and node 9's heartbeat (a real
+    // bus filter passes what the loop cannot rule out by id alone).
+    let mut filters = controller_filters(rt.node).to_vec();
+    filters.push(IdFilter::exact(UNKNOWN_ID));
+    filters.push(IdFilter::exact(0x709));
+    let endpoint = bus.endpoint(&filters);
+    let rt = RtLoop::new(rt, endpoint, common::drive_controller()).expect("loop");
+    let c = rt.commander();
+    c.set_speed(500.0).unwrap();
+    c.enable().unwrap();
+    let handle = rt.start().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while handle.periods_done() < PERIODS && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let status = handle.status();
+    let stats = handle.join().unwrap();
+    bus.close();
+    let _ = emu.finish();
+    let _ = forger.join();
+    (stats, status)
+}
+
+#[test]
+fn each_rejected_frame_class_is_counted_apart_and_in_the_status() {
+    let (stats, status) = run();
+    let f: FrameCounters = status.frames;
+    println!("status frames {f:?}");
+    assert_eq!(f.bad_crc, 1, "{stats:?}");
+    assert_eq!(f.bad_length, 1, "{stats:?}");
+    assert_eq!(f.malformed, 1, "{stats:?}");
+    assert_eq!(f.unknown_id, 1, "{stats:?}");
+    assert_eq!(status.bad_frames, 4);
+    assert_eq!(f.stale_drive_status, 1, "{stats:?}");
+    assert_eq!(f.implausible_drive_status, 1, "{stats:?}");
+    assert_eq!(f.ignored, 1, "{stats:?}");
+    assert!(f.duplicate_feedback >= 1, "{stats:?}");
+    assert!(f.feedback_enable_mismatches >= 1, "{stats:?}");
+    assert!(f.inconsistent_feedback >= 1, "{stats:?}");
+    assert_eq!(f.drive_restarts, 0);
+    // The snapshot is the loop's own count (nothing came after it).
+    assert_eq!(f, stats.frame_counters());
+    assert_eq!(status.bad_frames, stats.bad_frames);
+}
