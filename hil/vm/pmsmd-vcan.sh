@@ -19,19 +19,12 @@ fail() {
 }
 ctl() { pmsmctl --socket "$sock" "$@"; }
 
-pmsm-emu --bus "$iface" --mode free-running --rt-priority 79 >"$out/emu.txt" 2>&1 &
-emu=$!
-pmsmd --can "$iface" --socket "$sock" --rt-priority 80 --no-mlock >"$out/pmsmd.log" 2>&1 &
-daemon=$!
+emu=
+daemon=
 trap 'kill $emu $daemon 2>/dev/null' EXIT
-
-tries=0
-until ctl status >/dev/null 2>&1; do
-    kill -0 "$daemon" 2>/dev/null || fail "pmsmd exited at start"
-    tries=$((tries + 1))
-    [ "$tries" -lt 300 ] || fail "pmsmd did not answer on $sock within 30 s"
-    sleep 0.1
-done
+# The drive, then pmsmd once the drive listens, until pmsmd answers status.
+. "${PMSM_START_SERVICE:-/payload/share/start-service.sh}"
+start_drive_and_daemon
 
 ctl enable || fail "enable"
 ctl speed 1000 --wait --timeout 30 >"$out/speed.txt" || fail "speed 1000 --wait"

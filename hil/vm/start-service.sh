@@ -1,5 +1,5 @@
-# Sourced by the guest scripts that run pmsmd against pmsm-emu over vcan (pmsmd-faults.sh,
-# soak.sh): start_drive_and_daemon starts the drive, then the daemon, and returns once the
+# Sourced by the guest scripts that run pmsmd against pmsm-emu over vcan (pmsmd-vcan.sh,
+# pmsmd-faults.sh, soak.sh): start_drive_and_daemon starts the drive, then the daemon, and returns once the
 # daemon answers status; it sets $emu and $daemon. The caller defines fail() and ctl(),
 # and sets $iface, $out and $sock.
 
@@ -14,8 +14,8 @@ start_drive_and_daemon() {
     fi
     pmsm-emu --bus "$iface" --mode free-running --rt-priority 79 >"$out/emu.txt" 2>&1 &
     emu=$!
-    # The drive first: it opens a run on pmsmd's boot-up heartbeat, and one sent before its
-    # socket is open never reaches it (no run: no Feedback, no heartbeat).
+    # The drive first: pmsmd starts only once a drive answers its boot-up heartbeat (a
+    # drive started later would announce itself and join, but pmsmd gives up after 2 s).
     tries=0
     until grep -q '^pmsm-emu: node' "$out/emu.txt" 2>/dev/null; do
         kill -0 "$emu" 2>/dev/null || fail "pmsm-emu exited at start"

@@ -111,6 +111,13 @@ impl FrameGuard {
         self.sent[usize::from(sequence)] & ANSWERED != 0
     }
 
+    /// The drive restarted: its DriveStatus sequence and DC bus start
+    /// anew (what it sends now is not compared with what it sent before).
+    pub(crate) fn drive_restarted(&mut self) {
+        self.status_sequence = FreshnessFilter::new();
+        self.last_dc_bus = None;
+    }
+
     /// Judges a DriveStatus that decoded, received in `period`; an
     /// accepted one becomes the reference of the next.
     pub(crate) fn status(&mut self, s: &DriveStatus, period: u64) -> StatusVerdict {

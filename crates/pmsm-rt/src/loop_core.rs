@@ -59,6 +59,9 @@ pub(crate) struct Reference {
 pub(crate) struct Health {
     /// The period of the last drive heartbeat.
     pub(crate) last_heartbeat_period: u64,
+    /// The counter of the drive's last heartbeat (a lower one is a drive
+    /// that started again).
+    pub(crate) drive_heartbeat_counter: Option<u32>,
     /// The drive's watchdog-trip count of its last DriveStatus.
     pub(crate) drive_watchdog_trips: Option<u8>,
     /// A fault the frames of this period showed.
@@ -80,6 +83,9 @@ pub(crate) struct Health {
     pub(crate) error_passive: bool,
     /// The drive's last DriveStatus has a hardware fault flag set.
     pub(crate) drive_hardware: bool,
+    /// The drive restarted under a loop that was not disabled (a trip at
+    /// the end of the period, beside any other).
+    pub(crate) drive_restarted: bool,
 }
 
 /// Everything the periodic body touches, owned by the loop thread.

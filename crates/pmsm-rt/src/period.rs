@@ -300,6 +300,14 @@ impl<B: CanBus> Core<'_, B> {
         if let Some(code) = self.health.pending_trip.take() {
             self.trip(code);
         }
+        if std::mem::take(&mut self.health.drive_restarted) {
+            self.trip(FaultCode::DriveRestarted);
+            // A drive that restarted is no gap in its Feedbacks the loop
+            // may leave by itself (`auto_reenable`): a clear must.
+            if self.state == LoopState::Fault(FaultCode::LostFeedback) {
+                self.set_state(LoopState::Fault(FaultCode::DriveRestarted));
+            }
+        }
         for code in found.active.iter() {
             // A lost-feedback run is the policy's to trip (while the gates
             // are on), and its fault is left by itself with auto_reenable.

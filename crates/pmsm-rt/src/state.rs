@@ -160,11 +160,15 @@ pub enum FaultCode {
     /// while the loop commands enable (and no fault said why), or enabled
     /// while it commands the gates off.
     DriveEnableMismatch = 24,
+    /// The drive announced a restart (a boot-up heartbeat, or a heartbeat
+    /// counter that went back) while the loop ran it with the gates on: it
+    /// lost its state under a running controller.
+    DriveRestarted = 25,
 }
 
 impl FaultCode {
     /// Every code, in order.
-    pub const ALL: [FaultCode; 22] = [
+    pub const ALL: [FaultCode; 23] = [
         FaultCode::LostFeedback,
         FaultCode::DriveWatchdog,
         FaultCode::DriveHardware,
@@ -187,6 +191,7 @@ impl FaultCode {
         FaultCode::DcBusImplausible,
         FaultCode::DriveReportedFault,
         FaultCode::DriveEnableMismatch,
+        FaultCode::DriveRestarted,
     ];
 
     /// The number of the code (docs/faults.md).
@@ -231,6 +236,7 @@ impl FaultCode {
             FaultCode::DcBusImplausible => "dc-bus-implausible",
             FaultCode::DriveReportedFault => "drive-reported-fault",
             FaultCode::DriveEnableMismatch => "drive-enable-mismatch",
+            FaultCode::DriveRestarted => "drive-restarted",
         }
     }
 
@@ -263,6 +269,7 @@ impl FaultCode {
             FaultCode::DcBusImplausible => "a DC-bus voltage jump no bus capacitance allows",
             FaultCode::DriveReportedFault => "the drive's Feedback reports a latched fault",
             FaultCode::DriveEnableMismatch => "the drive's enabled state contradicts the Command",
+            FaultCode::DriveRestarted => "the drive restarted while the loop ran it",
         }
     }
 
@@ -295,6 +302,7 @@ impl FaultCode {
             FaultCode::DcBusImplausible => None,
             FaultCode::DriveReportedFault => Some(0x1000),
             FaultCode::DriveEnableMismatch => Some(0x8100),
+            FaultCode::DriveRestarted => Some(0x8130),
         }
     }
 }

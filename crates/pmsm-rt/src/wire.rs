@@ -5,13 +5,22 @@ use crate::config::RtMode;
 use crate::error::RtError;
 use crate::frame_check::{FeedbackVerdict, StatusVerdict};
 use crate::loop_core::{Core, Due};
-use crate::state::FaultCode;
+use crate::state::{FaultCode, LoopState};
 use crate::stats::StopReason;
 use pmsm_bus::{BusCondition, BusError, BusEvents, CanBus};
 use pmsm_protocol::{
     Command, DriveStatus, FaultFlags, Feedback, Frame, Heartbeat, LoadCommand, NodeId, NodeState,
 };
 use std::time::{Duration, Instant};
+
+/// A heartbeat of the drive, as the loop read it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct DriveHeartbeat {
+    pub(crate) state: NodeState,
+    /// Its boot-up on start (counter 0), or a counter lower than the last
+    /// one: the drive started again.
+    pub(crate) restarted: bool,
+}
 
 /// What waiting for the due Feedback gave.
 pub(crate) enum Wait {
@@ -96,8 +105,8 @@ impl<B: CanBus> Core<'_, B> {
     }
 
     /// Handles any frame but the awaited Feedback; returns the drive's
-    /// heartbeat state if it was one.
-    fn handle_other(&mut self, node: NodeId, frame: Frame) -> Option<NodeState> {
+    /// heartbeat if it was one.
+    fn handle_other(&mut self, node: NodeId, frame: Frame) -> Option<DriveHeartbeat> {
         if node != self.node() {
             self.stats.ignored_frames += 1;
             return None;
@@ -108,7 +117,19 @@ impl<B: CanBus> Core<'_, B> {
             Frame::Heartbeat(h) => {
                 self.stats.drive_heartbeats += 1;
                 self.health.last_heartbeat_period = self.period;
-                return Some(h.state);
+                // A node's first heartbeat, its boot-up on start, carries
+                // counter 0; its counter never goes back otherwise
+                // (docs/protocol.md, "Heartbeat").
+                let restarted = (h.state == NodeState::BootUp && h.counter == 0)
+                    || self
+                        .health
+                        .drive_heartbeat_counter
+                        .is_some_and(|before| h.counter < before);
+                self.health.drive_heartbeat_counter = Some(h.counter);
+                return Some(DriveHeartbeat {
+                    state: h.state,
+                    restarted,
+                });
             }
             Frame::Feedback(fb) => {
                 if self.unanswered_last != Some(fb.sequence) {
@@ -158,6 +179,23 @@ impl<B: CanBus> Core<'_, B> {
         self.health.drive_watchdog_trips = Some(trips);
         if self.health.drive_hardware {
             self.health.pending_trip = Some(FaultCode::DriveHardware);
+        }
+    }
+
+    /// The drive restarted under the running loop (CANopen: a boot-up
+    /// tells the master the node lost its state): the loop announces
+    /// itself again (its boot-up heartbeat opens the drive's run) and
+    /// forgets what it knew of the drive's status. Unless it was disabled
+    /// it trips (also on top of a fault it is in, which the restart most
+    /// likely caused): nothing runs the motor again without a clear and
+    /// an enable. A disabled loop just lets the drive join.
+    fn on_drive_restart(&mut self) {
+        self.stats.drive_restarts += 1;
+        self.send_heartbeat(NodeState::BootUp);
+        self.guard.drive_restarted();
+        self.health.drive_watchdog_trips = None;
+        if self.state != LoopState::Disabled {
+            self.health.drive_restarted = true;
         }
     }
 
@@ -257,7 +295,9 @@ impl<B: CanBus> Core<'_, B> {
                     return Wait::Lost;
                 }
                 Ok((node, frame)) => {
-                    self.handle_other(node, frame);
+                    if self.handle_other(node, frame).is_some_and(|h| h.restarted) {
+                        self.on_drive_restart();
+                    }
                 }
                 Err(e) => self.stats.count_bad_frame(&e),
             }
@@ -316,13 +356,16 @@ impl<B: CanBus> Core<'_, B> {
             }
             match self.bus.recv_deadline(resend_at.min(deadline)) {
                 Ok(Some(raw)) => match Frame::decode(&raw) {
-                    Ok((node, frame)) => {
-                        if let Some(state) = self.handle_other(node, frame) {
-                            if accept(state) {
-                                return Ok(true);
-                            }
+                    Ok((node, frame)) => match self.handle_other(node, frame) {
+                        // A drive that just started (its boot-up) missed
+                        // our boot-up: announce again now and wait for its
+                        // answer.
+                        Some(h) if h.restarted && ours == NodeState::BootUp => {
+                            resend_at = Instant::now();
                         }
-                    }
+                        Some(h) if accept(h.state) => return Ok(true),
+                        _ => {}
+                    },
                     Err(e) => self.stats.count_bad_frame(&e),
                 },
                 Ok(None) => {}

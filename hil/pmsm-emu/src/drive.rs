@@ -64,7 +64,7 @@ pub struct Emulator {
     recorder: TrueStateRecorder,
     /// Node lifetime: watchdog trips and bad frames as DriveStatus reports
     /// them (saturating), the last LoadCommand the stand took, the
-    /// heartbeat counter.
+    /// heartbeat counter (0 only in the boot-up on start, `announce`).
     watchdog_trips: u8,
     bad_frames_reported: u8,
     status_sequence: u8,
@@ -127,7 +127,7 @@ impl Emulator {
             bad_frames_reported: 0,
             status_sequence: 0,
             last_load_sequence: 0,
-            heartbeat_counter: 0,
+            heartbeat_counter: 1,
             runs: Vec::new(),
             stats: EmuStats::default(),
             cfg,
@@ -568,7 +568,23 @@ impl Emulator {
             counter: self.heartbeat_counter,
             faults: self.protection.latched(),
         };
-        self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
+        // Counter 0 is the boot-up on start's alone: the wrap skips it.
+        self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1).max(1);
+        self.emit(Frame::Heartbeat(hb), send);
+    }
+
+    /// The boot-up a node sends when it starts (CANopen): a heartbeat
+    /// "boot-up" with counter 0, the one heartbeat that carries 0. A
+    /// controller already running knows from it that the drive lost its
+    /// state and announces itself (its boot-up opens a run). [`Emulator::run`]
+    /// sends it when it starts free-running; a lockstep drive is slaved to
+    /// the controller's handshake and sends it only when told to.
+    pub fn announce(&mut self, send: &mut SendFrame<'_>) {
+        let hb = Heartbeat {
+            state: NodeState::BootUp,
+            counter: 0,
+            faults: self.protection.latched(),
+        };
         self.emit(Frame::Heartbeat(hb), send);
     }
 

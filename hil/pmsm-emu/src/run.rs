@@ -37,8 +37,9 @@ pub struct EmuReport {
 
 impl Emulator {
     /// Serves the bus until a limit, the stop flag or a closed bus ends it.
-    /// Free-running, it wakes at least once a period for the watchdog and
-    /// the slow frames. The trace file (if configured) is written at each
+    /// Free-running, it first announces its start (a boot-up heartbeat,
+    /// counter 0: [`Emulator::announce`]), then wakes at least once a
+    /// period for the watchdog and the slow frames. The trace file (if configured) is written at each
     /// run's end, before the run's end is acknowledged, and at exit.
     pub fn run<B: CanBus>(
         &mut self,
@@ -65,6 +66,9 @@ impl Emulator {
         let period_ns = u64::try_from(wake_every.as_nanos()).unwrap_or(u64::MAX);
         let mut last_tick_ns = 0;
         let mut down_since: Option<Instant> = None;
+        if free_running {
+            self.announce(&mut |f: &RawFrame| bus.send(f).is_ok());
+        }
         let result = 'serve: loop {
             if stop.load(Ordering::Relaxed)
                 || limits.duration.is_some_and(|d| base.elapsed() >= d)
