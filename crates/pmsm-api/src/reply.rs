@@ -329,8 +329,9 @@ pub struct FrameCounters {
     pub implausible_drive_status: u64,
     /// Frames of other nodes, or of functions the controller does not use.
     pub ignored: u64,
-    /// Boot-up heartbeats of the drive while the loop ran: the drive
-    /// restarted (the loop announced itself again).
+    /// Restarts of the drive seen while the loop ran (its boot-up
+    /// heartbeat, or its heartbeat counter going back): the loop announced
+    /// itself again.
     pub drive_restarts: u64,
 }
 

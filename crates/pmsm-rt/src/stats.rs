@@ -103,9 +103,9 @@ pub struct LoopStats {
     pub implausible_drive_status: u64,
     /// Frames from other nodes or of functions the controller does not use.
     pub ignored_frames: u64,
-    /// Boot-up heartbeats of the drive while the loop ran (after the
-    /// start-up handshake): the drive restarted and the loop announced
-    /// itself again.
+    /// Restarts of the drive seen while the loop ran (after the start-up
+    /// handshake): a boot-up heartbeat with counter 0, or a heartbeat
+    /// counter that went back. The loop announced itself again each time.
     pub drive_restarts: u64,
     /// Receive errors of the bus (other than closed).
     pub bus_errors: u64,

@@ -65,7 +65,8 @@ pub struct FrameCounters {
     pub implausible_drive_status: u64,
     /// Frames of other nodes, or of functions the controller does not use.
     pub ignored: u64,
-    /// Boot-up heartbeats of the drive while the loop ran: drive restarts.
+    /// Restarts of the drive seen while the loop ran (its boot-up, or its
+    /// heartbeat counter going back).
     pub drive_restarts: u64,
 }
 

@@ -311,6 +311,23 @@ fn draw_panel<DB: DrawingBackend>(
     Ok(())
 }
 
+/// The instant a recording's `first_fault` column (a `record` file, a
+/// `monitor --csv` file) first turns non-zero: where the first fault since
+/// the last clear latched, if it did within the recording.
+pub fn first_fault_marker(table: &Table) -> Option<Marker> {
+    let t = table.column("t_s")?;
+    let first = table.column("first_fault")?;
+    // Not the first row: a recording that begins in a fault does not show
+    // when it latched.
+    let at = (1..first.len()).find(|&i| first[i] > 0.0 && first[i - 1] == 0.0)?;
+    let code = first[at] as u16;
+    let name = pmsm_rt::FaultCode::from_code(code).map_or("unknown", |c| c.name());
+    Some(Marker {
+        t_s: t[at],
+        label: format!("fault {code} ({name}) at {:.4} s", t[at]),
+    })
+}
+
 /// The PNG beside `recording`: the same name with `.png`.
 pub fn png_beside(recording: &Path) -> std::path::PathBuf {
     recording.with_extension("png")
@@ -340,8 +357,33 @@ pub fn plot_file(recording: &Path, png: &Path) -> Result<()> {
             };
             (title, Some(marker))
         }
-        None => (format!("{name}: {} rows", table.rows.len()), None),
+        None => (
+            format!("{name}: {} rows", table.rows.len()),
+            first_fault_marker(&table),
+        ),
     };
     draw_marked(&table, png, &title, Span::ALL, marker.as_ref())
         .with_context(|| format!("cannot plot {}", recording.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_recording_marks_where_its_first_fault_latched() {
+        let table = Table::from_csv(
+            "period,t_s,state,first_fault,speed_rpm\n\
+             0,0,running,0,1\n\
+             1,0.00005,running,0,1\n\
+             2,0.0001,fault,4,1\n\
+             3,0.00015,fault,4,1\n",
+        )
+        .unwrap();
+        let m = first_fault_marker(&table).expect("a marker");
+        assert_eq!(m.t_s, 0.0001);
+        assert_eq!(m.label, "fault 4 (heartbeat-lost) at 0.0001 s");
+        let in_fault = Table::from_csv("t_s,first_fault\n0,4\n1,4\n").unwrap();
+        assert_eq!(first_fault_marker(&in_fault), None);
+    }
 }
