@@ -197,10 +197,9 @@ impl InProcessBus {
         let medium = &self.medium;
         let (queue, rx) = crossbeam_channel::bounded(medium.config.queue_capacity);
         // The first blocking receive on a channel grows its waker list (a Vec
-        // that never shrinks): block once here, at set-up, so that it does
-        // not happen in a real-time thread's first wait (long enough to get
-        // past crossbeam's backoff: see `WARM_UP_WAIT`).
-        let _ = rx.recv_timeout(crate::WARM_UP_WAIT);
+        // that never shrinks): grow it here, at set-up, so that it does not
+        // happen in a real-time thread's first wait.
+        crate::prime_receiver(&rx);
         let endpoint_id = medium.next_endpoint_id.fetch_add(1, Ordering::Relaxed);
         let rx_queue_full = Arc::new(AtomicU64::new(0));
         let injector = BusFaultInjector::default();

@@ -143,18 +143,29 @@ pub(crate) fn validate_frame(frame: &RawFrame) -> Result<(), BusError> {
     Ok(())
 }
 
-/// How long a warm-up receive blocks. crossbeam only parks (and so makes
-/// its lazy allocations) after a spin-and-yield backoff, and gives up
-/// without parking if the deadline has passed by then: the deadline must
-/// outlast the backoff even when a loaded host delays its yields.
-pub(crate) const WARM_UP_WAIT: std::time::Duration = std::time::Duration::from_millis(20);
+/// Makes crossbeam's one-time lazy allocations for a receive on `rx` now,
+/// without waiting: the calling thread's wait context and a place in the
+/// channel's list of waiting receivers (a Vec that never shrinks). A
+/// select registers the operation before it gives up, so even a select
+/// that finds nothing ready makes both; a blocking receive would make them
+/// only after a spin-and-yield backoff, which a loaded host can stretch
+/// past any short deadline. `rx` must be empty (nothing is taken from it).
+pub(crate) fn prime_receiver<T>(rx: &crossbeam_channel::Receiver<T>) {
+    let mut select = crossbeam_channel::Select::new();
+    select.recv(rx);
+    if let Ok(ready) = select.try_select() {
+        // Not reached for an empty channel; a selected operation must
+        // still be completed.
+        let _ = ready.recv(rx);
+    }
+}
 
 /// Makes, on the calling thread, the one-time lazy allocation that the
 /// in-process bus's first blocking receive would otherwise make there
-/// (crossbeam's per-thread waker context): it blocks once, for
-/// [`WARM_UP_WAIT`]. A real-time thread calls it at start-up, so its
-/// periodic body allocates nothing from the first period.
+/// (crossbeam's per-thread wait context), without waiting. A real-time
+/// thread calls it at start-up, so its periodic body allocates nothing
+/// from the first period.
 pub fn prepare_thread_for_realtime() {
     let (_keep, rx) = crossbeam_channel::bounded::<()>(1);
-    let _ = rx.recv_timeout(WARM_UP_WAIT);
+    prime_receiver(&rx);
 }

@@ -65,14 +65,13 @@ fn command(seq: u32) -> RawFrame {
 /// a thread sets up crossbeam's per-thread waker context (cached after).
 const WARM_UP: u32 = 100;
 
-/// The first blocking receive on a channel grows that channel's waker list
-/// (crossbeam keeps the entries in a Vec, which never shrinks), and a
-/// thread's first one sets up its waker context: start-up allocations, once
-/// per endpoint. The warm-up alone does not guarantee either: on a loaded
-/// machine every early receive may find its frame already waiting. So each
-/// side blocks once on its own, still empty, endpoint before any frame flows.
-fn prime_blocking_receive(bus: &mut dyn CanBus) {
-    let _ = bus.recv_deadline(Instant::now() + Duration::from_millis(1));
+/// A thread's first blocking receive sets up crossbeam's per-thread wait
+/// context: each thread of the test makes it at its start, as the
+/// real-time loop does (the endpoints' own waiter lists are made when they
+/// are created). The warm-up alone does not guarantee it: on a loaded
+/// machine every early receive may find its frame already waiting.
+fn prime_thread() {
+    pmsm_bus::prepare_thread_for_realtime();
 }
 
 /// Ping-pong between two threads through `bus`; counts allocations of the
@@ -97,7 +96,7 @@ fn steady_state_allocations(config: InProcessConfig, faults: Option<FaultConfig>
     let echo_ready = Arc::new(Barrier::new(2));
     let ready = Arc::clone(&echo_ready);
     let echo = thread::spawn(move || {
-        prime_blocking_receive(&mut ctl);
+        prime_thread();
         ready.wait();
         let mut answered = 0;
         loop {
@@ -119,7 +118,7 @@ fn steady_state_allocations(config: InProcessConfig, faults: Option<FaultConfig>
         }
         arm(false);
     });
-    prime_blocking_receive(drive.as_mut());
+    prime_thread();
     echo_ready.wait();
     let mut received = 0;
     for seq in 0..ROUNDS {
