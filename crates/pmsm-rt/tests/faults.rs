@@ -7,10 +7,11 @@
 mod common;
 
 use pmsm_bus::{
-    FaultConfig, FaultyBus, InProcessBus, InProcessConfig, InProcessEndpoint, SeededFaults,
+    BusCondition, BusError, BusEvents, BusMedium, BusStats, CanBus, InProcessBus, InProcessConfig,
+    InProcessEndpoint, RawFrame, XorShift64,
 };
 use pmsm_core::VoltageVector;
-use pmsm_emu::{DcBusInjection, EmuConfig, EmuLimits, FaultInjection};
+use pmsm_emu::{DcBusInjection, EmuConfig, EmuLimits, FaultInjection, InlineBus};
 use pmsm_rt::{
     controller_filters, Ack, FaultCode, LoopState, Outcome, Refusal, RtConfig, RtHandle, RtLoop,
     StopReason, Telemetry,
@@ -346,48 +347,105 @@ fn a_closed_bus_is_a_fault_the_loop_stays_up_in_until_stopped() {
     assert_eq!(stats.stop_reason, StopReason::StopCommand);
 }
 
+/// The loop's side of a wire that loses each frame from the drive with
+/// probability `loss` (seeded): it takes them off the bus it wraps and
+/// drops some before the loop sees them. Every other call is the inner
+/// bus's.
+struct LossyReceive<B> {
+    inner: B,
+    loss: f64,
+    random: XorShift64,
+}
+
+impl<B: CanBus> LossyReceive<B> {
+    fn keep(&mut self, frame: Option<RawFrame>) -> Option<RawFrame> {
+        frame.filter(|_| self.random.next_f64() >= self.loss)
+    }
+}
+
+impl<B: CanBus> CanBus for LossyReceive<B> {
+    fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
+        self.inner.send(frame)
+    }
+    fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
+        loop {
+            match self.inner.try_recv()? {
+                None => return Ok(None),
+                frame => {
+                    if let Some(kept) = self.keep(frame) {
+                        return Ok(Some(kept));
+                    }
+                }
+            }
+        }
+    }
+    fn recv_deadline(&mut self, deadline: Instant) -> Result<Option<RawFrame>, BusError> {
+        loop {
+            match self.inner.recv_deadline(deadline)? {
+                None => return Ok(None),
+                frame => {
+                    if let Some(kept) = self.keep(frame) {
+                        return Ok(Some(kept));
+                    }
+                }
+            }
+        }
+    }
+    fn stats(&self) -> BusStats {
+        self.inner.stats()
+    }
+    fn medium(&self) -> BusMedium {
+        self.inner.medium()
+    }
+    fn take_events(&mut self) -> BusEvents {
+        self.inner.take_events()
+    }
+    fn condition(&self) -> BusCondition {
+        self.inner.condition()
+    }
+    fn answers_inline(&self) -> bool {
+        self.inner.answers_inline()
+    }
+}
+
 /// A lockstep run at 1000 rpm, each frame the drive sends (Feedback,
 /// DriveStatus, LoadFeedback, Heartbeat) lost with `loss`: the largest
 /// |true speed - 1000 rpm| from 0.1 s on (the emulator's true-state
 /// trace), and the Feedbacks lost. Commands are not dropped: a lockstep
 /// drive advances only on a Command, so a lost one would stop the plant's
-/// clock, which no real drive does.
+/// clock, which no real drive does. The drive is served inline, on the
+/// loop's thread: a Feedback is there before the loop waits for it or it
+/// is lost, so what is lost is what the seed chose, however busy the host
+/// (a drive on a thread of its own, starved for the wait, adds late ones).
 fn speed_band_under_loss(loss: f64, seed: u64) -> (f64, u64) {
     let rt = RtConfig {
-        // Lost frames cost the wait: short in lockstep (the emulator
-        // answers in microseconds; a late answer only counts as lost).
-        feedback_timeout: Duration::from_millis(2),
+        // Lost frames cost the wait, and nothing comes late inline.
+        feedback_timeout: Duration::from_micros(100),
         max_periods: Some(10_000),
         ..RtConfig::lockstep()
     };
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
     let emulator = pmsm_emu::Emulator::new(EmuConfig {
         node: rt.node,
         trace_capacity: 20_000,
         ..common::lockstep_emu()
     })
     .unwrap();
-    let faults = SeededFaults::new(FaultConfig {
-        drop_probability: loss,
-        seed,
-        ..FaultConfig::default()
-    })
-    .unwrap();
-    let emu_endpoint = bus.endpoint(&emulator.rx_filters());
-    let emu = emulator
-        .spawn(FaultyBus::new(emu_endpoint, faults), EmuLimits::default())
-        .unwrap();
-    let loop_bus = bus.endpoint(&controller_filters(rt.node));
+    let (inline, drive) = InlineBus::new(emulator, &controller_filters(rt.node)).unwrap();
+    let loop_bus = LossyReceive {
+        inner: inline,
+        loss,
+        random: XorShift64::new(seed),
+    };
     let rt = RtLoop::new(rt, loop_bus, common::drive_controller()).unwrap();
     let telemetry = rt.telemetry();
     let c = rt.commander();
     c.set_speed(1000.0).unwrap();
     c.enable().unwrap();
     let stats = rt.start().unwrap().join().unwrap();
-    let report = emu.finish().unwrap();
+    let report = drive
+        .take_report()
+        .expect("the bus is dropped with the loop")
+        .unwrap();
     let t: Vec<Telemetry> = telemetry.try_iter().collect();
     assert!(
         t.iter().all(|x| x.state == LoopState::Running),
@@ -413,9 +471,9 @@ fn the_speed_loop_keeps_control_under_one_and_ten_percent_frame_loss() {
         "true speed band from 0.1 s at 1000 rpm: loss 0: {clean:.2} rpm, 1 %: {one:.2} rpm \
          ({lost_one} Feedbacks lost), 10 %: {ten:.2} rpm ({lost_ten} lost)"
     );
-    // About p of 10 000 Feedbacks (a loaded host may add late ones).
-    assert!(lost_one >= 60, "{lost_one}");
-    assert!(lost_ten >= 800, "{lost_ten}");
+    // About p of 10 000 Feedbacks: the seed's choice, nothing late.
+    assert!((60..=140).contains(&lost_one), "{lost_one}");
+    assert!((850..=1150).contains(&lost_ten), "{lost_ten}");
     // The stated bands (docs/faults.md).
     assert!(clean < 15.0, "{clean}");
     assert!(one < clean + 5.0, "{one} vs {clean}");
