@@ -1,20 +1,31 @@
 //! Fault injection for reliability tests: a hook decides, per frame sent,
-//! to deliver it (possibly changed), drop it or delay it. [`FaultyBus`]
+//! to deliver it (possibly changed: a flipped bit, another length), drop
+//! it, delay it, send it twice or hold it back behind the next one, and
+//! may add frames of a foreign node after it (a flood). [`FaultyBus`]
 //! wraps any [`CanBus`] with one; [`SeededFaults`] is a deterministic hook
-//! driven by a seed.
+//! driven by a seed, configured by a [`FaultConfig`] (which parses from a
+//! textual spec, see [`FaultConfig::from_str`](std::str::FromStr)).
 
 use crate::{BusError, BusMedium, BusStats, CanBus, IdFilter, RawFrame};
+use pmsm_protocol::Function;
 use std::time::{Duration, Instant};
 
 /// What happens to one frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum FaultAction {
-    /// Send it (as the hook left it: a changed frame counts as corrupted).
+    /// Send it (as the hook left it: a changed frame counts as corrupted,
+    /// or as a length change when its DLC differs).
     Deliver,
     /// Lose it, as if the wire ate it.
     Drop,
     /// Send it this much later.
     Delay(Duration),
+    /// Send it twice, back to back.
+    Duplicate,
+    /// Hold it back and send it right after the next frame that goes out
+    /// (when a frame is already held, this one goes out first, then the
+    /// held one).
+    Reorder,
 }
 
 /// Decides the fate of each frame a [`FaultyBus`] sends. Runs on the
@@ -22,6 +33,13 @@ pub enum FaultAction {
 pub trait FaultHook: Send {
     /// What happens to `frame`; the hook may change it in place (a corruption).
     fn on_frame(&mut self, frame: &mut RawFrame) -> FaultAction;
+
+    /// After each [`on_frame`](FaultHook::on_frame): the frames a foreign
+    /// node puts on the bus behind it, one per call until `None`. Default:
+    /// none.
+    fn next_foreign_frame(&mut self) -> Option<RawFrame> {
+        None
+    }
 }
 
 impl<F> FaultHook for F
@@ -74,6 +92,27 @@ impl XorShift64 {
     }
 }
 
+/// Frames dropped in a row from one frame on: the drive stops answering.
+/// Frames are counted from 1 as the hook sees them (those `applies_to`
+/// accepts).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SilenceWindow {
+    /// The first frame dropped (1 = the first frame seen).
+    pub from_frame: u64,
+    /// How many frames in a row are dropped.
+    pub frames: u64,
+}
+
+impl SilenceWindow {
+    /// Whether the `n`-th frame (from 1) falls in the window.
+    pub fn contains(&self, n: u64) -> bool {
+        n >= self.from_frame && n - self.from_frame < self.frames
+    }
+}
+
+/// Most foreign frames a flood adds after each frame.
+pub const MAX_FLOOD_FRAMES: u32 = 64;
+
 /// Random faults, reproducible from `seed`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaultConfig {
@@ -85,6 +124,19 @@ pub struct FaultConfig {
     pub delay: Option<Duration>,
     /// Chance that a frame is delayed by `delay`.
     pub delay_probability: f64,
+    /// Chance that a frame is sent twice.
+    pub duplicate_probability: f64,
+    /// Chance that a frame is held back and sent after the next one.
+    pub reorder_probability: f64,
+    /// Chance that a frame's length (DLC) is changed to another in 0..=8:
+    /// shortened (the bytes beyond cut) or lengthened (padded with zeros).
+    pub length_probability: f64,
+    /// Frames dropped in a row (the sender goes silent); `None`: never.
+    pub silence: Option<SilenceWindow>,
+    /// Foreign frames sent after each faulted frame: ids the protocol does
+    /// not use (`pmsm_protocol::Function::of_id` is `None`), random length
+    /// and payload. At most [`MAX_FLOOD_FRAMES`].
+    pub flood_frames: u32,
     /// Only frames this filter accepts are faulted; `None`: all frames.
     pub applies_to: Option<IdFilter>,
     /// Seed of the random stream: the same seed gives the same faults.
@@ -98,6 +150,11 @@ impl Default for FaultConfig {
             corrupt_probability: 0.0,
             delay: None,
             delay_probability: 0.0,
+            duplicate_probability: 0.0,
+            reorder_probability: 0.0,
+            length_probability: 0.0,
+            silence: None,
+            flood_frames: 0,
             applies_to: None,
             seed: 1,
         }
@@ -111,28 +168,66 @@ impl FaultConfig {
         Duration::from_secs_f64(f64::from(periods) * pmsm_core::SAMPLE_PERIOD_S)
     }
 
-    /// Checks that every probability lies in [0, 1].
+    /// Checks that every probability lies in [0, 1] and the flood is at
+    /// most [`MAX_FLOOD_FRAMES`].
     pub fn validate(&self) -> Result<(), BusError> {
         let probability = |p: f64| (0.0..=1.0).contains(&p);
-        if !probability(self.drop_probability)
-            || !probability(self.corrupt_probability)
-            || !probability(self.delay_probability)
+        if ![
+            self.drop_probability,
+            self.corrupt_probability,
+            self.delay_probability,
+            self.duplicate_probability,
+            self.reorder_probability,
+            self.length_probability,
+        ]
+        .into_iter()
+        .all(probability)
         {
             return Err(BusError::InvalidConfig {
                 reason: "fault probabilities must lie in [0, 1]",
+            });
+        }
+        if self.flood_frames > MAX_FLOOD_FRAMES {
+            return Err(BusError::InvalidConfig {
+                reason: "a flood adds at most 64 frames after each frame",
             });
         }
         Ok(())
     }
 }
 
+/// Function codes (the id's high 7 bits) the protocol does not use.
+const FOREIGN_CODES: usize = 128 - Function::ALL.len();
+
+/// The `k`-th (from 0, below [`FOREIGN_CODES`]) function code the protocol
+/// does not use.
+fn foreign_code(k: u32) -> u16 {
+    let mut left = k;
+    for code in 0u16..128 {
+        if Function::of_id(code << 4).is_none() {
+            if left == 0 {
+                return code;
+            }
+            left -= 1;
+        }
+    }
+    0
+}
+
 /// The hook of a [`FaultConfig`]. Each faulted frame draws the same number
 /// of random numbers whatever happens to it, so the decision for the n-th
-/// frame depends only on the seed and n.
+/// frame depends only on the seed and n. The faults added after the
+/// first three (duplicate, reorder, length) draw from a second stream and
+/// the flood from a third, so a seed gives the same drops, corruptions and
+/// delays as before they existed.
 #[derive(Debug, Clone)]
 pub struct SeededFaults {
     config: FaultConfig,
     rng: XorShift64,
+    rng_more: XorShift64,
+    rng_flood: XorShift64,
+    frames_seen: u64,
+    flood_left: u32,
 }
 
 impl SeededFaults {
@@ -142,6 +237,10 @@ impl SeededFaults {
         Ok(SeededFaults {
             config,
             rng: XorShift64::new(config.seed),
+            rng_more: XorShift64::new(config.seed ^ 0x6D6F_7265_6661_756C),
+            rng_flood: XorShift64::new(config.seed ^ 0x666C_6F6F_6466_6C64),
+            frames_seen: 0,
+            flood_left: 0,
         })
     }
 
@@ -149,10 +248,16 @@ impl SeededFaults {
     pub fn config(&self) -> &FaultConfig {
         &self.config
     }
+
+    /// Frames the hook has faulted so far (those `applies_to` accepts).
+    pub fn frames_seen(&self) -> u64 {
+        self.frames_seen
+    }
 }
 
 impl FaultHook for SeededFaults {
     fn on_frame(&mut self, frame: &mut RawFrame) -> FaultAction {
+        self.flood_left = 0;
         if let Some(filter) = self.config.applies_to {
             if !filter.accepts(frame) {
                 return FaultAction::Deliver;
@@ -163,16 +268,58 @@ impl FaultHook for SeededFaults {
         let delay_draw = self.rng.next_f64();
         let payload_bits = u32::from(frame.len.min(8)) * 8;
         let bit = self.rng.below(payload_bits.max(1));
+        let duplicate_draw = self.rng_more.next_f64();
+        let reorder_draw = self.rng_more.next_f64();
+        let length_draw = self.rng_more.next_f64();
+        // Another length in 0..=8: one of the eight that are not this one.
+        let other_len = self.rng_more.below(8) as u8;
+        self.frames_seen += 1;
+        self.flood_left = self.config.flood_frames;
+        if matches!(self.config.silence, Some(w) if w.contains(self.frames_seen)) {
+            return FaultAction::Drop;
+        }
         if drop_draw < self.config.drop_probability {
             return FaultAction::Drop;
         }
         if corrupt_draw < self.config.corrupt_probability && payload_bits > 0 {
             frame.data[(bit / 8) as usize] ^= 1 << (bit % 8);
         }
-        match self.config.delay {
-            Some(delay) if delay_draw < self.config.delay_probability => FaultAction::Delay(delay),
-            _ => FaultAction::Deliver,
+        if length_draw < self.config.length_probability {
+            let len = frame.len.min(8);
+            let new_len = if other_len >= len {
+                other_len + 1
+            } else {
+                other_len
+            };
+            // Cut bytes go, added ones are zeros.
+            frame.data[usize::from(new_len.min(len))..].fill(0);
+            frame.len = new_len;
         }
+        match self.config.delay {
+            Some(delay) if delay_draw < self.config.delay_probability => {
+                return FaultAction::Delay(delay)
+            }
+            _ => {}
+        }
+        if reorder_draw < self.config.reorder_probability {
+            FaultAction::Reorder
+        } else if duplicate_draw < self.config.duplicate_probability {
+            FaultAction::Duplicate
+        } else {
+            FaultAction::Deliver
+        }
+    }
+
+    fn next_foreign_frame(&mut self) -> Option<RawFrame> {
+        if self.flood_left == 0 {
+            return None;
+        }
+        self.flood_left -= 1;
+        let code = foreign_code(self.rng_flood.below(FOREIGN_CODES as u32));
+        let node = self.rng_flood.below(16) as u16;
+        let len = self.rng_flood.below(9) as usize;
+        let payload = self.rng_flood.next_u64().to_le_bytes();
+        RawFrame::new(code << 4 | node, &payload[..len])
     }
 }
 
@@ -191,10 +338,13 @@ pub const DEFAULT_DELAY_CAPACITY: usize = 256;
 /// Delayed frames wait in a fixed-capacity delay line and go out on the
 /// first call into this bus (send, try_recv, recv_deadline) at or after
 /// their due time; `recv_deadline` wakes up for them. A full delay line
-/// loses the frame (counted).
+/// loses the frame (counted). A frame held back for a reorder waits in a
+/// single slot for the next frame sent. Foreign frames of a flood go out
+/// behind the frame they follow, through the same inner bus.
 pub struct FaultyBus<B: CanBus, H: FaultHook = SeededFaults> {
     inner: B,
     hook: H,
+    held: Option<RawFrame>,
     delay_line: Vec<Delayed>,
     delay_capacity: usize,
     next_order: u64,
@@ -212,6 +362,7 @@ impl<B: CanBus, H: FaultHook> FaultyBus<B, H> {
         FaultyBus {
             inner,
             hook,
+            held: None,
             delay_line: Vec::with_capacity(delay_capacity),
             delay_capacity,
             next_order: 0,
@@ -234,14 +385,27 @@ impl<B: CanBus, H: FaultHook> FaultyBus<B, H> {
         &mut self.hook
     }
 
-    /// Frames held back now.
+    /// Frames held back now (delayed, or waiting for a reorder).
     pub fn delayed_frames(&self) -> usize {
-        self.delay_line.len()
+        self.delay_line.len() + usize::from(self.held.is_some())
     }
 
     /// Gives back the inner bus; frames still delayed are lost.
     pub fn into_inner(self) -> B {
         self.inner
+    }
+
+    /// Sends `frame`, then the frame held back for a reorder (if any).
+    fn send_now(&mut self, frame: &RawFrame) -> Result<(), BusError> {
+        let sent = self.inner.send(frame);
+        if sent.is_ok() {
+            if let Some(held) = self.held.take() {
+                if self.inner.send(&held).is_err() {
+                    self.faults.fault_delayed_lost += 1;
+                }
+            }
+        }
+        sent
     }
 
     fn next_due(&self) -> Option<Instant> {
@@ -281,12 +445,14 @@ impl<B: CanBus, H: FaultHook> CanBus for FaultyBus<B, H> {
         // A hook must not make the frame unsendable.
         faulted.len = faulted.len.min(8);
         faulted.id &= pmsm_protocol::raw::MAX_STANDARD_ID;
-        if faulted != *frame {
+        if faulted.len != frame.len {
+            self.faults.fault_length_changes += 1;
+        } else if faulted != *frame {
             self.faults.fault_corruptions += 1;
         }
-        match action {
-            FaultAction::Deliver => self.inner.send(&faulted),
-            FaultAction::Delay(d) if d.is_zero() => self.inner.send(&faulted),
+        let sent = match action {
+            FaultAction::Deliver => self.send_now(&faulted),
+            FaultAction::Delay(d) if d.is_zero() => self.send_now(&faulted),
             FaultAction::Drop => {
                 self.faults.fault_drops += 1;
                 Ok(())
@@ -305,7 +471,26 @@ impl<B: CanBus, H: FaultHook> CanBus for FaultyBus<B, H> {
                 }
                 Ok(())
             }
+            FaultAction::Duplicate => {
+                let first = self.send_now(&faulted);
+                if first.is_ok() && self.inner.send(&faulted).is_ok() {
+                    self.faults.fault_duplicates += 1;
+                }
+                first
+            }
+            FaultAction::Reorder if self.held.is_none() => {
+                self.faults.fault_reorders += 1;
+                self.held = Some(faulted);
+                Ok(())
+            }
+            FaultAction::Reorder => self.send_now(&faulted),
+        };
+        while let Some(foreign) = self.hook.next_foreign_frame() {
+            if self.inner.send(&foreign).is_ok() {
+                self.faults.fault_flood_frames += 1;
+            }
         }
+        sent
     }
 
     fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {

@@ -6,7 +6,9 @@
 //!   CAN), bounded queues, optional bit-timing model.
 //!
 //! [`FaultyBus`] wraps either one with a deterministic [`FaultHook`] (drop,
-//! corrupt, delay) for reliability tests. Beyond frames, every node
+//! corrupt, delay, duplicate, reorder, change the length, go silent, flood
+//! with foreign ids) for reliability tests, configured by a [`FaultConfig`]
+//! that parses from a textual spec (`drop=0.01,flood=2,seed=7`). Beyond frames, every node
 //! reports typed bus conditions ([`BusEvents`], [`BusCondition`]):
 //! SocketCAN from CAN error frames (bus-off, error-passive, restarts),
 //! send and receive errors (interface down, ENOBUFS) and the socket's
@@ -46,6 +48,7 @@
 mod error;
 mod events;
 mod fault;
+mod fault_spec;
 mod ifname;
 mod injector;
 mod inprocess;
@@ -56,7 +59,11 @@ mod timing;
 
 pub use error::BusError;
 pub use events::{decode_error_frame, BusCondition, BusEvents};
-pub use fault::{FaultAction, FaultConfig, FaultHook, FaultyBus, SeededFaults, XorShift64};
+pub use fault::{
+    FaultAction, FaultConfig, FaultHook, FaultyBus, SeededFaults, SilenceWindow, XorShift64,
+    MAX_FLOOD_FRAMES,
+};
+pub use fault_spec::{FaultSpecError, FAULT_SPEC_KEYS};
 pub use ifname::{check_interface_name, MAX_IFNAME_LEN};
 pub use injector::BusFaultInjector;
 pub use inprocess::{Delivery, InProcessBus, InProcessConfig, InProcessEndpoint};

@@ -30,9 +30,18 @@ pub struct BusStats {
     pub fault_corruptions: u64,
     /// Frames a fault hook delayed.
     pub fault_delays: u64,
-    /// Frames a fault hook delayed that were then lost: the delay line was
-    /// full, or the bus refused them when they fell due.
+    /// Frames a fault hook delayed (or held back for a reorder) that were
+    /// then lost: the delay line was full, or the bus refused them when
+    /// they fell due.
     pub fault_delayed_lost: u64,
+    /// Frames a fault hook sent twice (the second copies sent).
+    pub fault_duplicates: u64,
+    /// Frames a fault hook held back to send after the next one.
+    pub fault_reorders: u64,
+    /// Frames whose length (DLC) a fault hook changed (then delivered).
+    pub fault_length_changes: u64,
+    /// Frames with foreign ids a fault hook put on the bus (a flood).
+    pub fault_flood_frames: u64,
     /// Operating-system errors on send or receive (the classified ones
     /// below included).
     pub io_errors: u64,
@@ -67,6 +76,10 @@ impl AddAssign for BusStats {
         self.fault_corruptions += o.fault_corruptions;
         self.fault_delays += o.fault_delays;
         self.fault_delayed_lost += o.fault_delayed_lost;
+        self.fault_duplicates += o.fault_duplicates;
+        self.fault_reorders += o.fault_reorders;
+        self.fault_length_changes += o.fault_length_changes;
+        self.fault_flood_frames += o.fault_flood_frames;
         self.io_errors += o.io_errors;
         self.tx_overruns += o.tx_overruns;
         self.interface_down_errors += o.interface_down_errors;

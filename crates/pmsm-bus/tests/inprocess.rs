@@ -521,3 +521,119 @@ fn injected_warnings_and_overruns_are_reported_and_queue_drops_raise_an_event() 
     assert_eq!(b.take_events(), BusEvents::NONE);
     assert_eq!(a.stats().error_passive_events, 1);
 }
+
+/// Sends frames 0..n through `spec`'s faults (no delays): every frame that
+/// arrived, in order, and the sender's counters.
+fn run_spec(spec: &str, n: u32) -> (Vec<RawFrame>, pmsm_bus::BusStats) {
+    let (mut tx, mut rx) = faulty_pair(spec.parse().unwrap());
+    for seq in 0..n {
+        tx.send(&frame(0x100, seq)).unwrap();
+    }
+    let mut got = Vec::new();
+    while let Some(f) = rx.try_recv().unwrap() {
+        got.push(f);
+    }
+    (got, tx.stats())
+}
+
+fn seq_of(f: &RawFrame) -> u32 {
+    u32::from_le_bytes(f.data[..4].try_into().unwrap())
+}
+
+#[test]
+fn duplicated_frames_arrive_twice_back_to_back() {
+    let (got, stats) = run_spec("duplicate=1", 10);
+    let seqs: Vec<u32> = got.iter().map(seq_of).collect();
+    let twice: Vec<u32> = (0..10).flat_map(|s| [s, s]).collect();
+    assert_eq!(seqs, twice);
+    assert_eq!((stats.fault_duplicates, stats.frames_sent), (10, 20));
+    // A fraction: about p of the frames, the same ones for a seed.
+    let (a, s) = run_spec("duplicate=0.1,seed=5", 2000);
+    assert_eq!(a, run_spec("duplicate=0.1,seed=5", 2000).0);
+    assert_eq!(a.len() as u64, 2000 + s.fault_duplicates);
+    assert!((120..=280).contains(&s.fault_duplicates), "{s:?}");
+}
+
+#[test]
+fn a_reordered_frame_goes_out_after_the_next_one() {
+    let (got, stats) = run_spec("reorder=1", 6);
+    let seqs: Vec<u32> = got.iter().map(seq_of).collect();
+    assert_eq!(seqs, [1, 0, 3, 2, 5, 4]);
+    assert_eq!(stats.fault_reorders, 3);
+    // The last frame held waits for a next one: none comes, it stays held.
+    let (got, stats) = run_spec("reorder=1", 5);
+    assert_eq!(got.iter().map(seq_of).collect::<Vec<_>>(), [1, 0, 3, 2]);
+    assert_eq!(stats.fault_reorders, 3);
+}
+
+#[test]
+fn a_length_fault_changes_the_dlc_cutting_or_padding_with_zeros() {
+    let (got, stats) = run_spec("length=1,seed=3", 500);
+    assert_eq!(got.len(), 500);
+    assert_eq!(stats.fault_length_changes, 500);
+    assert_eq!(stats.fault_corruptions, 0);
+    let mut lens = [0u32; 9];
+    for (seq, f) in got.iter().enumerate() {
+        let original = frame(0x100, seq as u32);
+        assert_ne!(f.len, original.len);
+        let kept = usize::from(f.len.min(original.len));
+        assert_eq!(f.data[..kept], original.data[..kept]);
+        assert!(f.data[kept..].iter().all(|&b| b == 0));
+        lens[usize::from(f.len)] += 1;
+    }
+    // Every other length (0..=7 from 8) shows up.
+    assert!(lens[..8].iter().all(|&n| n > 20), "{lens:?}");
+}
+
+#[test]
+fn a_silence_window_drops_every_frame_in_it() {
+    let (got, stats) = run_spec("silence=3+4", 10);
+    assert_eq!(
+        got.iter().map(seq_of).collect::<Vec<_>>(),
+        [0, 1, 6, 7, 8, 9]
+    );
+    assert_eq!(stats.fault_drops, 4);
+}
+
+#[test]
+fn a_flood_follows_each_frame_with_foreign_ids() {
+    let bus = InProcessBus::new(InProcessConfig {
+        queue_capacity: 4096,
+        ..Default::default()
+    });
+    let mut tx = FaultyBus::new(
+        bus.endpoint(&[IdFilter::ACCEPT_NONE]),
+        SeededFaults::new("flood=3,seed=9".parse().unwrap()).unwrap(),
+    );
+    let mut all = bus.endpoint(&[]);
+    let mut filtered = bus.endpoint(&[IdFilter::exact(0x100)]);
+    for seq in 0..100 {
+        tx.send(&frame(0x100, seq)).unwrap();
+    }
+    let mut got = Vec::new();
+    while let Some(f) = all.try_recv().unwrap() {
+        got.push(f);
+    }
+    assert_eq!(got.len(), 400);
+    assert_eq!(tx.stats().fault_flood_frames, 300);
+    for (i, chunk) in got.chunks(4).enumerate() {
+        assert_eq!(seq_of(&chunk[0]), i as u32);
+        for foreign in &chunk[1..] {
+            assert_eq!(
+                pmsm_protocol::Function::of_id(foreign.id),
+                None,
+                "{foreign:?}"
+            );
+            assert!(foreign.len <= 8);
+        }
+    }
+    let lens: std::collections::BTreeSet<u8> = got.iter().map(|f| f.len).collect();
+    assert!(lens.len() >= 8, "random lengths: {lens:?}");
+    // A node whose acceptance filter takes only its ids sees none of it.
+    let mut mine = 0;
+    while let Some(f) = filtered.try_recv().unwrap() {
+        assert_eq!(f.id, 0x100);
+        mine += 1;
+    }
+    assert_eq!(mine, 100);
+}

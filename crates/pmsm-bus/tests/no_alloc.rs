@@ -171,4 +171,16 @@ fn send_and_recv_do_not_allocate() {
         }),
     );
     assert_eq!(faulty, 0, "allocations through the fault hook");
+    let more_faults = steady_state_allocations(
+        InProcessConfig::default(),
+        Some(
+            "duplicate=0.05,reorder=0.05,length=0.05,silence=500+50,flood=2,seed=4"
+                .parse()
+                .unwrap(),
+        ),
+    );
+    assert_eq!(
+        more_faults, 0,
+        "allocations through duplicate, reorder, length, silence and flood"
+    );
 }
