@@ -8,7 +8,10 @@
 
 use anyhow::{anyhow, Context};
 use clap::{Parser, ValueEnum};
-use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
+use pmsm_bus::{
+    BusStats, CanBus, FaultConfig, FaultyBus, InProcessBus, InProcessConfig, SeededFaults,
+    SocketCanBus,
+};
 use pmsm_emu::{
     DcBusInjection, EmuConfig, EmuLimits, EmuMode, Emulator, FaultInjection, ProtectionConfig,
     SafeReaction, DEFAULT_WATCHDOG_PERIODS, MAX_TRACE_CAPACITY, VECTOR_LIFETIME_PERIODS,
@@ -81,6 +84,14 @@ struct Args {
     /// back).
     #[arg(long, value_parser = parse_dc_bus_injection)]
     inject_dc_bus: Option<DcBusInjection>,
+    /// Frame faults on every frame the drive sends (Feedback, DriveStatus,
+    /// LoadFeedback, Heartbeat), seeded: comma-separated KEY=VALUE of drop,
+    /// corrupt, delay (P@DURATION, e.g. 0.002@3periods), duplicate,
+    /// reorder, length, silence (FROM+COUNT frames), flood (foreign frames
+    /// after each frame), ids (0xID[/0xMASK]), seed. E.g.
+    /// `drop=0.01,duplicate=0.001,silence=20000+400,seed=7`.
+    #[arg(long, value_name = "SPEC")]
+    inject: Option<FaultConfig>,
     /// Free-running: periods a Command's vector acts without a newer
     /// Command (>= 1); then V0 for the grace below.
     #[arg(long, default_value_t = VECTOR_LIFETIME_PERIODS)]
@@ -223,6 +234,29 @@ fn main() -> ExitCode {
     ExitCode::from(code)
 }
 
+/// Runs the drive on `bus`, behind `faults` when there are any; the bus's
+/// counters (the faults' included).
+fn serve<B: CanBus>(
+    emu: &mut Emulator,
+    bus: B,
+    faults: Option<SeededFaults>,
+    stop: &AtomicBool,
+    limits: EmuLimits,
+) -> Result<BusStats, Failure> {
+    match faults {
+        Some(faults) => {
+            let mut bus = FaultyBus::new(bus, faults);
+            emu.run(&mut bus, stop, limits)?;
+            Ok(bus.stats())
+        }
+        None => {
+            let mut bus = bus;
+            emu.run(&mut bus, stop, limits)?;
+            Ok(bus.stats())
+        }
+    }
+}
+
 fn run(args: Args) -> Result<(), Failure> {
     let limits = EmuLimits {
         max_commands: args.periods,
@@ -302,16 +336,21 @@ fn run(args: Args) -> Result<(), Failure> {
     )?;
     let filters = emu.rx_filters();
     let stop = AtomicBool::new(false);
+    let faults = args
+        .inject
+        .map(SeededFaults::new)
+        .transpose()
+        .map_err(|e| Failure::Usage(anyhow!("--inject: {e}")))?;
+    if let Some(f) = &faults {
+        say!("pmsm-emu: injecting frame faults {}", f.config())?;
+    }
     let bus_stats = if args.bus == "sim" {
         let bus = InProcessBus::new(InProcessConfig::default());
-        let mut endpoint = bus.endpoint(&filters);
-        emu.run(&mut endpoint, &stop, limits)?;
-        endpoint.stats()
+        serve(&mut emu, bus.endpoint(&filters), faults, &stop, limits)?
     } else {
-        let mut socket = SocketCanBus::open(&args.bus, &filters)
+        let socket = SocketCanBus::open(&args.bus, &filters)
             .with_context(|| format!("opening {}", args.bus))?;
-        emu.run(&mut socket, &stop, limits)?;
-        socket.stats()
+        serve(&mut emu, socket, faults, &stop, limits)?
     };
     let s = emu.stats();
     say!(

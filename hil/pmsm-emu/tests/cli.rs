@@ -186,3 +186,51 @@ fn a_run_writes_its_trace_and_exits_zero() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_garbled_inject_spec_is_refused_with_the_parsers_message() {
+    let sim = ["--bus", "sim", "--duration", "0.05"];
+    let with = |spec: &'static str| [&sim[..], &["--inject", spec]].concat();
+    assert_refused(&with("loss=0.1"), "unknown key `loss`");
+    assert_refused(&with("drop=2"), "probability 2 is outside [0, 1]");
+    assert_refused(&with("drop=x"), "`x` is not a probability");
+    assert_refused(&with("drop=0.1,drop=0.2"), "key `drop` given twice");
+    assert_refused(&with("delay=0.1@3"), "needs a unit");
+    assert_refused(&with("silence=10"), "expected FROM+COUNT");
+    assert_refused(&with("flood=1000"), "at most 64");
+    assert_refused(&with(""), "empty fault spec");
+}
+
+#[test]
+fn an_inject_spec_faults_the_frames_the_drive_sends() {
+    // Free-running, the drive sends its slow frames on its own: each one
+    // is followed by two foreign frames, and about half are dropped.
+    let o = emu(&[
+        "--bus",
+        "sim",
+        "--mode",
+        "free-running",
+        "--duration",
+        "0.3",
+        "--inject",
+        "drop=0.5,flood=2,seed=3",
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        out.contains("injecting frame faults drop=0.5,flood=2,seed=3"),
+        "{out}"
+    );
+    let count = |field: &str| -> u64 {
+        let at = out.find(&format!("{field}: ")).expect(field) + field.len() + 2;
+        out[at..]
+            .split(|c: char| !c.is_ascii_digit())
+            .next()
+            .and_then(|n| n.parse().ok())
+            .expect("a count")
+    };
+    let flood = count("fault_flood_frames");
+    let drops = count("fault_drops");
+    assert!(drops >= 1, "{out}");
+    assert_eq!(flood, 2 * (drops + count("frames_sent") - flood), "{out}");
+}
