@@ -2,7 +2,7 @@
 //! name, any key with `--set KEY=VALUE`), over the file given by
 //! `--config`.
 
-use crate::config::{Config, ConfigError, DriveMode, Pace};
+use crate::config::{Config, ConfigError, DriveMode, InjectSpec, Pace};
 use clap::Parser;
 use pmsm_control::ControllerKind;
 use std::path::PathBuf;
@@ -36,6 +36,11 @@ pub struct Cli {
     /// embedded drive, 2 over CAN).
     #[arg(long, value_name = "1|2", value_parser = clap::value_parser!(u8).range(1..=2))]
     pub actuation_delay: Option<u8>,
+    /// Frame faults on every frame the embedded drive sends (`--sim`
+    /// only; `drive.inject`): a fault spec, e.g. `drop=0.01,seed=7`
+    /// (keys: docs/faults.md).
+    #[arg(long, value_name = "SPEC")]
+    pub inject: Option<InjectSpec>,
     /// The drive's CAN node id (1..=15).
     #[arg(long, value_name = "N")]
     pub node: Option<u8>,
@@ -131,6 +136,9 @@ impl Cli {
         }
         if let Some(n) = self.node {
             c.drive.node = n;
+        }
+        if let Some(spec) = self.inject {
+            c.drive.inject = Some(spec);
         }
         if let Some(p) = &self.socket {
             c.socket.path = Some(p.clone());
@@ -244,5 +252,32 @@ mod tests {
             .unwrap_err();
         assert!(e.0.contains("limits.max_speed_rpm"), "{e}");
         assert!(Cli::try_parse_from(["pmsmd", "--pace", "0"]).is_err());
+    }
+
+    #[test]
+    fn inject_reaches_the_config_and_needs_the_embedded_drive() {
+        let c = cli(&["--inject", "drop=0.01,seed=7"]).config().unwrap();
+        let spec = c.drive.inject.expect("the spec").0;
+        assert_eq!((spec.drop_probability, spec.seed), (0.01, 7));
+        let e = cli(&["--can", "vcan0", "--inject", "drop=0.01"])
+            .config()
+            .unwrap_err();
+        assert!(e.0.contains("config key drive.inject"), "{e}");
+        assert!(e.0.contains("needs the embedded drive"), "{e}");
+        let e = Cli::try_parse_from(["pmsmd", "--inject", "drop=2"]).unwrap_err();
+        assert!(
+            e.to_string().contains("probability 2 is outside [0, 1]"),
+            "{e}"
+        );
+        // The file's key, and its text form written back.
+        let c = Config::from_toml("[drive]\ninject = \"flood=2, seed=3\"\n", "t").unwrap();
+        assert!(
+            c.to_toml().contains("inject = \"flood=2,seed=3\""),
+            "{}",
+            c.to_toml()
+        );
+        assert_eq!(Config::from_toml(&c.to_toml(), "again").unwrap(), c);
+        let e = Config::from_toml("[drive]\ninject = \"loss=1\"\n", "t").unwrap_err();
+        assert!(e.0.contains("unknown key `loss`"), "{e}");
     }
 }

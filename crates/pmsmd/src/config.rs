@@ -66,6 +66,42 @@ pub struct DriveSection {
     /// docs/realtime.md). Absent: 1 in `sim`, 2 in `can`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub actuation_delay: Option<u8>,
+    /// Frame faults on every frame the embedded drive sends (mode `sim`
+    /// only): a `pmsm_bus::FaultConfig` spec, e.g. `"drop=0.01,seed=7"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub inject: Option<InjectSpec>,
+}
+
+/// `drive.inject`: a fault spec, kept as its parsed configuration and
+/// written back in its textual form.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InjectSpec(pub pmsm_bus::FaultConfig);
+
+impl FromStr for InjectSpec {
+    type Err = pmsm_bus::FaultSpecError;
+    fn from_str(s: &str) -> Result<InjectSpec, Self::Err> {
+        s.parse().map(InjectSpec)
+    }
+}
+
+impl fmt::Display for InjectSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl Serialize for InjectSpec {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for InjectSpec {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<InjectSpec, D::Error> {
+        String::deserialize(d)?
+            .parse()
+            .map_err(serde::de::Error::custom)
+    }
 }
 
 impl Default for DriveSection {
@@ -77,6 +113,7 @@ impl Default for DriveSection {
             allow_overload: false,
             node: 1,
             actuation_delay: None,
+            inject: None,
         }
     }
 }
@@ -550,6 +587,13 @@ impl Config {
         }
         if !(1..=15).contains(&d.node) {
             return Err(bad("drive.node", format!("must be 1..=15, got {}", d.node)));
+        }
+        if d.inject.is_some() && d.mode != DriveMode::Sim {
+            return Err(bad(
+                "drive.inject",
+                "fault injection needs the embedded drive (mode \"sim\"): on a CAN interface \
+                 the drive is another process (use `pmsm-emu --inject SPEC` there)",
+            ));
         }
         if let Some(n) = d.actuation_delay.filter(|n| !(1..=2).contains(n)) {
             return Err(bad(

@@ -42,6 +42,6 @@ mod telemetry;
 mod window;
 
 pub use cli::Cli;
-pub use config::{Config, ConfigError, DriveMode, Pace};
+pub use config::{Config, ConfigError, DriveMode, InjectSpec, Pace};
 pub use daemon::{Daemon, DaemonHandle};
 pub use error::DaemonError;

@@ -95,6 +95,13 @@ pub fn rt_config(config: &Config) -> Result<RtConfig, DaemonError> {
                 Pace::Factor(x) => Some(x),
                 Pace::Max => None,
             },
+            // Behind injected faults the drive is on its own thread, and a
+            // lost Feedback costs the wait (lockstep's 1 s would stall the
+            // pace on every loss).
+            feedback_timeout: match config.drive.inject {
+                Some(_) => crate::drive::sim::INJECTED_FEEDBACK_TIMEOUT,
+                None => RtConfig::lockstep().feedback_timeout,
+            },
             ..RtConfig::lockstep()
         },
         DriveMode::Can => RtConfig::default(),

@@ -34,12 +34,7 @@ impl Drive {
             match config.drive.mode {
                 DriveMode::Sim => {
                     let (endpoint, sim) = sim::SimDrive::start(config)?;
-                    (
-                        Box::new(endpoint),
-                        "in-process".to_string(),
-                        None,
-                        Some(sim),
-                    )
+                    (endpoint, "in-process".to_string(), None, Some(sim))
                 }
                 DriveMode::Can => {
                     let opened = can::open(config)?;
