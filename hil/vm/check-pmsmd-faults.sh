@@ -4,7 +4,9 @@
 # link was down, pmsmd answering every status, pmsm-emu waiting for the interface, back in
 # band after clear + enable; b: no fault and in band under a flood of foreign ids; after
 # random ids either still in band with no fault, or a fault latched (never running with a
-# latched fault or out of band); c: hand-made frames counted in bad_frames, none acted on.
+# latched fault or out of band); c: hand-made frames counted in bad_frames, none acted on;
+# d: under pmsm-emu --inject (1 % of the drive's frames dropped, 0.2 % another DLC) in band
+# with no fault for a second, lost_feedback and bad_frames rising.
 # Prints each case's detection time (periods, guest ms) and counters.
 # Usage: check-pmsmd-faults.sh <guest output dir>
 set -euo pipefail
@@ -120,6 +122,22 @@ lp = end["loop"]
 say(f"loop: {lp['periods']} periods, {lp['overruns']} overruns, {lp['missed_periods']} missed, "
     f"{lp['lost_feedback']} lost and {lp['late_feedback']} late feedbacks, {lp['bad_frames']} bad frames, "
     f"{end['faults']['count']} faults latched in all")
+# d. pmsm-emu --inject
+dd = lambda name: load(f"d/{name}")
+d0, d1 = dd("d-before"), dd("d-after")
+with open(f"{d}/d/start-trips.txt") as ft:
+    d_trips = int(ft.read().strip() or 0)
+for name, s in (("before", d0), ("after", d1)):
+    check(in_band(s), f"d: {name}: {s['state']} {s['speed_rpm']:.1f} rpm, not running in band")
+lost = d1["loop"]["lost_feedback"] - d0["loop"]["lost_feedback"]
+bad = d1["loop"]["bad_frames"] - d0["loop"]["bad_frames"]
+periods = d1["loop"]["periods"] - d0["loop"]["periods"]
+check(d1["faults"]["latched_mask"] == 0, f"d: fault latched under --inject: {d1['faults']}")
+check(lost > 0, f"d: no Feedback lost in {periods} periods at drop=0.01")
+check(bad > 0, f"d: no bad frame in {periods} periods at length=0.002")
+say(f"d: pmsm-emu --inject drop=0.01,length=0.002,seed=7: {d1['speed_rpm']:.1f} rpm, no fault "
+    f"({d_trips} trip(s) cleared before speed --wait held); over {periods} periods "
+    f"{lost} Feedbacks lost ({100.0 * lost / max(periods, 1):.2f} %), {bad} bad frames")
 if problems:
     for p in problems:
         print("check-pmsmd-faults:", p, file=sys.stderr)

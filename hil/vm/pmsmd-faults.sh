@@ -8,7 +8,10 @@
 #     band; then a second of random ids, lengths and data (ours included): control kept,
 #     or a fault reported, never a silently wrong state;
 #  c. hand-made frames on the drive's ids (wrong lengths, bad CRC-16s, a stale sequence):
-#     counted, none acted on.
+#     counted, none acted on;
+#  d. pmsmd and a new pmsm-emu started with `--inject drop=0.01,length=0.002,seed=7` (1 %
+#     of the drive's frames lost at the source, 0.2 % with another DLC): control kept for
+#     a second, the losses in lost_feedback and the bad lengths in bad_frames (files in d/).
 # Each step leaves status JSON files (and the guest's uptime in ms at each event) for
 # check-pmsmd-faults.sh (host), which asserts the cases and prints the figures.
 set -u
@@ -142,11 +145,36 @@ if [ "$state" != running ]; then
 fi
 status end
 
-kill -TERM "$daemon"
-wait "$daemon"
-rc=$?
-[ "$rc" -eq 0 ] || fail "pmsmd exited $rc after SIGTERM"
-kill -INT "$emu" 2>/dev/null
-kill "$emu" 2>/dev/null
-wait "$emu" 2>/dev/null
+stop_service() {
+    kill -TERM "$daemon"
+    wait "$daemon"
+    rc=$?
+    [ "$rc" -eq 0 ] || fail "pmsmd exited $rc after SIGTERM ($1)"
+    kill -INT "$emu" 2>/dev/null
+    kill "$emu" 2>/dev/null
+    wait "$emu" 2>/dev/null
+}
+stop_service c
+
+# d. The drive's frames faulted at the source: a new drive and daemon, the drive with
+# --inject; its files in d/.
+out="$out/d"
+mkdir -p "$out"
+PMSM_EMU_ARGS="--inject drop=0.01,length=0.002,seed=7" start_drive_and_daemon
+grep -q 'injecting frame faults drop=0.01,length=0.002,seed=7' "$out/emu.txt" ||
+    fail "pmsm-emu did not say it injects"
+trips=0
+until ctl enable >/dev/null && ctl speed 1000 --wait --timeout 30 >"$out/speed-start.txt"; do
+    trips=$((trips + 1))
+    [ "$trips" -lt 5 ] || fail "d: no control after $trips trips under --inject"
+    ctl status --json >"$out/start-trip-$trips.json"
+    sleep 0.2
+    ctl clear || true
+done
+echo "$trips" >"$out/start-trips.txt"
+status d-before
+sleep 1
+status d-after
+alive "injected faults"
+stop_service d
 echo "pmsmd-faults: DONE (cases checked on the host)"

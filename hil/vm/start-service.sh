@@ -12,7 +12,10 @@ start_drive_and_daemon() {
         echo "RT throttling was $(cat /proc/sys/kernel/sched_rt_runtime_us) us/s; now off"
         echo -1 >/proc/sys/kernel/sched_rt_runtime_us
     fi
-    pmsm-emu --bus "$iface" --mode free-running --rt-priority 79 >"$out/emu.txt" 2>&1 &
+    # PMSM_EMU_ARGS: more pmsm-emu flags, split on blanks (e.g. `--inject drop=0.01`).
+    # shellcheck disable=SC2086
+    pmsm-emu --bus "$iface" --mode free-running --rt-priority 79 ${PMSM_EMU_ARGS:-} \
+        >"$out/emu.txt" 2>&1 &
     emu=$!
     # The drive first: it opens a run on pmsmd's boot-up heartbeat, and one sent before its
     # socket is open never reaches it (no run: no Feedback, no heartbeat).
