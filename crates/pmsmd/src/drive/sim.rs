@@ -156,8 +156,9 @@ fn spawn_injected(
     Ok((loop_endpoint, bus, handle))
 }
 
-/// The loop's side of the embedded drive: the inline bus, whose received
-/// heartbeats can be dropped (a drive that goes silent, for tests and
+/// The loop's side of the embedded drive (the inline bus, or with injected
+/// faults its in-process endpoint), whose received heartbeats can be
+/// dropped (a drive that goes silent, for tests and
 /// demonstrations of the fault path).
 pub struct SimBus<B> {
     inner: B,
