@@ -21,6 +21,7 @@ try:
     run = open(f"{d}/run.txt").read().split()
     seed, duration = run[1], run[3]
     start_trips = int(run[5]) if len(run) > 5 else 0
+    frame_faults = run[run.index("frame_faults") + 1] if "frame_faults" in run else "none"
     events = [l.split() for l in open(f"{d}/events.txt") if l.strip()]
     rows = list(csv.DictReader(open(f"{d}/telemetry.csv")))
     end = json.load(open(f"{d}/end.json"))
@@ -105,6 +106,15 @@ say(f"loop: {lp['periods']} periods, {lp['overruns']} overruns, {lp['missed_peri
     f"{lp['lost_feedback']} lost and {lp['late_feedback']} late feedbacks, {lp['bad_frames']} bad frames, "
     f"{lp['telemetry_dropped']} telemetry dropped, wake-up latency p50 {lat['p50']:.1f} p99 {lat['p99']:.1f} "
     f"max {lat['max']:.1f} us, {end['faults']['count']} faults latched, bus errors {end['bus']['errors']}")
+# The background frame faults: frames of another length reach the loop, are counted as
+# bad lengths and rejected (a fault from them would have been "a fault nobody injected").
+frames = lp.get("frames", {})
+if frame_faults != "none":
+    say(f"background frame faults {frame_faults}: {frames.get('bad_length', 0)} frames of "
+        f"another length rejected, {lp['lost_feedback']} lost and {lp['late_feedback']} late "
+        f"feedbacks in all")
+    if "length=" in frame_faults and frames.get("bad_length", 0) == 0:
+        problems.append(f"{frame_faults} injected, yet the loop counted no frame of another length")
 if start_trips:
     say(f"start: {start_trips} trip(s) before the first speed --wait held (cleared, retried)")
 for p in problems:

@@ -8,7 +8,10 @@
 # status, then cleared (clear, enable, speed --wait). Telemetry is recorded throughout
 # (`pmsmctl monitor --csv`, 50 windows a second); the events go to events.txt in loop
 # periods. check-soak.sh judges it all. Random choices come from a seeded generator:
-# PMSM_SOAK_SEED (default: from the clock), printed.
+# PMSM_SOAK_SEED (default: from the clock), printed. Throughout, the drive's own frames
+# meet random frame faults from the same seed (pmsm-emu --inject PMSM_SOAK_FRAME_FAULTS,
+# default drop=0.002,length=0.001,reorder=0.001; empty: none): losses, frames of another
+# length and reordered Feedbacks that the loop must reject or ride through, without a fault.
 # Runs under busybox sh in the VM (hil/vm/suite-soak.txt) or natively on a machine with
 # vcan (scripts/soak.sh), with pmsm-emu, pmsmd, pmsmctl, canplayer on PATH.
 set -u
@@ -18,6 +21,7 @@ iface="${PMSM_VCAN:-vcan0}"
 duration="${PMSM_SOAK_DURATION:-600}"
 seed="${PMSM_SOAK_SEED:-$(($(date +%s) % 100000))}"
 forged="${PMSM_SOAK_FORGED:-/payload/share/forged-drive-status.log}"
+frame_faults="${PMSM_SOAK_FRAME_FAULTS-drop=0.002,length=0.001,reorder=0.001}"
 sock="/tmp/pmsm-soak-$$.sock"
 mkdir -p "$out"
 : >"$out/events.txt"
@@ -59,7 +63,11 @@ daemon=
 monitor=
 trap 'kill $emu $daemon $monitor 2>/dev/null' EXIT
 . "${PMSM_START_SERVICE:-/payload/share/start-service.sh}"
-start_drive_and_daemon
+if [ -n "$frame_faults" ]; then
+    PMSM_EMU_ARGS="--inject $frame_faults,seed=$seed" start_drive_and_daemon
+else
+    start_drive_and_daemon
+fi
 speed=1000
 load=0
 trips=0
@@ -70,6 +78,7 @@ until ctl enable >/dev/null && ctl speed "$speed" --wait --timeout 30 >/dev/null
     ctl clear || true
 done
 echo "start_trips $trips" >>"$out/run.txt"
+echo "frame_faults ${frame_faults:-none}" >>"$out/run.txt"
 ctl monitor --rate 50 --csv "$out/telemetry.csv" --lines >/dev/null 2>"$out/monitor.err" &
 monitor=$!
 sleep 0.5
