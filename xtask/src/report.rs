@@ -7,6 +7,30 @@
 /// The prefix of the guest's protocol lines.
 pub const MARKER: &str = "@@PMSM-VM";
 
+/// The guest kernel's panic, if the console shows one: its `Kernel panic` line with the
+/// instruction it died at (the last `RIP:` line before it), timestamps removed. Nothing of
+/// the project runs in the guest kernel, so a panic is the emulator's or that kernel's
+/// failure, which voids the boot rather than judging the tests.
+pub fn kernel_panic(console: &str) -> Option<String> {
+    let lines: Vec<&str> = console.lines().collect();
+    let at = lines
+        .iter()
+        .position(|l| l.contains("Kernel panic - not syncing"))?;
+    let text = |line: &str| {
+        let line = line.trim_end_matches('\r');
+        match line.find("] ") {
+            Some(end) if line.trim_start().starts_with('[') => line[end + 2..].to_string(),
+            _ => line.trim().to_string(),
+        }
+    };
+    let rip = lines[..at]
+        .iter()
+        .rev()
+        .find(|l| l.contains("RIP: 0010:"))
+        .map(|l| format!(" at {}", text(l)));
+    Some(format!("{}{}", text(lines[at]), rip.unwrap_or_default()))
+}
+
 /// The marker lines of a console log, each from its marker to the end of its line (a
 /// kernel message may share the line), carriage returns removed.
 pub struct Markers(Vec<String>);
@@ -242,6 +266,25 @@ impl Totals {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_kernel_panic_is_found_with_where_it_died() {
+        let console = "[   15.259887] double fault: 0000 [#1] PREEMPT SMP NOPTI\r\n\
+             [   15.259903] RIP: 0010:__kmem_cache_alloc_node+0x14d/0x2a0\r\n\
+             [   15.260352] RIP: 0033:0x7f432530d350\r\n\
+             [   15.260717] Kernel panic - not syncing: Fatal exception in interrupt\r\n";
+        assert_eq!(
+            kernel_panic(console).as_deref(),
+            Some(
+                "Kernel panic - not syncing: Fatal exception in interrupt at \
+                 RIP: 0010:__kmem_cache_alloc_node+0x14d/0x2a0"
+            )
+        );
+        assert_eq!(
+            kernel_panic("@@PMSM-VM SUITE-DONE passed=1 failed=0\n"),
+            None
+        );
+    }
 
     /// A console log as the guest writes it: CRLF line ends, kernel noise between.
     const CONSOLE: &str = "\

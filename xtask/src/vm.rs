@@ -120,8 +120,31 @@ fn run_suite(repo: &Path, settings: &Settings, suite_path: &Path) -> Result<(Sum
         cmdline: &settings.cmdline,
         serial_file: &run.serial_file,
     };
-    let ended = qemu::run(&boot, &machine, settings.vm_timeout_s, &run.console_log)?;
-    judge(repo, settings, &payload, &ended, &run)
+    let mut ended = qemu::run(&boot, &machine, settings.vm_timeout_s, &run.console_log)?;
+    // A guest kernel panic voids the boot (report::kernel_panic): boot once more, and say
+    // so in the summary's heading; a second panic is judged as it is, a failure.
+    let mut reboot_note = String::new();
+    if let Some(panic) = console_panic(&run.console_log) {
+        let voided = run.out.join("console-panicked.log");
+        fs::rename(&run.console_log, &voided)
+            .with_context(|| format!("cannot move {}", run.console_log.display()))?;
+        let _ = fs::remove_file(&run.serial_file);
+        println!(
+            "vcan-vm: the guest kernel panicked ({panic}); that boot's results are void (its \
+             console: {}); booting the suite once more",
+            voided.display()
+        );
+        reboot_note = format!("; booted twice: the first boot's guest kernel panicked: {panic}");
+        ended = qemu::run(&boot, &machine, settings.vm_timeout_s, &run.console_log)?;
+    }
+    let (summary, heading) = judge(repo, settings, &payload, &ended, &run)?;
+    Ok((summary, heading + &reboot_note))
+}
+
+/// The guest kernel's panic in a console log, if any (report::kernel_panic).
+fn console_panic(console_log: &Path) -> Option<String> {
+    let bytes = fs::read(console_log).ok()?;
+    report::kernel_panic(&String::from_utf8_lossy(&bytes))
 }
 
 /// Where one boot's results go.
