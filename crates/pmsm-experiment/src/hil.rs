@@ -24,6 +24,14 @@
 //! period k+1, so a run of N samples takes N+1 periods; the trace keeps
 //! the first N (the emulator's extra row is the state at t_N).
 //!
+//! Each run has a run id (drawn per runner, +1 per run), announced in the
+//! loop's boot-up heartbeat; the drive echoes it in its answers, its
+//! "stopped" acknowledgement and its trace. A run counts only if the drive
+//! acknowledged its end (a "stopped" of another run id does not count)
+//! within `ACK_WAIT_BASE + periods * ACK_WAIT_PER_PERIOD`, and its trace
+//! carries its run id and one row per period the loop ran: anything else
+//! fails the run with an error that says what was missing.
+//!
 //! Load instants: the load command travels just before the Command of the
 //! period it acts in, and the drive applies it at that period's boundary,
 //! so HIL places load steps on period boundaries only (a scenario with a
@@ -37,8 +45,9 @@ use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
 use pmsm_control::DriveController;
 use pmsm_core::scaling::{torque_from_raw, torque_to_raw};
 use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, EmuRun, Emulator, InlineBus};
-use pmsm_rt::{controller_filters, LoopStats, RtConfig, RtHandle, RtLoop};
-use std::path::PathBuf;
+use pmsm_rt::{controller_filters, LoopStats, RtConfig, RtHandle, RtLoop, StopReason};
+use std::num::NonZeroU16;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// Where the drive is.
@@ -46,8 +55,8 @@ use std::time::{Duration, Instant};
 pub enum HilBus {
     /// The emulated drive of this process served inline on the loop's
     /// thread ([`pmsm_emu::InlineBus`]); with `emu_trace`, the emulator's
-    /// true-state trace of every run so far is written there after each
-    /// run, in the format of `pmsm-emu --trace`.
+    /// true-state trace of every run is appended there after each run, in
+    /// the format of `pmsm-emu --trace`.
     Sim {
         /// Where to write the emulator's trace, if anywhere.
         emu_trace: Option<PathBuf>,
@@ -60,14 +69,15 @@ pub enum HilBus {
         /// Where to write the emulator's trace, if anywhere.
         emu_trace: Option<PathBuf>,
     },
-    /// A SocketCAN interface; `pmsm-emu --mode lockstep --trace <emu_trace>`
-    /// serves it in another process, and its trace file is read back after
-    /// each run.
+    /// A SocketCAN interface; `pmsm-emu --mode lockstep --trace-dir
+    /// <trace_dir>` serves it in another process, and after each run the
+    /// file of that run (`run-<id>.csv`) is read back and checked: its
+    /// run id, its rows against the periods the loop ran.
     SocketCan {
         /// The interface, e.g. `vcan0`.
         ifname: String,
-        /// The trace file the emulator process writes.
-        emu_trace: PathBuf,
+        /// The directory the emulator process writes its run files into.
+        trace_dir: PathBuf,
     },
 }
 
@@ -92,17 +102,29 @@ impl HilConfig {
             rt: RtConfig {
                 // A separate emulator process may still be starting (qemu TCG).
                 startup_timeout: Duration::from_secs(10),
-                // A separate emulator acknowledges the end of a run only
-                // after it has written its trace file, which grows with
-                // each run (seconds under qemu TCG); the wait ends as soon
-                // as the acknowledgement comes.
-                shutdown_timeout: Duration::from_secs(30),
+                // The drive acknowledges the end of a run once the run's
+                // trace is on disk: the wait grows with the run's rows
+                // (see ACK_WAIT_PER_PERIOD); it ends as soon as the
+                // acknowledgement comes.
+                shutdown_timeout: ACK_WAIT_BASE,
+                shutdown_timeout_per_period: ACK_WAIT_PER_PERIOD,
                 ..RtConfig::lockstep()
             },
             bus,
         }
     }
 }
+
+/// The fixed part of the wait for the drive's acknowledgement of a run's
+/// end: a busy host, an fsync.
+pub const ACK_WAIT_BASE: Duration = Duration::from_secs(5);
+
+/// The part of that wait per period the run ran (one trace row each): a
+/// row is about 100 bytes of CSV; under qemu TCG the emulator wrote about
+/// 20 us per row (0.2 s for a run of 12 001 rows), so 100 us leaves five
+/// times that. The wait is `ACK_WAIT_BASE + periods * ACK_WAIT_PER_PERIOD`
+/// (6.2 s for the paper's 12 001 periods).
+pub const ACK_WAIT_PER_PERIOD: Duration = Duration::from_micros(100);
 
 /// What the last run measured about its transport.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -130,9 +152,14 @@ pub struct HilRunner {
     last: Option<HilRunSummary>,
     /// Every successful run's controller and transport figures.
     history: Vec<(ControllerKind, HilRunSummary)>,
-    /// Runs of the in-process emulators so far (numbered as one emulator
-    /// process would number them).
-    sim_runs: Vec<EmuRun>,
+    /// Runs the in-process emulators appended to `emu_trace` so far
+    /// (numbered as one emulator process would number them).
+    sim_runs_written: u32,
+    /// The run id of the next run (never 0): drawn at random when the
+    /// runner is built, then +1 per run, so that neither a run of this
+    /// runner nor, but by a 1 in 65 535 chance, one of an earlier process
+    /// shares it.
+    next_run_id: u16,
 }
 
 impl HilRunner {
@@ -142,8 +169,49 @@ impl HilRunner {
             config,
             last: None,
             history: Vec::new(),
-            sim_runs: Vec::new(),
+            sim_runs_written: 0,
+            next_run_id: first_run_id(),
         }
+    }
+
+    /// The run id for the next run, and the one after it set aside.
+    fn take_run_id(&mut self) -> NonZeroU16 {
+        let id = NonZeroU16::new(self.next_run_id).unwrap_or(NonZeroU16::MIN);
+        self.next_run_id = id.get().checked_add(1).unwrap_or(1);
+        id
+    }
+
+    /// One run against a lockstep drive served by someone else on `bus`
+    /// (another process over SocketCAN, as [`HilBus::SocketCan`] does, or
+    /// a thread of this one), which writes each run's trace into
+    /// `trace_dir` (`pmsm-emu --trace-dir`): the run's own file is read
+    /// after the drive acknowledged the run's end, and checked.
+    pub fn run_against<B: CanBus + 'static>(
+        &mut self,
+        bus: B,
+        trace_dir: &Path,
+        scenario: &Scenario,
+        controller: ControllerKind,
+        progress: &dyn Fn(f64),
+    ) -> Result<Trace, RunError> {
+        let plan = self.plan(scenario, controller)?;
+        // A file of this run id left by an earlier process is no record
+        // of this run: gone before the run starts, so that the one read
+        // after the acknowledgement was written for it.
+        let path = trace_dir.join(pmsm_emu::trace::run_file_name(plan.run_id.get()));
+        match std::fs::remove_file(&path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => {
+                return Err(RunError::transport(
+                    format!("removing a stale trace {}", path.display()),
+                    e,
+                ))
+            }
+        }
+        let (stats, torque_ref) = plan.against(bus, scenario, progress)?;
+        let run = read_acknowledged_run(&stats, trace_dir, plan.periods)?;
+        self.conclude(plan, scenario, stats, &run, &torque_ref, progress)
     }
 
     /// Its configuration.
@@ -192,15 +260,56 @@ fn load_period(scenario: &Scenario, kind: ControllerKind) -> Result<u64, RunErro
     Ok(rounded as u64)
 }
 
-impl ClosedLoopRunner for HilRunner {
-    fn run(
+/// The first run id of a runner: drawn from the clock and the process id
+/// (never 0).
+fn first_run_id() -> u16 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos() ^ d.as_secs() as u32);
+    let mixed = (nanos ^ std::process::id().rotate_left(16)).wrapping_mul(0x9E37_79B1);
+    match (mixed >> 16) as u16 {
+        0 => 1,
+        id => id,
+    }
+}
+
+/// What one run is made of, before it runs.
+struct RunPlan {
+    rt: RtConfig,
+    drive: DriveController,
+    samples: usize,
+    periods: usize,
+    load_at: u64,
+    controller: ControllerKind,
+    run_id: NonZeroU16,
+    emu_config: EmuConfig,
+}
+
+impl RunPlan {
+    /// The loop against a drive served elsewhere on `bus`, to its end and
+    /// the drive's acknowledgement (or the wait's end).
+    fn against<B: CanBus + 'static>(
+        &self,
+        bus: B,
+        scenario: &Scenario,
+        progress: &dyn Fn(f64),
+    ) -> Result<(LoopStats, Vec<f64>), RunError> {
+        start_loop(self.rt, bus, self.drive.clone(), scenario, self.load_at)
+            .and_then(|handle| follow_loop(handle, self.samples, self.periods as u64, progress))
+    }
+}
+
+impl HilRunner {
+    /// Checks the scenario and builds the run's loop, drive and emulator
+    /// settings, with a fresh run id.
+    fn plan(
         &mut self,
         scenario: &Scenario,
         controller: ControllerKind,
-        progress: &dyn Fn(f64),
-    ) -> Result<Trace, RunError> {
+    ) -> Result<RunPlan, RunError> {
         scenario.validate()?;
         let load_at = load_period(scenario, controller)?;
+        let run_id = self.take_run_id();
         let cfg = &self.config;
         let drive = cfg.closed_loop.drive_controller(controller, scenario)?;
         let samples = scenario.sample_count();
@@ -212,82 +321,41 @@ impl ClosedLoopRunner for HilRunner {
             telemetry_capacity: samples + 16,
             telemetry_decimation: 1,
             nominal_dc_bus_v: cfg.closed_loop.plant.dc_bus_v,
+            run_id: Some(run_id),
             ..cfg.rt
         };
-        let node = rt.node;
-
         let emu_config = EmuConfig {
-            node,
+            node: rt.node,
             mode: EmuMode::Lockstep,
             plant: cfg.closed_loop.plant,
             trace_capacity: periods,
             ..EmuConfig::default()
         };
-        let (stats, runs, torque_ref) = match &cfg.bus {
-            HilBus::Sim { .. } => {
-                let emu = Emulator::new(emu_config).map_err(|e| RunError::setup(controller, e))?;
-                let (bus, emulated) = InlineBus::new(emu, &controller_filters(node))
-                    .map_err(|e| RunError::setup(controller, e))?;
-                let result = start_loop(rt, bus, drive, scenario, load_at)
-                    .and_then(|handle| join_loop(handle, samples, periods as u64));
-                // The loop owned the bus: it is dropped, the report left.
-                let report = emulated
-                    .take_report()
-                    .ok_or_else(|| RunError::transport_failed("the emulated drive left no report"))?
-                    .map_err(|e| RunError::transport("the emulated drive", e))?;
-                let (stats, torque_ref) = result?;
-                (stats, report.runs, torque_ref)
-            }
-            HilBus::SimThreaded { .. } => {
-                let bus = InProcessBus::new(InProcessConfig {
-                    queue_capacity: 4096,
-                    ..InProcessConfig::default()
-                });
-                let emu = Emulator::new(emu_config).map_err(|e| RunError::setup(controller, e))?;
-                let emu_endpoint = bus.endpoint(&emu.rx_filters());
-                let loop_endpoint = bus.endpoint(&controller_filters(node));
-                let emu = emu
-                    .spawn(
-                        emu_endpoint,
-                        EmuLimits {
-                            max_runs: Some(1),
-                            ..EmuLimits::default()
-                        },
-                    )
-                    .map_err(|e| RunError::transport("starting the emulator thread", e))?;
-                let result = start_loop(rt, loop_endpoint, drive, scenario, load_at)
-                    .and_then(|handle| follow_loop(handle, samples, periods as u64, progress));
-                bus.close();
-                let report = emu
-                    .finish()
-                    .map_err(|e| RunError::transport("the emulator thread", e))?;
-                let (stats, torque_ref) = result?;
-                (stats, report.runs, torque_ref)
-            }
-            HilBus::SocketCan { ifname, emu_trace } => {
-                let socket = SocketCanBus::open(ifname, &controller_filters(node))
-                    .map_err(|e| RunError::transport(format!("opening {ifname}"), e))?;
-                let (stats, torque_ref) = start_loop(rt, socket, drive, scenario, load_at)
-                    .and_then(|handle| follow_loop(handle, samples, periods as u64, progress))?;
-                if !stats.drive_acknowledged_stop {
-                    return Err(RunError::transport_failed(
-                        "the drive did not acknowledge the end of the run, so its trace file \
-                         cannot be trusted",
-                    ));
-                }
-                let runs = pmsm_emu::trace::read_runs_csv(emu_trace).map_err(|e| {
-                    RunError::transport(
-                        format!("reading the emulator trace {}", emu_trace.display()),
-                        e,
-                    )
-                })?;
-                (stats, runs, torque_ref)
-            }
-        };
-        let run = runs
-            .last()
-            .ok_or_else(|| RunError::transport_failed("the emulator recorded no run"))?;
-        let trace = merge(run, &torque_ref, samples, periods, controller)?;
+        Ok(RunPlan {
+            rt,
+            drive,
+            samples,
+            periods,
+            load_at,
+            controller,
+            run_id,
+            emu_config,
+        })
+    }
+
+    /// The trace of a run whose loop ended well and whose drive's record
+    /// is `run`: checked to be that run's own and whole, merged, filed.
+    fn conclude(
+        &mut self,
+        plan: RunPlan,
+        scenario: &Scenario,
+        stats: LoopStats,
+        run: &EmuRun,
+        torque_ref: &[f64],
+        progress: &dyn Fn(f64),
+    ) -> Result<Trace, RunError> {
+        check_own_run(run, plan.run_id, plan.periods)?;
+        let trace = merge(run, torque_ref, plan.samples, plan.periods, plan.controller)?;
         if let HilBus::Sim {
             emu_trace: Some(path),
         }
@@ -296,12 +364,18 @@ impl ClosedLoopRunner for HilRunner {
         } = &self.config.bus
         {
             let mut run = run.clone();
-            run.index = self.sim_runs.len() as u32;
-            self.sim_runs.push(run);
-            pmsm_emu::trace::write_runs_csv(path, &self.sim_runs)
+            run.index = self.sim_runs_written;
+            let written = if run.index == 0 {
+                pmsm_emu::trace::create_runs_csv(path)
+            } else {
+                Ok(())
+            };
+            written
+                .and_then(|()| pmsm_emu::trace::append_run_csv(path, &run))
                 .map_err(|e| RunError::transport(format!("writing {}", path.display()), e))?;
+            self.sim_runs_written += 1;
         }
-        let sim_s = samples as f64 * scenario.sample_period_s;
+        let sim_s = plan.samples as f64 * scenario.sample_period_s;
         let summary = HilRunSummary {
             periods: stats.periods,
             lost_feedback: stats.lost_feedback,
@@ -316,10 +390,158 @@ impl ClosedLoopRunner for HilRunner {
             round_trip_p50_ns: stats.round_trip.quantile_ns(0.5),
         };
         self.last = Some(summary);
-        self.history.push((controller, summary));
+        self.history.push((plan.controller, summary));
         progress(1.0);
         Ok(trace)
     }
+}
+
+impl ClosedLoopRunner for HilRunner {
+    fn run(
+        &mut self,
+        scenario: &Scenario,
+        controller: ControllerKind,
+        progress: &dyn Fn(f64),
+    ) -> Result<Trace, RunError> {
+        if let HilBus::SocketCan { ifname, trace_dir } = &self.config.bus {
+            let (ifname, trace_dir) = (ifname.clone(), trace_dir.clone());
+            let socket = SocketCanBus::open(&ifname, &controller_filters(self.config.rt.node))
+                .map_err(|e| RunError::transport(format!("opening {ifname}"), e))?;
+            return self.run_against(socket, &trace_dir, scenario, controller, progress);
+        }
+        let plan = self.plan(scenario, controller)?;
+        let node = plan.rt.node;
+        let (samples, periods) = (plan.samples, plan.periods as u64);
+        let (stats, runs, torque_ref) = match &self.config.bus {
+            HilBus::Sim { .. } => {
+                let emu = Emulator::new(plan.emu_config.clone())
+                    .map_err(|e| RunError::setup(controller, e))?;
+                let (bus, emulated) = InlineBus::new(emu, &controller_filters(node))
+                    .map_err(|e| RunError::setup(controller, e))?;
+                let result = start_loop(plan.rt, bus, plan.drive.clone(), scenario, plan.load_at)
+                    .and_then(|handle| join_loop(handle, samples, periods));
+                // The loop owned the bus: it is dropped, the report left.
+                let report = emulated
+                    .take_report()
+                    .ok_or_else(|| RunError::transport_failed("the emulated drive left no report"))?
+                    .map_err(|e| RunError::transport("the emulated drive", e))?;
+                let (stats, torque_ref) = result?;
+                (stats, report.runs, torque_ref)
+            }
+            HilBus::SimThreaded { .. } => {
+                let bus = InProcessBus::new(InProcessConfig {
+                    queue_capacity: 4096,
+                    ..InProcessConfig::default()
+                });
+                let emu = Emulator::new(plan.emu_config.clone())
+                    .map_err(|e| RunError::setup(controller, e))?;
+                let emu_endpoint = bus.endpoint(&emu.rx_filters());
+                let loop_endpoint = bus.endpoint(&controller_filters(node));
+                let emu = emu
+                    .spawn(
+                        emu_endpoint,
+                        EmuLimits {
+                            max_runs: Some(1),
+                            ..EmuLimits::default()
+                        },
+                    )
+                    .map_err(|e| RunError::transport("starting the emulator thread", e))?;
+                let result = start_loop(
+                    plan.rt,
+                    loop_endpoint,
+                    plan.drive.clone(),
+                    scenario,
+                    plan.load_at,
+                )
+                .and_then(|handle| follow_loop(handle, samples, periods, progress));
+                bus.close();
+                let report = emu
+                    .finish()
+                    .map_err(|e| RunError::transport("the emulator thread", e))?;
+                let (stats, torque_ref) = result?;
+                (stats, report.runs, torque_ref)
+            }
+            // Served above, by `run_against`.
+            HilBus::SocketCan { .. } => {
+                return Err(RunError::transport_failed(
+                    "a SocketCAN run reached the in-process path (a bug)",
+                ))
+            }
+        };
+        if !stats.drive_acknowledged_stop {
+            return Err(not_acknowledged(&stats));
+        }
+        let run = runs
+            .last()
+            .ok_or_else(|| RunError::transport_failed("the emulator recorded no run"))?
+            .clone();
+        self.conclude(plan, scenario, stats, &run, &torque_ref, progress)
+    }
+}
+
+/// Why a run whose drive did not acknowledge its end cannot be trusted,
+/// naming what the loop waited for and how long.
+fn not_acknowledged(stats: &LoopStats) -> RunError {
+    RunError::transport_failed(format!(
+        "the drive did not acknowledge the end of run {id} (a heartbeat \"stopped\" echoing run \
+         id {id}) within {wait:.3} s (the wait for a run of {periods} periods); {foreign} \
+         heartbeats of another run id ignored: the trace of run {id} cannot be trusted",
+        id = stats.run_id,
+        wait = stats.shutdown_wait.as_secs_f64(),
+        periods = stats.periods,
+        foreign = stats.foreign_run_heartbeats,
+    ))
+}
+
+/// After a run against a drive elsewhere: its acknowledgement, then its
+/// own run file from `trace_dir`.
+fn read_acknowledged_run(
+    stats: &LoopStats,
+    trace_dir: &Path,
+    periods: usize,
+) -> Result<EmuRun, RunError> {
+    if !stats.drive_acknowledged_stop {
+        return Err(not_acknowledged(stats));
+    }
+    let path = trace_dir.join(pmsm_emu::trace::run_file_name(stats.run_id));
+    let run = pmsm_emu::trace::read_run_file(&path).map_err(|e| {
+        RunError::transport(
+            format!(
+                "reading the trace of run {} ({}), which the drive acknowledged",
+                stats.run_id,
+                path.display()
+            ),
+            e,
+        )
+    })?;
+    if run.points.len() != periods {
+        return Err(RunError::transport_failed(format!(
+            "the trace of run {} ({}) has {} rows, but the loop ran {periods} periods",
+            stats.run_id,
+            path.display(),
+            run.points.len()
+        )));
+    }
+    Ok(run)
+}
+
+/// The drive's record must be of the run this loop ran (its run id) and
+/// whole: a trace of another run is never taken for this one.
+fn check_own_run(run: &EmuRun, run_id: NonZeroU16, periods: usize) -> Result<(), RunError> {
+    if run.run_id != run_id.get() {
+        return Err(RunError::transport_failed(format!(
+            "the drive's trace is of run {}, not of run {} that the loop ran",
+            run.run_id, run_id
+        )));
+    }
+    if run.points.len() != periods || run.dropped > 0 {
+        return Err(RunError::transport_failed(format!(
+            "the drive's trace of run {run_id} has {} of {periods} rows ({} dropped)",
+            run.points.len(),
+            run.dropped
+        )));
+    }
+    Ok(())
 }
 
 /// The loop on its thread, with the run's set-point, enable and load step
@@ -412,6 +634,14 @@ fn check_complete(
     periods: u64,
     torque_ref: Vec<f64>,
 ) -> Result<(LoopStats, Vec<f64>), RunError> {
+    if stats.stop_reason == StopReason::DriveEndedRun {
+        return Err(RunError::transport_failed(format!(
+            "the drive ended run {} after {} of {periods} periods: a heartbeat \"stopped\" with \
+             this run's id reached it (or came in its name) while the run was going on, so the \
+             run is incomplete",
+            stats.run_id, stats.periods
+        )));
+    }
     if stats.lost_feedback > 0 || stats.periods != periods || stats.telemetry_dropped > 0 {
         return Err(RunError::transport_failed(format!(
             "lockstep run incomplete: {} of {periods} periods, {} lost feedbacks, {} telemetry \

@@ -152,7 +152,7 @@ fn a_failed_transport_keeps_the_error_behind_it() {
     // refuses it, and the run error carries the bus error as its source.
     let mut hil = HilRunner::new(HilConfig::paper(HilBus::SocketCan {
         ifname: "lo".into(),
-        emu_trace: std::env::temp_dir().join("pmsm-experiment-unused-emu-trace.csv"),
+        trace_dir: std::env::temp_dir(),
     }));
     let err = hil
         .run(&Scenario::paper(), ControllerKind::Pi, &|_| {})

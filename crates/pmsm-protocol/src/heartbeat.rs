@@ -6,15 +6,26 @@
 //! | byte | bits | field |
 //! |---|---|---|
 //! | 0 | u8 | NMT state: 0x00 boot-up, 0x04 stopped, 0x05 operational, 0x7F pre-operational |
-//! | 1..=4 | u32 LE | counter, +1 per heartbeat, wrapping |
+//! | 1..=2 | u16 LE | counter, +1 per heartbeat, wrapping |
+//! | 3..=4 | u16 LE | run id: the run the sender is in (see below) |
 //! | 5 | 0..=5 | the sender's latched fault bits ([`FaultFlags`]; a drive never sends 0 while one is latched; the controller sends 0) |
 //! | 5 | 6..=7 | reserved, 0 |
 //! | 6..=7 | u16 LE | CRC-16/CCITT-FALSE over the id and bytes 0..=5 |
 //!
 //! The drive acts on the controller's heartbeat (boot-up opens a run,
 //! stopped closes it), the controller on the drive's: both are sealed.
+//!
+//! The run id names one run from the controller's boot-up to the drive's
+//! acknowledgement of its end. The controller draws it (never 0) and
+//! announces it in its boot-up; every heartbeat of the run carries it; the
+//! drive echoes it in its boot-up answer, in its heartbeats and in its
+//! "stopped" acknowledgement, and writes it into the run's trace. A
+//! "stopped" whose run id is not the open run's is not that run's end: the
+//! drive counts and ignores it, and so does a controller waiting for the
+//! acknowledgement of its run. 0 is "no run" (a drive before its first
+//! boot-up).
 
-use crate::wire::{check_crc, seal};
+use crate::wire::{check_crc, get_u16, put_u16, seal};
 use crate::{DecodeError, FaultFlags};
 
 /// The CANopen NMT states, with their CANopen codes.
@@ -46,12 +57,14 @@ impl NodeState {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
-/// Heartbeat: a node's state and a running counter.
+/// Heartbeat: a node's state, a running counter and the run it is in.
 pub struct Heartbeat {
     /// The sender's NMT state.
     pub state: NodeState,
-    /// Heartbeats sent since the node started.
-    pub counter: u32,
+    /// Heartbeats sent since the node started, wrapping.
+    pub counter: u16,
+    /// The run the heartbeat belongs to (0: none).
+    pub run_id: u16,
     /// The sender's latched faults (a drive's; none for the controller).
     pub faults: FaultFlags,
 }
@@ -61,7 +74,8 @@ impl Heartbeat {
     pub fn to_bytes(&self, id: u16) -> [u8; 8] {
         let mut data = [0u8; 8];
         data[0] = self.state as u8;
-        data[1..5].copy_from_slice(&self.counter.to_le_bytes());
+        put_u16(&mut data, 1, self.counter);
+        put_u16(&mut data, 3, self.run_id);
         data[5] = self.faults.bits();
         seal(id, &mut data);
         data
@@ -78,8 +92,34 @@ impl Heartbeat {
         })?;
         Ok(Heartbeat {
             state,
-            counter: u32::from_le_bytes([data[1], data[2], data[3], data[4]]),
+            counter: get_u16(data, 1),
+            run_id: get_u16(data, 3),
             faults,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_id_and_counter_have_their_bytes() {
+        let hb = Heartbeat {
+            state: NodeState::Stopped,
+            counter: 0x0102,
+            run_id: 0xBEEF,
+            faults: FaultFlags::NONE,
+        };
+        let data = hb.to_bytes(0x700);
+        assert_eq!(data[..6], [0x04, 0x02, 0x01, 0xEF, 0xBE, 0x00]);
+        assert_eq!(Heartbeat::from_bytes(0x700, &data), Ok(hb));
+        // Another run's "stopped" differs in its sealed bytes.
+        let other = Heartbeat {
+            run_id: 0xBEEE,
+            ..hb
+        }
+        .to_bytes(0x700);
+        assert_ne!(other[6..], data[6..]);
     }
 }

@@ -51,7 +51,8 @@ fn expected_signals(frame: &Frame, raw: &RawFrame) -> Map<String, Value> {
             "Sequence": s.sequence, "Crc": crc,
         }),
         Frame::Heartbeat(h) => json!({
-            "State": h.state as u8, "Counter": h.counter, "Faults": h.faults.bits(),
+            "State": h.state as u8, "Counter": h.counter, "RunId": h.run_id,
+            "Faults": h.faults.bits(),
             "Reserved": 0, "Crc": crc,
         }),
     };
@@ -147,17 +148,18 @@ fn edge_frames() -> Vec<(NodeId, Frame)> {
             .into(),
         ));
     }
-    for (n, state, counter) in [
-        (0, NodeState::Operational, 0u32),
-        (1, NodeState::BootUp, u32::MAX),
-        (1, NodeState::Stopped, 1),
-        (1, NodeState::PreOperational, 0x1234_5678),
+    for (n, state, counter, run_id) in [
+        (0, NodeState::Operational, 0u16, 1u16),
+        (1, NodeState::BootUp, u16::MAX, u16::MAX),
+        (1, NodeState::Stopped, 1, 0),
+        (1, NodeState::PreOperational, 0x1234, 0x5678),
     ] {
         frames.push((
             node(n),
             Heartbeat {
                 state,
                 counter,
+                run_id,
                 faults: FaultFlags::WATCHDOG,
             }
             .into(),

@@ -44,7 +44,8 @@ fn exchange_log() -> String {
             log += &candump_line(t + 30e-6, &Frame::from(status).encode(drive));
             let hb = Heartbeat {
                 state: NodeState::Operational,
-                counter: k / 400,
+                counter: (k / 400) as u16,
+                run_id: 0x2A17,
                 faults: pmsm_protocol::FaultFlags::NONE,
             };
             log += &candump_line(t + 35e-6, &Frame::from(hb).encode(NodeId::CONTROLLER));

@@ -4,6 +4,7 @@ use crate::error::RtError;
 use crate::supervisor::FaultLimits;
 use pmsm_core::{DEFAULT_DC_BUS_V, SAMPLE_PERIOD_S};
 use pmsm_protocol::NodeId;
+use std::num::NonZeroU16;
 use std::time::Duration;
 
 /// How the loop paces itself.
@@ -86,8 +87,19 @@ pub struct RtConfig {
     pub heartbeat_every_periods: u32,
     /// How long to wait for the drive before the first period.
     pub startup_timeout: Duration,
-    /// How long to wait for the drive's acknowledgement at the end.
+    /// How long to wait for the drive's acknowledgement at the end: this,
+    /// plus `shutdown_timeout_per_period` for each period the run ran.
     pub shutdown_timeout: Duration,
+    /// The part of the wait for the drive's acknowledgement that grows
+    /// with the run: a drive that saves the run's trace (one row per
+    /// period) before it acknowledges needs this per row. The wait is
+    /// `shutdown_timeout + periods * shutdown_timeout_per_period`.
+    pub shutdown_timeout_per_period: Duration,
+    /// The run id the loop announces in its boot-up heartbeat and every
+    /// heartbeat of the run; the drive's boot-up answer (lockstep) and its
+    /// "stopped" acknowledgement must echo it (docs/protocol.md). `None`:
+    /// the loop draws one when it is built.
+    pub run_id: Option<NonZeroU16>,
     /// Bit rate of the bus the budget is printed for (classical CAN).
     pub bus_bitrate_bps: f64,
     /// Lockstep only: run at `pace` times real time (period k starts at
@@ -164,6 +176,8 @@ impl Default for RtConfig {
             heartbeat_every_periods: 2000,
             startup_timeout: Duration::from_secs(2),
             shutdown_timeout: Duration::from_secs(1),
+            shutdown_timeout_per_period: Duration::ZERO,
+            run_id: None,
             bus_bitrate_bps: 1e6,
             pace: None,
             max_acceleration_rpm_s: None,

@@ -134,3 +134,4 @@ pub use supervisor::{
     Signals, Supervisor, Warning, Warnings,
 };
 pub use telemetry::Telemetry;
+pub use wire::shutdown_wait;

@@ -114,7 +114,9 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) pending_load: Option<PendingLoad>,
     pub(crate) load_sequence: u8,
     pub(crate) command_sequence: u8,
-    pub(crate) heartbeat_counter: u32,
+    pub(crate) heartbeat_counter: u16,
+    /// The run id of this loop's run (never 0), in its heartbeats.
+    pub(crate) run_id: u16,
     pub(crate) stop: Option<StopReason>,
     /// Two-sample schedule: a Feedback that answered the Command just sent
     /// and arrived while the loop still waited for the previous one; it is
@@ -184,6 +186,9 @@ impl<'m, B: CanBus> Core<'m, B> {
             load_sequence: 0,
             command_sequence: 0,
             heartbeat_counter: 0,
+            run_id: config
+                .run_id
+                .map_or_else(crate::wire::draw_run_id, |id| id.get()),
             stop: None,
             early_feedback: None,
             unanswered_last: None,

@@ -5,6 +5,7 @@ use crate::policy::{Action, Decision};
 use crate::sched::RealtimeSetup;
 use pmsm_bus::BusStats;
 use pmsm_protocol::DriveStatus;
+use std::time::Duration;
 
 /// Why the loop ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -18,6 +19,11 @@ pub enum StopReason {
     CommandChannelClosed,
     /// The bus was closed under the loop.
     BusClosed,
+    /// Lockstep: the drive said "stopped" for this loop's run id while
+    /// the run was going on (someone else's "stopped" with this run's id
+    /// reached it, or one was forged in its name): the run is over on the
+    /// drive's side, so it is not complete.
+    DriveEndedRun,
 }
 
 /// Counters of one run of the loop. Nothing is hidden: every missed
@@ -110,8 +116,17 @@ pub struct LoopStats {
     pub last_drive_status: Option<DriveStatus>,
     /// Drive heartbeats seen.
     pub drive_heartbeats: u64,
-    /// Whether the drive acknowledged the end of the run.
+    /// Whether the drive acknowledged the end of the run (its heartbeat
+    /// "stopped" echoing `run_id`).
     pub drive_acknowledged_stop: bool,
+    /// The run id the loop announced (its heartbeats carry it).
+    pub run_id: u16,
+    /// How long the loop waited at most for the acknowledgement
+    /// (`shutdown_timeout + periods * shutdown_timeout_per_period`).
+    pub shutdown_wait: Duration,
+    /// Drive heartbeats boot-up or "stopped" of another run id, seen while
+    /// the loop waited for its own run's: ignored.
+    pub foreign_run_heartbeats: u64,
     /// Why the loop ended.
     pub stop_reason: StopReason,
     /// What the real-time set-up was granted.

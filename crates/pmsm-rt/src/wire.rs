@@ -75,6 +75,7 @@ impl<B: CanBus> Core<'_, B> {
         let hb = Heartbeat {
             state,
             counter: self.heartbeat_counter,
+            run_id: self.run_id,
             faults: FaultFlags::NONE,
         };
         self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
@@ -96,8 +97,8 @@ impl<B: CanBus> Core<'_, B> {
     }
 
     /// Handles any frame but the awaited Feedback; returns the drive's
-    /// heartbeat state if it was one.
-    fn handle_other(&mut self, node: NodeId, frame: Frame) -> Option<NodeState> {
+    /// heartbeat if it was one.
+    fn handle_other(&mut self, node: NodeId, frame: Frame) -> Option<Heartbeat> {
         if node != self.node() {
             self.stats.ignored_frames += 1;
             return None;
@@ -108,7 +109,7 @@ impl<B: CanBus> Core<'_, B> {
             Frame::Heartbeat(h) => {
                 self.stats.drive_heartbeats += 1;
                 self.health.last_heartbeat_period = self.period;
-                return Some(h.state);
+                return Some(h);
             }
             Frame::Feedback(fb) => {
                 if self.unanswered_last != Some(fb.sequence) {
@@ -257,10 +258,26 @@ impl<B: CanBus> Core<'_, B> {
                     return Wait::Lost;
                 }
                 Ok((node, frame)) => {
-                    self.handle_other(node, frame);
+                    if let Some(h) = self.handle_other(node, frame) {
+                        self.on_drive_heartbeat_in_run(&h);
+                    }
                 }
                 Err(_) => self.stats.bad_frames += 1,
             }
+        }
+    }
+
+    /// Lockstep: a drive's "stopped" of this run while it runs means the
+    /// drive has ended it (it answers only a "stopped" of the run's id,
+    /// which this loop sends only after its last period): the loop ends
+    /// with the period (`StopReason::DriveEndedRun`) instead of waiting
+    /// out every period's Feedback timeout.
+    fn on_drive_heartbeat_in_run(&mut self, h: &Heartbeat) {
+        if self.config.mode == RtMode::Lockstep
+            && h.state == NodeState::Stopped
+            && h.run_id == self.run_id
+        {
+            self.stop.get_or_insert(StopReason::DriveEndedRun);
         }
     }
 
@@ -302,7 +319,7 @@ impl<B: CanBus> Core<'_, B> {
         &mut self,
         ours: NodeState,
         deadline: Instant,
-        accept: impl Fn(NodeState) -> bool,
+        accept: impl Fn(&Heartbeat) -> bool,
     ) -> Result<bool, RtError> {
         let mut resend_at = Instant::now();
         loop {
@@ -317,9 +334,15 @@ impl<B: CanBus> Core<'_, B> {
             match self.bus.recv_deadline(resend_at.min(deadline)) {
                 Ok(Some(raw)) => match Frame::decode(&raw) {
                     Ok((node, frame)) => {
-                        if let Some(state) = self.handle_other(node, frame) {
-                            if accept(state) {
+                        if let Some(h) = self.handle_other(node, frame) {
+                            if accept(&h) {
                                 return Ok(true);
+                            }
+                            let other_run =
+                                matches!(h.state, NodeState::BootUp | NodeState::Stopped)
+                                    && h.run_id != self.run_id;
+                            if other_run {
+                                self.stats.foreign_run_heartbeats += 1;
                             }
                         }
                     }
@@ -331,15 +354,18 @@ impl<B: CanBus> Core<'_, B> {
         }
     }
 
-    /// Boot-up handshake: our heartbeat (boot-up) tells the drive a run
-    /// begins; its heartbeat answers. Lockstep insists on the drive's
-    /// boot-up answer (it resets the emulator's run), free-running takes
-    /// any heartbeat of the drive.
+    /// Boot-up handshake: our heartbeat (boot-up, with the run id) tells
+    /// the drive a run begins; its heartbeat answers. Lockstep insists on
+    /// the drive's boot-up answer echoing our run id (it resets the
+    /// emulator's run: an answer to another run's boot-up is not ours),
+    /// free-running takes any heartbeat of the drive.
     pub(crate) fn startup(&mut self) -> Result<(), RtError> {
         let lockstep = self.config.mode == RtMode::Lockstep;
         let deadline = Instant::now() + self.config.startup_timeout;
-        let answered = self.wait_for_drive_heartbeat(NodeState::BootUp, deadline, |s| {
-            !lockstep || s == NodeState::BootUp
+        let run_id = self.run_id;
+        self.stats.run_id = run_id;
+        let answered = self.wait_for_drive_heartbeat(NodeState::BootUp, deadline, |h| {
+            !lockstep || (h.state == NodeState::BootUp && h.run_id == run_id)
         })?;
         if !answered {
             return Err(RtError::DriveNotResponding {
@@ -352,7 +378,9 @@ impl<B: CanBus> Core<'_, B> {
 
     /// End of run: in free-running one last disabled Command (the drive
     /// turns its gates off at once), then our heartbeat "stopped",
-    /// acknowledged by the drive's "stopped".
+    /// acknowledged by the drive's "stopped" echoing our run id (one of
+    /// another run id is counted and ignored). The wait grows with the
+    /// run: `shutdown_timeout + periods * shutdown_timeout_per_period`.
     pub(crate) fn shutdown(&mut self) {
         if self.stop == Some(StopReason::BusClosed) || self.bus_closed {
             return;
@@ -362,9 +390,87 @@ impl<B: CanBus> Core<'_, B> {
             self.guard.sent(c.sequence, c.vector, c.enable);
             self.send(Frame::Command(c), self.node());
         }
-        let deadline = Instant::now() + self.config.shutdown_timeout;
+        let wait = shutdown_wait(&self.config, self.stats.periods);
+        self.stats.shutdown_wait = wait;
+        let deadline = Instant::now() + wait;
+        let run_id = self.run_id;
         self.stats.drive_acknowledged_stop = self
-            .wait_for_drive_heartbeat(NodeState::Stopped, deadline, |s| s == NodeState::Stopped)
+            .wait_for_drive_heartbeat(NodeState::Stopped, deadline, |h| {
+                h.state == NodeState::Stopped && h.run_id == run_id
+            })
             .unwrap_or(false);
+    }
+}
+
+/// How long the loop waits for the drive's acknowledgement of a run of
+/// `periods` periods: `shutdown_timeout + periods *
+/// shutdown_timeout_per_period` (saturating).
+pub fn shutdown_wait(config: &crate::RtConfig, periods: u64) -> Duration {
+    let per = config.shutdown_timeout_per_period;
+    let grows = u32::try_from(periods)
+        .ok()
+        .and_then(|p| per.checked_mul(p))
+        .unwrap_or(if per.is_zero() {
+            Duration::ZERO
+        } else {
+            Duration::MAX
+        });
+    config.shutdown_timeout.saturating_add(grows)
+}
+
+/// A run id for a loop not given one: never 0, and unlike the last run's
+/// of this process or of another one started at another instant (the
+/// clock's nanoseconds, the process id and a per-process counter, mixed).
+pub(crate) fn draw_run_id() -> u16 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static DRAWN: AtomicU64 = AtomicU64::new(0);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let mut x = nanos
+        ^ u64::from(std::process::id()).rotate_left(32)
+        ^ DRAWN
+            .fetch_add(1, Ordering::Relaxed)
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    // splitmix64's finaliser: every input bit moves every output bit.
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^= x >> 31;
+    match x as u16 {
+        0 => 1,
+        id => id,
+    }
+}
+
+#[cfg(test)]
+mod run_id_tests {
+    use super::*;
+
+    #[test]
+    fn the_acknowledgement_wait_grows_with_the_run() {
+        let config = crate::RtConfig {
+            shutdown_timeout: Duration::from_secs(2),
+            shutdown_timeout_per_period: Duration::from_micros(100),
+            ..crate::RtConfig::lockstep()
+        };
+        assert_eq!(shutdown_wait(&config, 0), Duration::from_secs(2));
+        assert_eq!(
+            shutdown_wait(&config, 12_001),
+            Duration::from_micros(3_200_100)
+        );
+        assert_eq!(shutdown_wait(&config, u64::MAX), Duration::MAX);
+        let flat = crate::RtConfig::lockstep();
+        assert_eq!(shutdown_wait(&flat, u64::MAX), flat.shutdown_timeout);
+    }
+
+    #[test]
+    fn drawn_run_ids_are_never_zero_and_differ() {
+        let ids: Vec<u16> = (0..64).map(|_| draw_run_id()).collect();
+        assert!(ids.iter().all(|&id| id != 0));
+        let mut distinct = ids.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        // 64 draws from 65 535 values: a repeat or two at most by chance.
+        assert!(distinct.len() >= 60, "{ids:?}");
     }
 }

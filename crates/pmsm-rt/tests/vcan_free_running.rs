@@ -284,6 +284,7 @@ fn socket_cost_us() -> (f64, f64) {
     let frame = pmsm_protocol::Frame::Heartbeat(pmsm_protocol::Heartbeat {
         state: pmsm_protocol::NodeState::Operational,
         counter: 0,
+        run_id: 0,
         faults: pmsm_protocol::FaultFlags::NONE,
     })
     .encode(pmsm_protocol::NodeId::CONTROLLER);

@@ -12,20 +12,28 @@ use std::sync::{Arc, Mutex};
 pub fn hil_bus(args: &PaperArgs) -> Result<Option<HilBus>> {
     Ok(match &args.bus {
         BusSpec::None => None,
+        BusSpec::Sim | BusSpec::SimThreaded if args.emu_trace_dir.is_some() => bail!(
+            "--emu-trace-dir is for a SocketCAN bus (where pmsm-emu writes it); with --bus sim \
+             the emulator's trace goes to --emu-trace PATH"
+        ),
         BusSpec::Sim => Some(HilBus::Sim {
             emu_trace: args.emu_trace.clone(),
         }),
         BusSpec::SimThreaded => Some(HilBus::SimThreaded {
             emu_trace: args.emu_trace.clone(),
         }),
-        BusSpec::Interface(ifname) => match &args.emu_trace {
-            Some(path) => Some(HilBus::SocketCan {
+        BusSpec::Interface(ifname) => match (&args.emu_trace_dir, &args.emu_trace) {
+            (Some(dir), None) => Some(HilBus::SocketCan {
                 ifname: ifname.clone(),
-                emu_trace: path.clone(),
+                trace_dir: dir.clone(),
             }),
-            None => bail!(
-                "--bus {ifname} needs --emu-trace PATH: the true speed comes from the emulator \
-                 (`pmsm-emu --mode lockstep --bus {ifname} --trace PATH`), which owns the plant"
+            (_, Some(_)) => bail!(
+                "--bus {ifname} reads the emulator's trace of each run from --emu-trace-dir DIR \
+                 (`pmsm-emu --mode lockstep --bus {ifname} --trace-dir DIR`), not --emu-trace"
+            ),
+            (None, None) => bail!(
+                "--bus {ifname} needs --emu-trace-dir DIR: the true speed comes from the emulator \
+                 (`pmsm-emu --mode lockstep --bus {ifname} --trace-dir DIR`), which owns the plant"
             ),
         },
     })

@@ -50,10 +50,16 @@ pub struct EmuConfig {
     /// stops, counted, when a run outgrows it: the per-period path never
     /// allocates.
     pub trace_capacity: usize,
-    /// Write every finished run's true-state trace here (CSV), rewritten
-    /// at each run's end and at exit. [`crate::Emulator::new`] checks that
-    /// it can be written.
+    /// Every finished run's true-state trace in one CSV: started (header
+    /// only) by [`crate::Emulator::new`], each run appended at its end
+    /// (and at exit), fsync'd, before its end is acknowledged.
     pub trace_path: Option<PathBuf>,
+    /// Each finished run's true-state trace in a file of its own,
+    /// `run-<id>.csv` in this directory, headed by its run id, complete on
+    /// disk before the run's end is acknowledged
+    /// ([`crate::trace::write_run_file`]). [`crate::Emulator::new`]
+    /// checks that a file can be created there.
+    pub trace_dir: Option<PathBuf>,
     /// DriveStatus every this many periods (20 ms).
     pub status_every_periods: u32,
     /// LoadFeedback every this many periods (1 ms).
@@ -97,6 +103,7 @@ impl Default for EmuConfig {
             watchdog_periods: DEFAULT_WATCHDOG_PERIODS,
             trace_capacity: 0,
             trace_path: None,
+            trace_dir: None,
             status_every_periods: 400,
             load_feedback_every_periods: 20,
             heartbeat_every_periods: 2000,

@@ -38,6 +38,7 @@ pub use stats::EmuStats;
 
 use crate::config::{EmuConfig, EmuMode};
 use crate::error::EmuError;
+use crate::sink::{FileTraceSink, TraceSink};
 use crate::trace::EmuRun;
 use expiry::{Expiry, VectorExpiry};
 use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
@@ -69,8 +70,16 @@ pub struct Emulator {
     bad_frames_reported: u8,
     status_sequence: u8,
     last_load_sequence: u8,
-    heartbeat_counter: u32,
+    heartbeat_counter: u16,
+    /// The run id of the last boot-up taken (0 before any): the open run's
+    /// while `run.booted`, else the last run's, whose end a repeated
+    /// "stopped" is acknowledged again for.
+    run_id: u16,
     runs: Vec<EmuRun>,
+    /// Runs of `runs` the sink has taken (the first `saved`).
+    saved: usize,
+    /// Where finished runs go before their end is acknowledged.
+    sink: Option<Box<dyn TraceSink>>,
     stats: EmuStats,
 }
 
@@ -79,8 +88,9 @@ pub struct Emulator {
 pub enum Event {
     /// Nothing more to do.
     None,
-    /// A run ended (controller heartbeat "stopped"); the caller writes the
-    /// trace, then calls [`Emulator::acknowledge_stop`].
+    /// The run ended (controller heartbeat "stopped" with its run id; or
+    /// a repeat of it for a run already ended): the caller saves the trace
+    /// ([`Emulator::save_trace`]), then calls [`Emulator::acknowledge_stop`].
     RunEnded,
 }
 
@@ -89,16 +99,20 @@ pub type SendFrame<'a> = dyn FnMut(&RawFrame) -> bool + 'a;
 
 impl Emulator {
     /// A drive at rest with its gates off, from a configuration that
-    /// [`EmuConfig::validate`] accepts; the trace buffer is reserved and
-    /// the trace file (if any) checked for writing here, before any run.
+    /// [`EmuConfig::validate`] accepts; the trace buffer is reserved, the
+    /// trace directory checked and the multi-run trace file started here,
+    /// before any run.
     pub fn new(cfg: EmuConfig) -> Result<Emulator, EmuError> {
         cfg.validate()?;
-        if let Some(path) = &cfg.trace_path {
-            crate::trace::check_writable(path).map_err(|source| EmuError::Trace {
-                path: path.clone(),
-                source,
-            })?;
-        }
+        let sink: Option<Box<dyn TraceSink>> =
+            if cfg.trace_dir.is_some() || cfg.trace_path.is_some() {
+                Some(Box::new(FileTraceSink::new(
+                    cfg.trace_dir.clone(),
+                    cfg.trace_path.clone(),
+                )?))
+            } else {
+                None
+            };
         let mut plant = Plant::try_new(cfg.plant).map_err(EmuError::Plant)?;
         // Disabled until the first Command: gates off.
         plant
@@ -128,7 +142,10 @@ impl Emulator {
             status_sequence: 0,
             last_load_sequence: 0,
             heartbeat_counter: 0,
+            run_id: 0,
             runs: Vec::new(),
+            saved: 0,
+            sink,
             stats: EmuStats::default(),
             cfg,
         })
@@ -167,6 +184,33 @@ impl Emulator {
     /// had said "stopped".
     pub fn finish(&mut self) {
         self.finish_run();
+    }
+
+    /// Puts `sink` in place of the trace files of the configuration: each
+    /// finished run not yet saved goes there (tests: a slow or failing
+    /// disk).
+    pub fn set_trace_sink(&mut self, sink: Box<dyn TraceSink>) {
+        self.sink = Some(sink);
+    }
+
+    /// Hands every finished run not yet saved to the trace sink, in order,
+    /// each complete when this returns `Ok`. Without a sink, nothing.
+    pub fn save_trace(&mut self) -> Result<(), EmuError> {
+        let Some(sink) = self.sink.as_mut() else {
+            self.saved = self.runs.len();
+            return Ok(());
+        };
+        while let Some(run) = self.runs.get(self.saved) {
+            sink.write_run(run)?;
+            self.saved += 1;
+        }
+        Ok(())
+    }
+
+    /// The run id of the open run, or of the last one (0 before any
+    /// boot-up).
+    pub fn run_id(&self) -> u16 {
+        self.run_id
     }
 
     /// Frames this emulator wants: its Commands and LoadCommands, and the
@@ -566,6 +610,7 @@ impl Emulator {
         let hb = Heartbeat {
             state,
             counter: self.heartbeat_counter,
+            run_id: self.run_id,
             faults: self.protection.latched(),
         };
         self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
@@ -578,37 +623,54 @@ impl Emulator {
         send: &mut SendFrame<'_>,
     ) -> Result<Event, EmuError> {
         match h.state {
+            NodeState::BootUp if self.run.booted && h.run_id == self.run_id => {
+                // The open run's own boot-up again (a resend whose answer
+                // crossed it, or a replay): answered, nothing reset.
+                self.stats.repeated_boot_ups += 1;
+                self.send_status(send);
+                self.send_heartbeat(NodeState::BootUp, send);
+                Ok(Event::None)
+            }
             NodeState::BootUp => {
                 // A new run: fresh plant and counters; status first, so the
-                // controller knows the DC bus before its first period.
+                // controller knows the DC bus before its first period. A
+                // run still open is cut short here (saved with the next).
                 if self.run.commands > 0 {
                     self.finish_run();
                 }
                 self.reset_run()?;
                 self.run.booted = true;
+                self.run_id = h.run_id;
                 self.send_status(send);
                 self.send_heartbeat(NodeState::BootUp, send);
                 Ok(Event::None)
+            }
+            NodeState::Stopped if h.run_id != self.run_id => {
+                // Not the end of this run (another run's, a stale or a
+                // forged one): counted, and the run goes on.
+                self.stats.foreign_stops += 1;
+                Ok(Event::None)
+            }
+            NodeState::Stopped if !self.run.booted => {
+                // The run has ended already: the controller did not hear
+                // the acknowledgement; it is given again once saved.
+                self.stats.repeated_stops += 1;
+                Ok(Event::RunEnded)
             }
             NodeState::Stopped => {
                 // The controller ended its run: gates off, trace out.
                 self.run.enabled = false;
                 self.relatch(InverterCommand::GatesOff)?;
-                if self.run.commands > 0 {
-                    self.finish_run();
-                    self.reset_run()?;
-                    Ok(Event::RunEnded)
-                } else {
-                    self.send_heartbeat(NodeState::Stopped, send);
-                    Ok(Event::None)
-                }
+                self.finish_run();
+                self.reset_run()?;
+                Ok(Event::RunEnded)
             }
             NodeState::Operational | NodeState::PreOperational => Ok(Event::None),
         }
     }
 
     /// After the caller saved the trace of an ended run: tell the
-    /// controller (heartbeat "stopped").
+    /// controller (heartbeat "stopped", with the run's id).
     pub fn acknowledge_stop(&mut self, send: &mut SendFrame<'_>) {
         self.send_heartbeat(NodeState::Stopped, send);
     }
@@ -619,7 +681,8 @@ impl Emulator {
         }
         // Fewer than 2^32 runs fit in memory, each with its trace.
         let index = u32::try_from(self.runs.len()).unwrap_or(u32::MAX);
-        let run = self.recorder.take_run(index);
+        let mut run = self.recorder.take_run(index);
+        run.run_id = self.run_id;
         self.stats.trace_dropped += run.dropped;
         self.runs.push(run);
         self.stats.runs_finished += 1;
@@ -689,6 +752,7 @@ mod tests {
         let boot = Frame::Heartbeat(Heartbeat {
             state: NodeState::BootUp,
             counter: 0,
+            run_id: 1,
             faults: FaultFlags::NONE,
         })
         .encode(NodeId::CONTROLLER);

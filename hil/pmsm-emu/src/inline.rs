@@ -248,10 +248,11 @@ mod tests {
         pmsm_protocol::controller_rx_filters(node)
     }
 
-    fn heartbeat(state: NodeState, counter: u32) -> RawFrame {
+    fn heartbeat(state: NodeState, counter: u16) -> RawFrame {
         Frame::Heartbeat(Heartbeat {
             state,
             counter,
+            run_id: 1,
             faults: pmsm_protocol::FaultFlags::NONE,
         })
         .encode(NodeId::CONTROLLER)

@@ -30,7 +30,7 @@
 //! })?;
 //! let node = drive.config().node;
 //! let mut sent: Vec<RawFrame> = Vec::new();
-//! let boot = Heartbeat { state: NodeState::BootUp, counter: 0, faults: FaultFlags::NONE };
+//! let boot = Heartbeat { state: NodeState::BootUp, counter: 0, run_id: 7, faults: FaultFlags::NONE };
 //! let boot = Frame::Heartbeat(boot).encode(NodeId::CONTROLLER);
 //! drive.handle_frame(&boot, 0, &mut |f| { sent.push(*f); true })?;
 //! for k in 0..3u8 {
@@ -47,11 +47,12 @@
 //!     .collect();
 //! assert_eq!(feedbacks, [0, 1, 2]);
 //!
-//! let stopped = Heartbeat { state: NodeState::Stopped, counter: 1, faults: FaultFlags::NONE };
+//! let stopped = Heartbeat { state: NodeState::Stopped, counter: 1, run_id: 7, faults: FaultFlags::NONE };
 //! let stopped = Frame::Heartbeat(stopped).encode(NodeId::CONTROLLER);
 //! let ended = drive.handle_frame(&stopped, 0, &mut |_| true)?;
 //! assert_eq!(ended, Event::RunEnded);
 //! assert_eq!(drive.runs()[0].points.len(), 3);
+//! assert_eq!(drive.runs()[0].run_id, 7);
 //! # Ok(())
 //! # }
 //! ```
@@ -63,6 +64,7 @@ mod drive;
 mod error;
 mod inline;
 mod run;
+mod sink;
 pub mod trace;
 
 pub use config::{EmuConfig, EmuMode, DEFAULT_WATCHDOG_PERIODS, MAX_TRACE_CAPACITY};
@@ -75,4 +77,5 @@ pub use drive::{
 pub use error::EmuError;
 pub use inline::{InlineBus, InlineDrive, INLINE_QUEUE_CAPACITY};
 pub use run::{EmuHandle, EmuLimits, EmuReport};
+pub use sink::{FileTraceSink, TraceSink};
 pub use trace::{EmuRun, TruePoint};

@@ -90,10 +90,18 @@ struct Args {
     /// Command.
     #[arg(long, default_value_t = ZERO_VECTOR_GRACE_PERIODS)]
     zero_vector_grace_periods: f64,
-    /// Write the true-state trace of every run here (CSV), at each run's end
-    /// and at exit.
+    /// Write the true-state trace of every run into this one CSV: started
+    /// at launch, each run appended (fsync'd) at its end and the open one
+    /// at exit.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Write each run's true-state trace to a file of its own in this
+    /// (existing) directory, `run-<id>.csv` with the run id the
+    /// controller's boot-up announced, complete on disk (fsync'd) before
+    /// the drive acknowledges the run's end. What `pmsmctl experiment
+    /// paper --bus IFACE --emu-trace-dir DIR` reads.
+    #[arg(long, value_name = "DIR")]
+    trace_dir: Option<PathBuf>,
     /// Stop after this many seconds (wall clock), a positive number.
     #[arg(long, value_parser = parse_duration, allow_negative_numbers = true)]
     duration: Option<Duration>,
@@ -248,12 +256,13 @@ fn run(args: Args) -> Result<(), Failure> {
         watchdog_periods: args.watchdog_periods,
         vector_lifetime_periods: args.vector_lifetime_periods,
         zero_vector_grace_periods: args.zero_vector_grace_periods,
-        trace_capacity: if args.trace.is_some() {
+        trace_capacity: if args.trace.is_some() || args.trace_dir.is_some() {
             args.trace_capacity
         } else {
             0
         },
         trace_path: args.trace.clone(),
+        trace_dir: args.trace_dir.clone(),
         rt_priority: args.rt_priority,
         cpu: args.cpu,
         busy_poll: args.busy_poll,
@@ -342,6 +351,19 @@ fn run(args: Args) -> Result<(), Failure> {
         s.commands_outside_run,
         s.interface_down_events
     )?;
+    say!(
+        "pmsm-emu: run handshake: {} stopped heartbeats of another run id ignored, {} repeated \
+         stops acknowledged again, {} repeated boot-ups answered",
+        s.foreign_stops,
+        s.repeated_stops,
+        s.repeated_boot_ups
+    )?;
+    if let Some(d) = &args.trace_dir {
+        say!(
+            "pmsm-emu: a trace file per run (run-<id>.csv) in {}",
+            d.display()
+        )?;
+    }
     if let Some(p) = &args.trace {
         say!(
             "pmsm-emu: trace of {} run(s) in {}",

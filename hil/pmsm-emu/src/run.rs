@@ -3,7 +3,7 @@
 use crate::config::EmuMode;
 use crate::drive::{EmuStats, Emulator, Event};
 use crate::error::EmuError;
-use crate::trace::{write_runs_csv, EmuRun};
+use crate::trace::EmuRun;
 use pmsm_bus::{BusError, BusStats, CanBus, RawFrame};
 use pmsm_core::SAMPLE_PERIOD_S;
 use pmsm_sched::{RealtimeRequest, RealtimeSetup, ReportRefusals};
@@ -38,8 +38,8 @@ pub struct EmuReport {
 impl Emulator {
     /// Serves the bus until a limit, the stop flag or a closed bus ends it.
     /// Free-running, it wakes at least once a period for the watchdog and
-    /// the slow frames. The trace file (if configured) is written at each
-    /// run's end, before the run's end is acknowledged, and at exit.
+    /// the slow frames. Each run's trace (if configured) is saved at its
+    /// end, before the end is acknowledged, and the open run's at exit.
     pub fn run<B: CanBus>(
         &mut self,
         bus: &mut B,
@@ -177,8 +177,8 @@ impl Emulator {
         result.and(saved)
     }
 
-    /// One frame: handled, answered, and at a run's end the trace saved
-    /// before the end is acknowledged.
+    /// One frame: handled, answered, and at a run's end its trace saved
+    /// (complete on disk) before the end is acknowledged.
     fn serve<B: CanBus>(
         &mut self,
         bus: &mut B,
@@ -189,17 +189,6 @@ impl Emulator {
         if self.handle_frame(raw, now_ns, &mut send)? == Event::RunEnded {
             self.save_trace()?;
             self.acknowledge_stop(&mut send);
-        }
-        Ok(())
-    }
-
-    /// Writes every finished run to the configured trace file.
-    pub fn save_trace(&self) -> Result<(), EmuError> {
-        if let Some(path) = &self.config().trace_path {
-            write_runs_csv(path, self.runs()).map_err(|source| EmuError::Trace {
-                path: path.clone(),
-                source,
-            })?;
         }
         Ok(())
     }

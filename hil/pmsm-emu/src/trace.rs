@@ -1,5 +1,15 @@
 //! The true state the emulator records: it owns the plant, so it alone
 //! knows the motor's real speed, torque and flux.
+//!
+//! Two files take it. The run file (`--trace-dir DIR`: `DIR/run-<id>.csv`,
+//! [`run_file_name`]) holds one run, named and headed by its run id, and is
+//! complete on disk (written, fsync'd, renamed into place, the directory
+//! fsync'd) before the drive acknowledges the run's end: a reader that has
+//! the acknowledgement of run `id` reads that run's own rows, checked
+//! against its header ([`read_run_file`]). The multi-run file (`--trace
+//! FILE`) holds every run of the emulator in one CSV ([`write_csv`]), each
+//! run appended (and fsync'd) at its end; it is the file to compare or plot
+//! whole experiments with, not one a reader checks a run against.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -26,6 +36,10 @@ pub struct TruePoint {
 pub struct EmuRun {
     /// Runs of one emulator count from 0.
     pub index: u32,
+    /// The run id the controller's boot-up announced (0: none). The
+    /// multi-run CSV does not store it (it reads back as 0); the run file
+    /// does.
+    pub run_id: u16,
     /// One row per Command.
     pub points: Vec<TruePoint>,
     /// Samples not recorded because the trace was full.
@@ -39,15 +53,166 @@ const HEADER: &str = "run,k,time_s,speed_rpm,torque_em_nm,load_torque_nm,flux_wb
 pub fn write_csv(out: &mut dyn Write, runs: &[EmuRun]) -> std::io::Result<()> {
     writeln!(out, "{HEADER}")?;
     for run in runs {
-        for (k, p) in run.points.iter().enumerate() {
-            writeln!(
-                out,
-                "{},{},{:?},{:?},{:?},{:?},{:?}",
-                run.index, k, p.time_s, p.speed_rpm, p.torque_em_nm, p.load_torque_nm, p.flux_wb
-            )?;
-        }
+        write_rows(out, run)?;
     }
     Ok(())
+}
+
+/// The rows of one run, without a header.
+fn write_rows(out: &mut dyn Write, run: &EmuRun) -> std::io::Result<()> {
+    for (k, p) in run.points.iter().enumerate() {
+        writeln!(
+            out,
+            "{},{},{:?},{:?},{:?},{:?},{:?}",
+            run.index, k, p.time_s, p.speed_rpm, p.torque_em_nm, p.load_torque_nm, p.flux_wb
+        )?;
+    }
+    Ok(())
+}
+
+/// Starts the multi-run CSV at `path`: the header alone (replacing what
+/// was there), fsync'd.
+pub fn create_runs_csv(path: &Path) -> std::io::Result<()> {
+    refuse_directory(path)?;
+    let mut f = std::fs::File::create(path)?;
+    writeln!(f, "{HEADER}")?;
+    f.sync_all()
+}
+
+/// Appends one run's rows to the multi-run CSV [`create_runs_csv`]
+/// started, fsync'd: the cost of a run's end is that run's rows, whatever
+/// came before. A reader may see a run half appended; the run file is the
+/// one to check a run against.
+pub fn append_run_csv(path: &Path, run: &EmuRun) -> std::io::Result<()> {
+    let f = std::fs::OpenOptions::new().append(true).open(path)?;
+    let mut out = std::io::BufWriter::new(f);
+    write_rows(&mut out, run)?;
+    out.into_inner().map_err(|e| e.into_error())?.sync_data()
+}
+
+fn refuse_directory(path: &Path) -> std::io::Result<()> {
+    if path.is_dir() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::IsADirectory,
+            "is a directory",
+        ));
+    }
+    Ok(())
+}
+
+/// The run file of run `run_id` in a trace directory: `run-<id>.csv`,
+/// the id in decimal, five digits.
+pub fn run_file_name(run_id: u16) -> String {
+    format!("run-{run_id:05}.csv")
+}
+
+/// First line of a run file: its run id, index and row count.
+fn run_file_header(run: &EmuRun) -> String {
+    format!(
+        "# pmsm-emu run_id={} index={} rows={} dropped={}",
+        run.run_id,
+        run.index,
+        run.points.len(),
+        run.dropped
+    )
+}
+
+/// Writes `run` to `dir/run-<id>.csv` so that it is complete on disk when
+/// this returns: a temporary file written and fsync'd, renamed into place,
+/// the directory fsync'd (the rename itself durable). A reader never sees
+/// half a file. Returns the file's path.
+pub fn write_run_file(dir: &Path, run: &EmuRun) -> std::io::Result<PathBuf> {
+    let path = dir.join(run_file_name(run.run_id));
+    let tmp = dir.join(format!(".{}.tmp", run_file_name(run.run_id)));
+    let written = (|| {
+        let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        writeln!(f, "{}", run_file_header(run))?;
+        writeln!(f, "{HEADER}")?;
+        write_rows(&mut f, run)?;
+        f.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        std::fs::rename(&tmp, &path)?;
+        std::fs::File::open(dir)?.sync_all()
+    })();
+    if written.is_err() {
+        // Best effort: the error that matters is the write's.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.map(|()| path)
+}
+
+/// Checks, before any run, that `dir` is a directory a run file can be
+/// created in. Nothing is left behind.
+pub fn check_trace_dir(dir: &Path) -> std::io::Result<()> {
+    if !dir.is_dir() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::NotADirectory,
+            "is not a directory",
+        ));
+    }
+    let probe = dir.join(format!(".pmsm-emu-probe-{}.tmp", std::process::id()));
+    std::fs::File::create(&probe)?;
+    std::fs::remove_file(&probe)
+}
+
+/// Reads a run file written by [`write_run_file`]: its header's run id,
+/// and its rows, which must be as many as the header says and all of one
+/// run, numbered 0.. in order.
+pub fn read_run_file(path: &Path) -> Result<EmuRun, TraceParseError> {
+    let text = std::fs::read_to_string(path)?;
+    parse_run_file(&text)
+}
+
+/// Parses the text of a run file (see [`read_run_file`]).
+pub fn parse_run_file(text: &str) -> Result<EmuRun, TraceParseError> {
+    let bad = |line, reason| TraceParseError::Format { line, reason };
+    let (first, rest) = text.split_once('\n').ok_or(bad(1, "missing run header"))?;
+    let fields = first
+        .strip_prefix("# pmsm-emu ")
+        .ok_or(bad(1, "not a pmsm-emu run file header"))?;
+    let mut run_id = None;
+    let mut index = None;
+    let mut rows = None;
+    let mut dropped = None;
+    for field in fields.split(' ') {
+        let (key, value) = field
+            .split_once('=')
+            .ok_or(bad(1, "header field without ="))?;
+        let value: u64 = value
+            .parse()
+            .map_err(|_| bad(1, "header value not a number"))?;
+        match key {
+            "run_id" => run_id = u16::try_from(value).ok(),
+            "index" => index = u32::try_from(value).ok(),
+            "rows" => rows = Some(value),
+            "dropped" => dropped = Some(value),
+            _ => return Err(bad(1, "unknown header field")),
+        }
+    }
+    let (Some(run_id), Some(index), Some(rows), Some(dropped)) = (run_id, index, rows, dropped)
+    else {
+        return Err(bad(1, "header lacks run_id, index, rows or dropped"));
+    };
+    let mut runs = parse_runs_csv(rest).map_err(|e| match e {
+        TraceParseError::Format { line, reason } => bad(line + 1, reason),
+        other => other,
+    })?;
+    let mut run = match runs.len() {
+        0 => EmuRun {
+            index,
+            ..EmuRun::default()
+        },
+        1 => runs.remove(0),
+        _ => return Err(bad(1, "rows of more than one run")),
+    };
+    if run.index != index {
+        return Err(bad(1, "rows of another run index than the header's"));
+    }
+    if run.points.len() as u64 != rows {
+        return Err(bad(1, "fewer or more rows than the header says"));
+    }
+    run.run_id = run_id;
+    run.dropped = dropped;
+    Ok(run)
 }
 
 /// The CSV of [`write_csv`] as a string.
@@ -72,12 +237,7 @@ fn temporary_path(path: &Path) -> PathBuf {
 /// directory, in a directory where its temporary file can be created.
 /// Nothing is left behind.
 pub fn check_writable(path: &Path) -> std::io::Result<()> {
-    if path.is_dir() {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::IsADirectory,
-            "is a directory",
-        ));
-    }
+    refuse_directory(path)?;
     let tmp = temporary_path(path);
     std::fs::File::create(&tmp)?;
     std::fs::remove_file(&tmp)
@@ -86,12 +246,7 @@ pub fn check_writable(path: &Path) -> std::io::Result<()> {
 /// Writes the CSV atomically (temporary file, then rename): a reader never
 /// sees half a file. On failure the temporary file is removed.
 pub fn write_runs_csv(path: &Path, runs: &[EmuRun]) -> std::io::Result<()> {
-    if path.is_dir() {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::IsADirectory,
-            "is a directory",
-        ));
-    }
+    refuse_directory(path)?;
     let tmp = temporary_path(path);
     let written = (|| {
         let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
@@ -169,8 +324,7 @@ pub fn parse_runs_csv(text: &str) -> Result<Vec<EmuRun>, TraceParseError> {
         if runs.last().is_none_or(|r| r.index != run) {
             runs.push(EmuRun {
                 index: run,
-                points: Vec::new(),
-                dropped: 0,
+                ..EmuRun::default()
             });
         }
         let r = runs.last_mut().ok_or(bad("no run"))?;
@@ -200,12 +354,12 @@ mod tests {
             EmuRun {
                 index: 0,
                 points: vec![p(0, 1.0 / 3.0), p(1, 999.999_999_999_9)],
-                dropped: 0,
+                ..EmuRun::default()
             },
             EmuRun {
                 index: 1,
                 points: vec![p(0, -0.0)],
-                dropped: 0,
+                ..EmuRun::default()
             },
         ];
         let back = parse_runs_csv(&runs_to_csv(&runs)).unwrap();
@@ -215,6 +369,60 @@ mod tests {
         assert!(parse_runs_csv(&bad).is_err());
         let backwards = format!("{HEADER}\n1,0,1,2,3,4,5\n0,0,1,2,3,4,5\n");
         assert!(parse_runs_csv(&backwards).is_err());
+
+        // Appended run by run, the multi-run file is the same text.
+        let dir = std::env::temp_dir().join(format!("pmsm-emu-append-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("all.csv");
+        create_runs_csv(&file).unwrap();
+        for run in &runs {
+            append_run_csv(&file, run).unwrap();
+        }
+        assert_eq!(std::fs::read_to_string(&file).unwrap(), runs_to_csv(&runs));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_run_file_carries_its_run_id_and_is_checked_against_its_header() {
+        let dir = std::env::temp_dir().join(format!("pmsm-emu-runfile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        check_trace_dir(&dir).unwrap();
+        assert!(check_trace_dir(&dir.join("missing")).is_err());
+        let point = TruePoint {
+            sequence: 0,
+            time_s: 0.0,
+            speed_rpm: 1.5,
+            torque_em_nm: 0.25,
+            load_torque_nm: 0.0,
+            flux_wb: 0.1,
+        };
+        let run = EmuRun {
+            index: 3,
+            run_id: 4660,
+            points: vec![point; 3],
+            dropped: 0,
+        };
+        let path = write_run_file(&dir, &run).unwrap();
+        assert_eq!(path, dir.join("run-04660.csv"));
+        let back = read_run_file(&path).unwrap();
+        assert_eq!(back.run_id, 4660);
+        assert_eq!(back.points.len(), 3);
+        assert_eq!(back.index, 3);
+        // Only the run file is left: no temporary.
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, [std::ffi::OsString::from("run-04660.csv")]);
+        // A row missing, a second run, a header that lies: refused.
+        let text = std::fs::read_to_string(&path).unwrap();
+        let short = text.rsplitn(3, '\n').nth(2).unwrap().to_owned() + "\n";
+        assert!(parse_run_file(&short).is_err());
+        assert!(parse_run_file(&text.replace("rows=3", "rows=4")).is_err());
+        assert!(parse_run_file(&(text.clone() + "4,0,0.0,1.5,0.25,0.0,0.1\n")).is_err());
+        assert!(parse_run_file(&text.replace("# pmsm-emu", "# other")).is_err());
+        assert!(parse_run_file("").is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

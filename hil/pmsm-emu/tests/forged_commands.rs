@@ -26,6 +26,7 @@ fn heartbeat(state: NodeState) -> RawFrame {
     Frame::Heartbeat(Heartbeat {
         state,
         counter: 0,
+        run_id: 1,
         faults: pmsm_protocol::FaultFlags::NONE,
     })
     .encode(NodeId::CONTROLLER)

@@ -35,6 +35,7 @@ fn booted(mut e: Emulator) -> Emulator {
     let boot = Frame::Heartbeat(Heartbeat {
         state: NodeState::BootUp,
         counter: 0,
+        run_id: 1,
         faults: pmsm_protocol::FaultFlags::NONE,
     })
     .encode(NodeId::CONTROLLER);
@@ -292,6 +293,7 @@ fn the_controllers_stop_leaves_the_gates_off() {
     let stopped = Frame::Heartbeat(Heartbeat {
         state: NodeState::Stopped,
         counter: 0,
+        run_id: 1,
         faults: pmsm_protocol::FaultFlags::NONE,
     })
     .encode(NodeId::CONTROLLER);

@@ -47,6 +47,7 @@ fn boot(e: &mut Emulator) {
     let hb = Heartbeat {
         state: NodeState::BootUp,
         counter: 0,
+        run_id: 1,
         faults: FaultFlags::NONE,
     };
     feed(e, &Frame::Heartbeat(hb).encode(NodeId::CONTROLLER));

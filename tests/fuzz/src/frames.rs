@@ -104,7 +104,8 @@ pub enum AnyMessage {
     },
     Heartbeat {
         state: u8,
-        counter: u32,
+        counter: u16,
+        run_id: u16,
         faults: u8,
     },
 }
@@ -196,6 +197,7 @@ impl AnyMessage {
             AnyMessage::Heartbeat {
                 state,
                 counter,
+                run_id,
                 faults,
             } => Frame::Heartbeat(Heartbeat {
                 state: [
@@ -205,6 +207,7 @@ impl AnyMessage {
                     NodeState::PreOperational,
                 ][usize::from(state % 4)],
                 counter,
+                run_id,
                 faults: FaultFlags::from_bits(faults & FaultFlags::ALL.bits())
                     .expect("masked to the defined bits"),
             }),

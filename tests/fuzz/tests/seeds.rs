@@ -89,6 +89,7 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
             Heartbeat {
                 state: NodeState::Operational,
                 counter: 12,
+                run_id: 0,
                 faults: FaultFlags::NONE,
             }
             .into(),
@@ -99,6 +100,7 @@ fn frame_seeds() -> Vec<(String, RawFrame)> {
             Heartbeat {
                 state: NodeState::Stopped,
                 counter: 3,
+                run_id: 0,
                 faults: FaultFlags::WATCHDOG,
             }
             .into(),
@@ -420,6 +422,7 @@ fn emulator_session(free_running: bool) -> Vec<u8> {
         Heartbeat {
             state,
             counter: 0,
+            run_id: 0,
             faults: FaultFlags::NONE,
         }
         .encode_for(NodeId::CONTROLLER)

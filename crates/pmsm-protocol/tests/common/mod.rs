@@ -104,13 +104,18 @@ pub fn node_state() -> impl Strategy<Value = NodeState> {
 }
 
 pub fn heartbeat() -> impl Strategy<Value = Heartbeat> {
-    (node_state(), any::<u32>(), 0u8..=FaultFlags::ALL.bits()).prop_map(|(state, counter, f)| {
-        Heartbeat {
+    (
+        node_state(),
+        any::<u16>(),
+        any::<u16>(),
+        0u8..=FaultFlags::ALL.bits(),
+    )
+        .prop_map(|(state, counter, run_id, f)| Heartbeat {
             state,
             counter,
+            run_id,
             faults: FaultFlags::from_bits(f).unwrap_or(FaultFlags::NONE),
-        }
-    })
+        })
 }
 
 pub fn frame() -> impl Strategy<Value = Frame> {

@@ -48,15 +48,20 @@ pub struct PaperArgs {
     /// (same trace, a thread hand-off per period slower);
     /// `none` = plant and controller in this process (offline); a SocketCAN
     /// interface such as `vcan0` = the loop against a separate
-    /// `pmsm-emu --mode lockstep --bus vcan0 --trace PATH` (pass the same
-    /// PATH as --emu-trace). HIL runs the nominal load instant only.
+    /// `pmsm-emu --mode lockstep --bus vcan0 --trace-dir DIR` (pass the
+    /// same DIR as --emu-trace-dir). HIL runs the nominal load instant only.
     #[arg(long, value_name = "BUS", default_value = "sim", value_parser = BusSpec::from_str)]
     pub bus: BusSpec,
-    /// The emulator's true-state trace: with a SocketCAN bus, the file
-    /// `pmsm-emu --trace` writes (read back after each run); with `sim`,
-    /// written here in the same format.
+    /// With `sim` or `sim-threaded`: write the emulator's true-state trace
+    /// of every run here, in the format of `pmsm-emu --trace` (each run
+    /// appended at its end).
     #[arg(long, value_name = "PATH")]
     pub emu_trace: Option<PathBuf>,
+    /// With a SocketCAN bus: the directory `pmsm-emu --trace-dir` writes a
+    /// file per run into; after each run the file of that run's id is read
+    /// and checked (its run id, a row per period the loop ran).
+    #[arg(long, value_name = "DIR")]
+    pub emu_trace_dir: Option<PathBuf>,
     /// Periods from a sample to the start of the vector decided on it: 1
     /// (the paper's timing) or 2 (the real-time loop's two-sample
     /// pipeline, with the DTC's delay compensation on; docs/control.md).

@@ -73,6 +73,7 @@ impl TrueStateRecorder {
             index,
             points,
             dropped,
+            run_id: 0,
         }
     }
 }

@@ -30,6 +30,15 @@ pub struct EmuStats {
     pub runs_started: u64,
     /// Runs ended, each with its trace.
     pub runs_finished: u64,
+    /// Controller heartbeats "stopped" whose run id was not the run's
+    /// (another run's, stale or forged): ignored, the run went on.
+    pub foreign_stops: u64,
+    /// Controller heartbeats "stopped" for the run that had just ended
+    /// (its acknowledgement not heard): acknowledged again.
+    pub repeated_stops: u64,
+    /// Boot-up heartbeats of the open run's own id: answered again,
+    /// nothing reset.
+    pub repeated_boot_ups: u64,
     /// Frames put on the bus.
     pub frames_sent: u64,
     /// Sends the bus refused (queue full).
