@@ -507,7 +507,9 @@ fn read_acknowledged_run(
     let run = pmsm_emu::trace::read_run_file(&path).map_err(|e| {
         RunError::transport(
             format!(
-                "reading the trace of run {} ({}), which the drive acknowledged",
+                "reading the trace of run {} ({}) after the acknowledgement of its end (a drive \
+                 acknowledges only once the file is complete: one that is not there or not whole \
+                 was not acknowledged by the drive)",
                 stats.run_id,
                 path.display()
             ),
