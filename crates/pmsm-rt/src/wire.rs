@@ -392,7 +392,11 @@ impl<B: CanBus> Core<'_, B> {
         }
         let wait = shutdown_wait(&self.config, self.stats.periods);
         self.stats.shutdown_wait = wait;
-        let deadline = Instant::now() + wait;
+        // A wait too long for the clock is one without end.
+        let now = Instant::now();
+        let deadline = now
+            .checked_add(wait)
+            .unwrap_or_else(|| now + Duration::from_secs(u64::from(u32::MAX)));
         let run_id = self.run_id;
         self.stats.drive_acknowledged_stop = self
             .wait_for_drive_heartbeat(NodeState::Stopped, deadline, |h| {
@@ -406,15 +410,9 @@ impl<B: CanBus> Core<'_, B> {
 /// `periods` periods: `shutdown_timeout + periods *
 /// shutdown_timeout_per_period` (saturating).
 pub fn shutdown_wait(config: &crate::RtConfig, periods: u64) -> Duration {
-    let per = config.shutdown_timeout_per_period;
-    let grows = u32::try_from(periods)
-        .ok()
-        .and_then(|p| per.checked_mul(p))
-        .unwrap_or(if per.is_zero() {
-            Duration::ZERO
-        } else {
-            Duration::MAX
-        });
+    let per_ns = config.shutdown_timeout_per_period.as_nanos();
+    let grows_ns = per_ns.saturating_mul(u128::from(periods));
+    let grows = Duration::from_nanos(u64::try_from(grows_ns).unwrap_or(u64::MAX));
     config.shutdown_timeout.saturating_add(grows)
 }
 
@@ -458,7 +456,8 @@ mod run_id_tests {
             shutdown_wait(&config, 12_001),
             Duration::from_micros(3_200_100)
         );
-        assert_eq!(shutdown_wait(&config, u64::MAX), Duration::MAX);
+        let far = shutdown_wait(&config, u64::MAX);
+        assert_eq!(far, Duration::from_secs(2) + Duration::from_nanos(u64::MAX));
         let flat = crate::RtConfig::lockstep();
         assert_eq!(shutdown_wait(&flat, u64::MAX), flat.shutdown_timeout);
     }
