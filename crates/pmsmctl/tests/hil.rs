@@ -73,3 +73,26 @@ fn interface_needs_the_emulator_trace_and_says_why() {
     assert!(err.contains("--emu-trace"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn each_bus_takes_its_own_trace_option_and_says_which() {
+    // An interface reads a directory of run files, not one trace file.
+    let out = pmsmctl(&[
+        "experiment",
+        "paper",
+        "--bus",
+        "vcan0",
+        "--emu-trace",
+        "emu.csv",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr(&out);
+    assert!(err.contains("--emu-trace-dir DIR"), "{err}");
+    assert!(err.contains("--trace-dir DIR"), "{err}");
+    // The in-process buses write one file; a directory is refused.
+    let out = pmsmctl(&["experiment", "paper", "--emu-trace-dir", "runs"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr(&out);
+    assert!(err.contains("--emu-trace PATH"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
