@@ -8,8 +8,9 @@
 # During the vcan run a third process forges "stopped" heartbeats with cansend: the
 # controller's (0x700) and the drive's (0x701), with run id 0xDEAD, in the first run (after
 # its 2000th Command) and again later. They are not of the run going on: the drive counts
-# and ignores them, the loop too, and the result is the right one (the trace identical to
-# the in-process one). Only if 0xDEAD happened to be the run's own id (1 in 65 535 a run)
+# and ignores them (cargo test -p pmsm-emu --test run_handshake checks the counts; killed
+# at the end, the emulator prints none here), the loop too, and the result is the right
+# one: the trace identical to the in-process one. Only if 0xDEAD happened to be the run's own id (1 in 65 535 a run)
 # may the run fail instead, and then only with the clear "ended run" error. The verdict
 # goes to $out/forgery.txt for check-hil-vcan.sh.
 set -u
@@ -67,11 +68,11 @@ if [ "$vcan_status" -ne 0 ]; then
     cat "$out/emu.txt"
     fail "pmsmctl over $iface (exit $vcan_status)"
 fi
-ignored=$(sed -n 's/.* \([0-9][0-9]*\) stopped heartbeats of another run id ignored.*/\1/p' \
-    "$out/emu.txt")
-[ "${ignored:-0}" -ge 1 ] || fail "the drive did not count the forged stopped heartbeats"
 runs=$(ls "$out/runs" | grep -c '^run-[0-9]*\.csv$')
-echo "hil-vcan: $runs run files in the trace directory; the drive ignored $ignored forged stops"
+in_trace=$(cut -d, -f1 "$out/emu-vcan.csv" | sed 1d | uniq | wc -l)
+[ "$runs" -ge 1 ] && [ "$runs" -eq "$in_trace" ] ||
+    fail "$runs run files in the trace directory, $in_trace runs in the emulator's trace"
+echo "hil-vcan: $runs run files in the trace directory, one per run"
 
 pmsmctl experiment paper --bus sim --emu-trace "$out/emu-sim.csv" \
     --json "$out/sim.json" >"$out/pmsmctl-sim.txt" 2>"$out/pmsmctl-sim.err" ||
@@ -81,7 +82,7 @@ rows=$(wc -l <"$out/emu-vcan.csv")
 [ "$rows" -gt 12000 ] || fail "the vcan trace has only $rows lines"
 cmp "$out/emu-vcan.csv" "$out/emu-sim.csv" || fail "the vcan trace differs from the in-process one"
 echo "hil-vcan: $((rows - 1)) trace rows identical over $iface and in process"
-echo "right-result: $ignored forged stopped heartbeats ignored, $((rows - 1)) rows identical" \
+echo "right-result: $(wc -l <"$out/forged.txt") forgeries during the runs, $((rows - 1)) rows identical" \
     >"$out/forgery.txt"
 echo "hil-vcan: lockstep over $iface (two processes):"
 grep '^hil ' "$out/pmsmctl-vcan.txt"
