@@ -121,9 +121,9 @@ pub const ACK_WAIT_BASE: Duration = Duration::from_secs(5);
 
 /// The part of that wait per period the run ran (one trace row each): a
 /// row is about 100 bytes of CSV; under qemu TCG the emulator wrote about
-/// 20 us per row (0.2 s for a run of 12 001 rows), so 100 us leaves five
+/// 20 us per row (0.2 s for a run of 12 000 rows), so 100 us leaves five
 /// times that. The wait is `ACK_WAIT_BASE + periods * ACK_WAIT_PER_PERIOD`
-/// (6.2 s for the paper's 12 001 periods).
+/// (6.2 s for the paper's 12 000 periods).
 pub const ACK_WAIT_PER_PERIOD: Duration = Duration::from_micros(100);
 
 /// What the last run measured about its transport.
