@@ -62,7 +62,7 @@ pub(crate) struct Health {
     pub(crate) last_heartbeat_period: u64,
     /// The counter of the drive's last heartbeat (a lower one is a drive
     /// that started again).
-    pub(crate) drive_heartbeat_counter: Option<u32>,
+    pub(crate) drive_heartbeat_counter: Option<u16>,
     /// The drive's watchdog-trip count of its last DriveStatus.
     pub(crate) drive_watchdog_trips: Option<u8>,
     /// A fault the frames of this period showed.
@@ -121,7 +121,9 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) pending_load: Option<PendingLoad>,
     pub(crate) load_sequence: u8,
     pub(crate) command_sequence: u8,
-    pub(crate) heartbeat_counter: u32,
+    pub(crate) heartbeat_counter: u16,
+    /// The run id of this loop's run (never 0), in its heartbeats.
+    pub(crate) run_id: u16,
     pub(crate) stop: Option<StopReason>,
     /// Two-sample schedule: a Feedback that answered the Command just sent
     /// and arrived while the loop still waited for the previous one; it is
@@ -191,6 +193,9 @@ impl<'m, B: CanBus> Core<'m, B> {
             load_sequence: 0,
             command_sequence: 0,
             heartbeat_counter: 0,
+            run_id: config
+                .run_id
+                .map_or_else(crate::wire::draw_run_id, |id| id.get()),
             stop: None,
             early_feedback: None,
             unanswered_last: None,

@@ -16,10 +16,20 @@ use std::time::{Duration, Instant};
 /// A heartbeat of the drive, as the loop read it.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct DriveHeartbeat {
-    pub(crate) state: NodeState,
+    pub(crate) heartbeat: Heartbeat,
     /// Its boot-up on start (counter 0), or a counter lower than the last
     /// one: the drive started again.
     pub(crate) restarted: bool,
+}
+
+/// Whether a drive's heartbeat counter went from `before` to `now`
+/// backwards, as a restarted drive's does. The counter wraps from 65535 to
+/// 1 (0 is the boot-up's alone): a step from the top 256 values to the
+/// bottom 256 is that wrap, seen across at most 255 lost heartbeats (25 s
+/// at one per 100 ms, far past `heartbeat-lost`), not a restart.
+pub(crate) fn counter_went_back(before: u16, now: u16) -> bool {
+    let wrapped = before >= 0xFF00 && now <= 0x00FF;
+    now < before && !wrapped
 }
 
 /// What waiting for the due Feedback gave.
@@ -84,6 +94,7 @@ impl<B: CanBus> Core<'_, B> {
         let hb = Heartbeat {
             state,
             counter: self.heartbeat_counter,
+            run_id: self.run_id,
             faults: FaultFlags::NONE,
         };
         self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
@@ -119,16 +130,22 @@ impl<B: CanBus> Core<'_, B> {
                 self.stats.drive_heartbeats += 1;
                 self.health.last_heartbeat_period = self.period;
                 // A node's first heartbeat, its boot-up on start, carries
-                // counter 0; its counter never goes back otherwise
-                // (docs/protocol.md, "Heartbeat").
-                let restarted = (h.state == NodeState::BootUp && h.counter == 0)
-                    || self
+                // counter 0 and no run; its counter never goes back
+                // otherwise (docs/protocol.md, "Heartbeat"). A heartbeat
+                // of another run is not this drive's run at all (counted
+                // where a run id is awaited): its counter says nothing.
+                let restarted = if h.run_id == 0 || h.run_id == self.run_id {
+                    let went_back = self
                         .health
                         .drive_heartbeat_counter
-                        .is_some_and(|before| h.counter < before);
-                self.health.drive_heartbeat_counter = Some(h.counter);
+                        .is_some_and(|before| counter_went_back(before, h.counter));
+                    self.health.drive_heartbeat_counter = Some(h.counter);
+                    (h.state == NodeState::BootUp && h.counter == 0) || went_back
+                } else {
+                    false
+                };
                 return Some(DriveHeartbeat {
-                    state: h.state,
+                    heartbeat: h,
                     restarted,
                 });
             }
@@ -296,13 +313,34 @@ impl<B: CanBus> Core<'_, B> {
                     return Wait::Lost;
                 }
                 Ok((node, frame)) => {
-                    if self.handle_other(node, frame).is_some_and(|h| h.restarted) {
-                        self.on_drive_restart();
+                    if let Some(h) = self.handle_other(node, frame) {
+                        // A drive's "stopped" of this run ends it whatever
+                        // its counter says (a forged one may carry any):
+                        // the run is void, and announcing ourselves again
+                        // would open a new one on the drive.
+                        if !self.on_drive_heartbeat_in_run(&h.heartbeat) && h.restarted {
+                            self.on_drive_restart();
+                        }
                     }
                 }
                 Err(e) => self.stats.count_bad_frame(&e),
             }
         }
+    }
+
+    /// Lockstep: a drive's "stopped" of this run while it runs means the
+    /// drive has ended it (it answers only a "stopped" of the run's id,
+    /// which this loop sends only after its last period): the loop ends
+    /// with the period (`StopReason::DriveEndedRun`) instead of waiting
+    /// out every period's Feedback timeout. `true` if it ended the run.
+    fn on_drive_heartbeat_in_run(&mut self, h: &Heartbeat) -> bool {
+        let ended = self.config.mode == RtMode::Lockstep
+            && h.state == NodeState::Stopped
+            && h.run_id == self.run_id;
+        if ended {
+            self.stop.get_or_insert(StopReason::DriveEndedRun);
+        }
+        ended
     }
 
     /// The next frame before `deadline_ns` (busy-polling if configured);
@@ -343,7 +381,7 @@ impl<B: CanBus> Core<'_, B> {
         &mut self,
         ours: NodeState,
         deadline: Instant,
-        accept: impl Fn(NodeState) -> bool,
+        accept: impl Fn(&Heartbeat) -> bool,
     ) -> Result<bool, RtError> {
         let mut resend_at = Instant::now();
         loop {
@@ -357,16 +395,29 @@ impl<B: CanBus> Core<'_, B> {
             }
             match self.bus.recv_deadline(resend_at.min(deadline)) {
                 Ok(Some(raw)) => match Frame::decode(&raw) {
-                    Ok((node, frame)) => match self.handle_other(node, frame) {
-                        // A drive that just started (its boot-up) missed
-                        // our boot-up: announce again now and wait for its
-                        // answer.
-                        Some(h) if h.restarted && ours == NodeState::BootUp => {
-                            resend_at = Instant::now();
+                    Ok((node, frame)) => {
+                        if let Some(DriveHeartbeat {
+                            heartbeat: h,
+                            restarted,
+                        }) = self.handle_other(node, frame)
+                        {
+                            if accept(&h) {
+                                return Ok(true);
+                            }
+                            // A drive that just started (its boot-up) missed
+                            // our boot-up: announce again now and wait for
+                            // its answer.
+                            if restarted && ours == NodeState::BootUp {
+                                resend_at = Instant::now();
+                            }
+                            let other_run =
+                                matches!(h.state, NodeState::BootUp | NodeState::Stopped)
+                                    && h.run_id != self.run_id;
+                            if other_run {
+                                self.stats.foreign_run_heartbeats += 1;
+                            }
                         }
-                        Some(h) if accept(h.state) => return Ok(true),
-                        _ => {}
-                    },
+                    }
                     Err(e) => self.stats.count_bad_frame(&e),
                 },
                 Ok(None) => {}
@@ -375,15 +426,18 @@ impl<B: CanBus> Core<'_, B> {
         }
     }
 
-    /// Boot-up handshake: our heartbeat (boot-up) tells the drive a run
-    /// begins; its heartbeat answers. Lockstep insists on the drive's
-    /// boot-up answer (it resets the emulator's run), free-running takes
-    /// any heartbeat of the drive.
+    /// Boot-up handshake: our heartbeat (boot-up, with the run id) tells
+    /// the drive a run begins; its heartbeat answers. Lockstep insists on
+    /// the drive's boot-up answer echoing our run id (it resets the
+    /// emulator's run: an answer to another run's boot-up is not ours),
+    /// free-running takes any heartbeat of the drive.
     pub(crate) fn startup(&mut self) -> Result<(), RtError> {
         let lockstep = self.config.mode == RtMode::Lockstep;
         let deadline = Instant::now() + self.config.startup_timeout;
-        let answered = self.wait_for_drive_heartbeat(NodeState::BootUp, deadline, |s| {
-            !lockstep || s == NodeState::BootUp
+        let run_id = self.run_id;
+        self.stats.run_id = run_id;
+        let answered = self.wait_for_drive_heartbeat(NodeState::BootUp, deadline, |h| {
+            !lockstep || (h.state == NodeState::BootUp && h.run_id == run_id)
         })?;
         if !answered {
             return Err(RtError::DriveNotResponding {
@@ -396,7 +450,9 @@ impl<B: CanBus> Core<'_, B> {
 
     /// End of run: in free-running one last disabled Command (the drive
     /// turns its gates off at once), then our heartbeat "stopped",
-    /// acknowledged by the drive's "stopped".
+    /// acknowledged by the drive's "stopped" echoing our run id (one of
+    /// another run id is counted and ignored). The wait grows with the
+    /// run: `shutdown_timeout + periods * shutdown_timeout_per_period`.
     pub(crate) fn shutdown(&mut self) {
         if self.stop == Some(StopReason::BusClosed) || self.bus_closed {
             return;
@@ -406,9 +462,102 @@ impl<B: CanBus> Core<'_, B> {
             self.guard.sent(c.sequence, c.vector, c.enable);
             self.send(Frame::Command(c), self.node());
         }
-        let deadline = Instant::now() + self.config.shutdown_timeout;
+        let wait = shutdown_wait(&self.config, self.stats.periods);
+        self.stats.shutdown_wait = wait;
+        // A wait too long for the clock is one without end.
+        let now = Instant::now();
+        let deadline = now
+            .checked_add(wait)
+            .unwrap_or_else(|| now + Duration::from_secs(u64::from(u32::MAX)));
+        let run_id = self.run_id;
         self.stats.drive_acknowledged_stop = self
-            .wait_for_drive_heartbeat(NodeState::Stopped, deadline, |s| s == NodeState::Stopped)
+            .wait_for_drive_heartbeat(NodeState::Stopped, deadline, |h| {
+                h.state == NodeState::Stopped && h.run_id == run_id
+            })
             .unwrap_or(false);
+    }
+}
+
+/// How long the loop waits for the drive's acknowledgement of a run of
+/// `periods` periods: `shutdown_timeout + periods *
+/// shutdown_timeout_per_period` (saturating).
+pub fn shutdown_wait(config: &crate::RtConfig, periods: u64) -> Duration {
+    let per_ns = config.shutdown_timeout_per_period.as_nanos();
+    let grows_ns = per_ns.saturating_mul(u128::from(periods));
+    let grows = Duration::from_nanos(u64::try_from(grows_ns).unwrap_or(u64::MAX));
+    config.shutdown_timeout.saturating_add(grows)
+}
+
+/// A run id for a loop not given one: never 0, and unlike the last run's
+/// of this process or of another one started at another instant (the
+/// clock's nanoseconds, the process id and a per-process counter, mixed).
+pub(crate) fn draw_run_id() -> u16 {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static DRAWN: AtomicU64 = AtomicU64::new(0);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    let mut x = nanos
+        ^ u64::from(std::process::id()).rotate_left(32)
+        ^ DRAWN
+            .fetch_add(1, Ordering::Relaxed)
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    // splitmix64's finaliser: every input bit moves every output bit.
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^= x >> 31;
+    match x as u16 {
+        0 => 1,
+        id => id,
+    }
+}
+
+#[cfg(test)]
+mod run_id_tests {
+    use super::*;
+
+    #[test]
+    fn a_counter_that_wraps_is_not_a_restart_and_one_that_goes_back_is() {
+        assert!(!counter_went_back(41, 42));
+        assert!(!counter_went_back(65_535, 1), "the wrap skips 0");
+        assert!(
+            !counter_went_back(65_400, 30),
+            "a wrap across lost heartbeats"
+        );
+        assert!(
+            counter_went_back(42, 1),
+            "a restarted drive counts from 1 again"
+        );
+        assert!(counter_went_back(40_000, 3));
+        assert!(!counter_went_back(7, 7));
+    }
+
+    #[test]
+    fn the_acknowledgement_wait_grows_with_the_run() {
+        let config = crate::RtConfig {
+            shutdown_timeout: Duration::from_secs(2),
+            shutdown_timeout_per_period: Duration::from_micros(100),
+            ..crate::RtConfig::lockstep()
+        };
+        assert_eq!(shutdown_wait(&config, 0), Duration::from_secs(2));
+        assert_eq!(
+            shutdown_wait(&config, 12_001),
+            Duration::from_micros(3_200_100)
+        );
+        let far = shutdown_wait(&config, u64::MAX);
+        assert_eq!(far, Duration::from_secs(2) + Duration::from_nanos(u64::MAX));
+        let flat = crate::RtConfig::lockstep();
+        assert_eq!(shutdown_wait(&flat, u64::MAX), flat.shutdown_timeout);
+    }
+
+    #[test]
+    fn drawn_run_ids_are_never_zero_and_differ() {
+        let ids: Vec<u16> = (0..64).map(|_| draw_run_id()).collect();
+        assert!(ids.iter().all(|&id| id != 0));
+        let mut distinct = ids.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        // 64 draws from 65 535 values: a repeat or two at most by chance.
+        assert!(distinct.len() >= 60, "{ids:?}");
     }
 }

@@ -196,7 +196,9 @@ fn a_reordered_feedback_is_lost_in_its_period_and_rejected_after() {
     assert!(reorders >= 20, "{:?}", r.drive_bus);
     // Its own period gave up on it; when it came, after the next one, it
     // answered no Command in flight: late (an older sequence), never used.
-    assert!(r.stats.lost_feedback >= reorders, "{:?}", r.stats);
+    // The last one may be held past the run's end, where no period waits
+    // for it.
+    assert!(r.stats.lost_feedback + 1 >= reorders, "{:?}", r.stats);
     assert!(
         r.stats.late_feedback + r.stats.stale_feedback >= reorders - 1,
         "{reorders} reordered: {:?}",
