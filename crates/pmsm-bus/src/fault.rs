@@ -531,9 +531,186 @@ impl<B: CanBus, H: FaultHook> CanBus for FaultyBus<B, H> {
     }
 }
 
+/// A [`CanBus`] whose received frames pass through the seeded faults of a
+/// [`SeededFaults`] before the caller sees them: the receiving side of a
+/// wire whose sender cannot be wrapped in a [`FaultyBus`] (a drive served
+/// inline, on the caller's own thread). Dropped, duplicated, reordered
+/// (held until the next frame received, then given after it), changed in
+/// length or payload, and followed by foreign frames, as [`FaultyBus`]
+/// does it on the sending side, with the same counters. Delays need the
+/// sender's clock and are refused. Storage is allocated once, here.
+pub struct FaultyReceive<B: CanBus> {
+    inner: B,
+    hook: SeededFaults,
+    /// Frames ready for the caller, in order.
+    ready: std::collections::VecDeque<RawFrame>,
+    held: Option<RawFrame>,
+    faults: BusStats,
+}
+
+impl<B: CanBus> FaultyReceive<B> {
+    /// Wraps `inner`; refuses faults with a delay.
+    pub fn new(inner: B, hook: SeededFaults) -> Result<FaultyReceive<B>, BusError> {
+        if hook.config().delay.is_some() && hook.config().delay_probability > 0.0 {
+            return Err(BusError::InvalidConfig {
+                reason: "delays need the sender's clock: wrap the sender in a FaultyBus",
+            });
+        }
+        Ok(FaultyReceive {
+            inner,
+            hook,
+            // A frame, its duplicate, a held one and a flood behind them.
+            ready: std::collections::VecDeque::with_capacity(3 + MAX_FLOOD_FRAMES as usize),
+            held: None,
+            faults: BusStats::default(),
+        })
+    }
+
+    /// The wrapped bus.
+    pub fn inner(&self) -> &B {
+        &self.inner
+    }
+
+    /// Puts one received frame through the faults.
+    fn take(&mut self, frame: RawFrame) {
+        let mut faulted = frame;
+        let action = self.hook.on_frame(&mut faulted);
+        faulted.len = faulted.len.min(8);
+        faulted.id &= pmsm_protocol::raw::MAX_STANDARD_ID;
+        if faulted.len != frame.len {
+            self.faults.fault_length_changes += 1;
+        } else if faulted != frame {
+            self.faults.fault_corruptions += 1;
+        }
+        match action {
+            FaultAction::Drop => self.faults.fault_drops += 1,
+            FaultAction::Reorder if self.held.is_none() => {
+                self.faults.fault_reorders += 1;
+                self.held = Some(faulted);
+            }
+            FaultAction::Duplicate => {
+                self.faults.fault_duplicates += 1;
+                self.give(faulted);
+                self.ready.push_back(faulted);
+            }
+            // Delays are refused at construction.
+            FaultAction::Deliver | FaultAction::Delay(_) | FaultAction::Reorder => {
+                self.give(faulted)
+            }
+        }
+        while let Some(foreign) = self.hook.next_foreign_frame() {
+            self.faults.fault_flood_frames += 1;
+            self.ready.push_back(foreign);
+        }
+    }
+
+    /// `frame` for the caller, then the one held back, if any.
+    fn give(&mut self, frame: RawFrame) {
+        self.ready.push_back(frame);
+        if let Some(held) = self.held.take() {
+            self.ready.push_back(held);
+        }
+    }
+}
+
+impl<B: CanBus> CanBus for FaultyReceive<B> {
+    fn medium(&self) -> BusMedium {
+        self.inner.medium()
+    }
+
+    fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
+        self.inner.send(frame)
+    }
+
+    fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
+        loop {
+            if let Some(frame) = self.ready.pop_front() {
+                return Ok(Some(frame));
+            }
+            match self.inner.try_recv()? {
+                Some(frame) => self.take(frame),
+                None => return Ok(None),
+            }
+        }
+    }
+
+    fn recv_deadline(&mut self, deadline: Instant) -> Result<Option<RawFrame>, BusError> {
+        loop {
+            if let Some(frame) = self.ready.pop_front() {
+                return Ok(Some(frame));
+            }
+            match self.inner.recv_deadline(deadline)? {
+                Some(frame) => self.take(frame),
+                None => return Ok(None),
+            }
+        }
+    }
+
+    fn stats(&self) -> BusStats {
+        let mut s = self.inner.stats();
+        s += self.faults;
+        s
+    }
+
+    fn take_events(&mut self) -> crate::BusEvents {
+        self.inner.take_events()
+    }
+
+    fn condition(&self) -> crate::BusCondition {
+        self.inner.condition()
+    }
+
+    fn answers_inline(&self) -> bool {
+        self.inner.answers_inline()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Frames 0..n from one in-process endpoint to another, received
+    /// through `FaultyReceive` with `spec`: the payload's first byte of
+    /// each frame the receiver got, in order, and its counters.
+    fn received_through(spec: &str, n: u8) -> (Vec<u8>, BusStats) {
+        let bus = crate::InProcessBus::new(crate::InProcessConfig::default());
+        let mut tx = bus.endpoint(&[]);
+        let rx = bus.endpoint(&[]);
+        let hook = SeededFaults::new(spec.parse().unwrap()).unwrap();
+        let mut rx = FaultyReceive::new(rx, hook).unwrap();
+        for i in 0..n {
+            tx.send(&RawFrame::new(0x100, &[i, 0, 0, 0]).unwrap())
+                .unwrap();
+        }
+        let mut got = Vec::new();
+        while let Some(f) = rx.try_recv().unwrap() {
+            got.push(f.data[0]);
+        }
+        (got, rx.stats())
+    }
+
+    #[test]
+    fn faults_on_the_receiving_side_act_as_on_the_sending_side() {
+        let (got, stats) = received_through("seed=1", 5);
+        assert_eq!(got, [0, 1, 2, 3, 4]);
+        assert_eq!(stats.fault_drops + stats.fault_reorders, 0);
+        // Every frame duplicated.
+        let (got, stats) = received_through("duplicate=1,seed=1", 3);
+        assert_eq!(got, [0, 0, 1, 1, 2, 2]);
+        assert_eq!(stats.fault_duplicates, 3);
+        // Every frame held while none is: each odd one comes first.
+        let (got, stats) = received_through("reorder=1,seed=1", 4);
+        assert_eq!(got, [1, 0, 3, 2]);
+        assert_eq!(stats.fault_reorders, 2);
+        // A silence window of frames 2 and 3 (numbered from 1).
+        let (got, stats) = received_through("silence=2+2,seed=1", 5);
+        assert_eq!(got, [0, 3, 4]);
+        assert_eq!(stats.fault_drops, 2);
+        // Delays need the sender's clock.
+        let bus = crate::InProcessBus::new(crate::InProcessConfig::default());
+        let hook = SeededFaults::new("delay=1@2periods,seed=1".parse().unwrap()).unwrap();
+        assert!(FaultyReceive::new(bus.endpoint(&[]), hook).is_err());
+    }
 
     #[test]
     fn xorshift_is_reproducible_and_spread() {

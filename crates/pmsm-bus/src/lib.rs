@@ -60,8 +60,8 @@ mod timing;
 pub use error::BusError;
 pub use events::{decode_error_frame, BusCondition, BusEvents};
 pub use fault::{
-    FaultAction, FaultConfig, FaultHook, FaultyBus, SeededFaults, SilenceWindow, XorShift64,
-    MAX_FLOOD_FRAMES,
+    FaultAction, FaultConfig, FaultHook, FaultyBus, FaultyReceive, SeededFaults, SilenceWindow,
+    XorShift64, MAX_FLOOD_FRAMES,
 };
 pub use fault_spec::{FaultSpecError, FAULT_SPEC_KEYS};
 pub use ifname::{check_interface_name, MAX_IFNAME_LEN};

@@ -1,14 +1,17 @@
-//! Frame faults on the drive's sends (a seeded `FaultConfig` spec, as
+//! Frame faults on the drive's frames (a seeded `FaultConfig` spec, as
 //! `pmsm-emu --inject` and `pmsmd --inject` take it) against the real loop
-//! in lockstep on the in-process bus: for each kind what the loop detects
+//! in lockstep, the drive served inline (`pmsm_emu::InlineBus`) and the
+//! faults on the loop's side of the wire (`pmsm_bus::FaultyReceive`): the
+//! same frames and faults as on a drive's sends, and a result that only the
+//! seed decides, however busy the host. For each kind what the loop detects
 //! (the counter or the code of docs/faults.md) and, where the fault allows
 //! it, that the speed loop keeps control (the true speed's band at
 //! 1000 rpm, from the emulator's trace).
 
 mod common;
 
-use pmsm_bus::{BusStats, FaultConfig, FaultyBus, InProcessBus, InProcessConfig, SeededFaults};
-use pmsm_emu::EmuLimits;
+use pmsm_bus::{BusStats, FaultConfig, FaultyReceive, SeededFaults};
+use pmsm_emu::InlineBus;
 use pmsm_protocol::{can_id, Function};
 use pmsm_rt::{
     controller_filters, FaultCode, LoopState, LoopStats, Request, RtConfig, RtLoop, Telemetry,
@@ -23,7 +26,7 @@ struct Run {
     /// The state of the last period.
     state: LoopState,
     telemetry: Vec<Telemetry>,
-    /// The drive's endpoint counters: what the faults did.
+    /// The loop's bus counters, with what the faults did.
     drive_bus: BusStats,
     /// Largest |true speed - 1000 rpm| from `band_from_s` on.
     band_rpm: f64,
@@ -48,33 +51,32 @@ fn run(
 ) -> Run {
     let config: FaultConfig = spec.parse().expect("a valid spec");
     let rt = RtConfig {
-        // Lost frames cost the wait: short in lockstep (the emulator
-        // answers in microseconds; a late answer only counts as lost).
-        feedback_timeout: Duration::from_millis(2),
+        // The drive is served inline, on the loop's thread, and the faults
+        // act on the loop's side of the wire: a Feedback is there before
+        // the loop waits for it or it is lost (nothing comes late but what
+        // the faults hold back), however busy the host. So the wait is
+        // short and the losses are the seed's alone.
+        feedback_timeout: Duration::from_micros(100),
         max_periods: Some(periods),
         telemetry_capacity: periods as usize + 100,
+        // A client clears the fault while the loop runs: at real time, so
+        // that the loop cannot end before a held-off test thread does it.
+        pace: clear_at.map(|_| 1.0),
         ..RtConfig::lockstep()
     };
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
     let emulator = pmsm_emu::Emulator::new(pmsm_emu::EmuConfig {
         node: rt.node,
         trace_capacity: periods as usize + 100,
         ..common::lockstep_emu()
     })
     .unwrap();
-    let faults = SeededFaults::new(config).unwrap();
-    let emu_endpoint = bus.endpoint(&emulator.rx_filters());
-    let emu = emulator
-        .spawn(FaultyBus::new(emu_endpoint, faults), EmuLimits::default())
-        .unwrap();
-    let loop_bus = if loop_hears_all {
-        bus.endpoint(&[])
+    let filters = if loop_hears_all {
+        Vec::new()
     } else {
-        bus.endpoint(&controller_filters(rt.node))
+        controller_filters(rt.node).to_vec()
     };
+    let (inline, drive) = InlineBus::new(emulator, &filters).unwrap();
+    let loop_bus = FaultyReceive::new(inline, SeededFaults::new(config).unwrap()).unwrap();
     let rt = RtLoop::new(rt, loop_bus, common::drive_controller()).unwrap();
     let telemetry = rt.telemetry();
     let c = rt.commander();
@@ -95,7 +97,10 @@ fn run(
     }
     let state = handle.state();
     let stats = handle.join().unwrap();
-    let report = emu.finish().unwrap();
+    let report = drive
+        .take_report()
+        .expect("the bus is dropped with the loop")
+        .unwrap();
     let band_rpm: f64 = report
         .runs
         .iter()
@@ -113,18 +118,18 @@ fn run(
         stats.bad_frames,
         stats.stale_drive_status,
         (
-            report.bus.fault_drops,
-            report.bus.fault_duplicates,
-            report.bus.fault_reorders,
-            report.bus.fault_length_changes,
-            report.bus.fault_flood_frames
+            stats.bus.fault_drops,
+            stats.bus.fault_duplicates,
+            stats.bus.fault_reorders,
+            stats.bus.fault_length_changes,
+            stats.bus.fault_flood_frames
         )
     );
     Run {
+        drive_bus: stats.bus,
         stats,
         state,
         telemetry: telemetry.try_iter().collect(),
-        drive_bus: report.bus,
         band_rpm,
     }
 }
