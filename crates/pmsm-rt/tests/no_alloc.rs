@@ -238,13 +238,18 @@ fn run_window<B: CanBus + 'static>(
     c.send(4, Request::ClearFaults).unwrap();
     c.send(5, Request::Enable).unwrap();
     let mut seen = 0;
-    while handle.periods_done() < to {
+    // At least once, while still counting: a host that held this thread
+    // off may bring it here only after the loop passed `to`.
+    loop {
         seen = seen.max(reader.status().periods);
         let end = flight.written();
         let copy = flight
             .copy(end.saturating_sub(2_000), end, &mut window)
             .unwrap();
         flight_copied += copy.copied;
+        if handle.periods_done() >= to {
+            break;
+        }
         std::thread::sleep(Duration::from_millis(1));
     }
     let after = ALLOCATIONS.load(Ordering::SeqCst);
