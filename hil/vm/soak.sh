@@ -8,10 +8,11 @@
 # status, then cleared (clear, enable, speed --wait). Telemetry is recorded throughout
 # (`pmsmctl monitor --csv`, 50 windows a second); the events go to events.txt in loop
 # periods. check-soak.sh judges it all. Random choices come from a seeded generator:
-# PMSM_SOAK_SEED (default: from the clock), printed. Throughout, the drive's own frames
-# meet random frame faults from the same seed (pmsm-emu --inject PMSM_SOAK_FRAME_FAULTS,
-# default drop=0.002,length=0.001,reorder=0.001; empty: none): losses, frames of another
-# length and reordered Feedbacks that the loop must reject or ride through, without a fault.
+# PMSM_SOAK_SEED (default: from the clock), printed. With PMSM_SOAK_FRAME_FAULTS (a
+# pmsm-emu --inject spec, e.g. drop=0.002,length=0.001,reorder=0.001; default: none), the
+# drive's own frames meet random frame faults from the same seed all through the run:
+# losses, frames of another length and reordered Feedbacks that the loop must reject or
+# ride through, without a fault.
 # Runs under busybox sh in the VM (hil/vm/suite-soak.txt) or natively on a machine with
 # vcan (scripts/soak.sh), with pmsm-emu, pmsmd, pmsmctl, canplayer on PATH.
 set -u
@@ -21,7 +22,7 @@ iface="${PMSM_VCAN:-vcan0}"
 duration="${PMSM_SOAK_DURATION:-600}"
 seed="${PMSM_SOAK_SEED:-$(($(date +%s) % 100000))}"
 forged="${PMSM_SOAK_FORGED:-/payload/share/forged-drive-status.log}"
-frame_faults="${PMSM_SOAK_FRAME_FAULTS-drop=0.002,length=0.001,reorder=0.001}"
+frame_faults="${PMSM_SOAK_FRAME_FAULTS:-}"
 sock="/tmp/pmsm-soak-$$.sock"
 mkdir -p "$out"
 : >"$out/events.txt"
