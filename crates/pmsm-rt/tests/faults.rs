@@ -7,8 +7,7 @@
 mod common;
 
 use pmsm_bus::{
-    BusCondition, BusError, BusEvents, BusMedium, BusStats, CanBus, InProcessBus, InProcessConfig,
-    InProcessEndpoint, RawFrame, XorShift64,
+    FaultConfig, FaultyReceive, InProcessBus, InProcessConfig, InProcessEndpoint, SeededFaults,
 };
 use pmsm_core::VoltageVector;
 use pmsm_emu::{DcBusInjection, EmuConfig, EmuLimits, FaultInjection, InlineBus};
@@ -347,67 +346,6 @@ fn a_closed_bus_is_a_fault_the_loop_stays_up_in_until_stopped() {
     assert_eq!(stats.stop_reason, StopReason::StopCommand);
 }
 
-/// The loop's side of a wire that loses each frame from the drive with
-/// probability `loss` (seeded): it takes them off the bus it wraps and
-/// drops some before the loop sees them. Every other call is the inner
-/// bus's.
-struct LossyReceive<B> {
-    inner: B,
-    loss: f64,
-    random: XorShift64,
-}
-
-impl<B: CanBus> LossyReceive<B> {
-    fn keep(&mut self, frame: Option<RawFrame>) -> Option<RawFrame> {
-        frame.filter(|_| self.random.next_f64() >= self.loss)
-    }
-}
-
-impl<B: CanBus> CanBus for LossyReceive<B> {
-    fn send(&mut self, frame: &RawFrame) -> Result<(), BusError> {
-        self.inner.send(frame)
-    }
-    fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
-        loop {
-            match self.inner.try_recv()? {
-                None => return Ok(None),
-                frame => {
-                    if let Some(kept) = self.keep(frame) {
-                        return Ok(Some(kept));
-                    }
-                }
-            }
-        }
-    }
-    fn recv_deadline(&mut self, deadline: Instant) -> Result<Option<RawFrame>, BusError> {
-        loop {
-            match self.inner.recv_deadline(deadline)? {
-                None => return Ok(None),
-                frame => {
-                    if let Some(kept) = self.keep(frame) {
-                        return Ok(Some(kept));
-                    }
-                }
-            }
-        }
-    }
-    fn stats(&self) -> BusStats {
-        self.inner.stats()
-    }
-    fn medium(&self) -> BusMedium {
-        self.inner.medium()
-    }
-    fn take_events(&mut self) -> BusEvents {
-        self.inner.take_events()
-    }
-    fn condition(&self) -> BusCondition {
-        self.inner.condition()
-    }
-    fn answers_inline(&self) -> bool {
-        self.inner.answers_inline()
-    }
-}
-
 /// A lockstep run at 1000 rpm, each frame the drive sends (Feedback,
 /// DriveStatus, LoadFeedback, Heartbeat) lost with `loss`: the largest
 /// |true speed - 1000 rpm| from 0.1 s on (the emulator's true-state
@@ -431,11 +369,13 @@ fn speed_band_under_loss(loss: f64, seed: u64) -> (f64, u64) {
     })
     .unwrap();
     let (inline, drive) = InlineBus::new(emulator, &controller_filters(rt.node)).unwrap();
-    let loop_bus = LossyReceive {
-        inner: inline,
-        loss,
-        random: XorShift64::new(seed),
-    };
+    let faults = SeededFaults::new(FaultConfig {
+        drop_probability: loss,
+        seed,
+        ..FaultConfig::default()
+    })
+    .unwrap();
+    let loop_bus = FaultyReceive::new(inline, faults).unwrap();
     let rt = RtLoop::new(rt, loop_bus, common::drive_controller()).unwrap();
     let telemetry = rt.telemetry();
     let c = rt.commander();
