@@ -73,8 +73,14 @@ pub struct RtConfig {
     pub feedback_busy_poll: bool,
     /// Publish every n-th period's telemetry (>= 1).
     pub telemetry_decimation: u32,
-    /// Capacity of the telemetry channel (full => sample dropped, counted).
+    /// Capacity of the telemetry channel (full => sample dropped, counted,
+    /// unless `telemetry_hold` says to wait).
     pub telemetry_capacity: usize,
+    /// Lockstep only: when the telemetry channel is full, wait up to this
+    /// long for room before dropping the sample (counted). A simulation
+    /// with no deadline to keep (`pace: None`) trades its speed for a
+    /// complete stream; a real-time loop never waits (`None`).
+    pub telemetry_hold: Option<Duration>,
     /// Capacity of the command channel.
     pub command_capacity: usize,
     /// Stop by itself after this many Commands (periods run).
@@ -169,6 +175,7 @@ impl Default for RtConfig {
             feedback_busy_poll: false,
             telemetry_decimation: 1,
             telemetry_capacity: 4096,
+            telemetry_hold: None,
             command_capacity: 64,
             max_periods: None,
             max_speed_rpm: 3000.0,
@@ -254,6 +261,9 @@ impl RtConfig {
         }
         if !(self.bus_bitrate_bps.is_finite() && self.bus_bitrate_bps > 0.0) {
             return bad("bus_bitrate_bps must be finite and positive");
+        }
+        if self.telemetry_hold.is_some() && self.mode != RtMode::Lockstep {
+            return bad("telemetry_hold is for lockstep only: a real-time loop never waits");
         }
         if self.pace.is_some_and(|p| !(p.is_finite() && p > 0.0)) {
             return bad("pace must be finite and positive (None: as fast as it computes)");

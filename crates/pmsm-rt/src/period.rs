@@ -444,8 +444,8 @@ impl<B: CanBus> Core<'_, B> {
     }
 
     /// Telemetry of every `telemetry_decimation`-th period by `try_send`
-    /// (a full channel drops it, counted), and the period count for the
-    /// handle.
+    /// (a full channel drops it, counted, unless `telemetry_hold` lets a
+    /// lockstep loop wait for room), and the period count for the handle.
     fn publish(
         &mut self,
         k: u64,
@@ -482,11 +482,19 @@ impl<B: CanBus> Core<'_, B> {
                 warnings: self.faults.warnings,
                 first_fault: self.faults.first,
             };
-            match self.telemetry.try_send(t) {
-                Ok(()) => self.stats.telemetry_sent += 1,
-                Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-                    self.stats.telemetry_dropped += 1
-                }
+            let sent = match self.telemetry.try_send(t) {
+                Ok(()) => true,
+                // Lockstep with a hold: no deadline is missed by waiting.
+                Err(TrySendError::Full(t)) => self
+                    .config
+                    .telemetry_hold
+                    .is_some_and(|hold| self.telemetry.send_timeout(t, hold).is_ok()),
+                Err(TrySendError::Disconnected(_)) => false,
+            };
+            if sent {
+                self.stats.telemetry_sent += 1
+            } else {
+                self.stats.telemetry_dropped += 1
             }
         }
         self.board.store_periods(self.stats.periods);

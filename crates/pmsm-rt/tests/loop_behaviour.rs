@@ -404,3 +404,47 @@ fn a_safe_state_longer_than_the_unpowered_coast_bound_is_not_coasted_through() {
     assert_eq!(stats.auto_reenables, 1);
     assert_eq!(stats.periods, stats.controller_steps + stats.lost_feedback);
 }
+
+#[test]
+fn a_telemetry_hold_waits_for_a_slow_reader_and_loses_nothing() {
+    // A channel of 8 samples and a reader that takes one sample per
+    // millisecond: without a hold the unpaced loop drops most of them,
+    // with one it waits and every period's sample arrives, in order.
+    let run = |hold: Option<Duration>| {
+        let rt = RtConfig {
+            max_periods: Some(400),
+            telemetry_capacity: 8,
+            telemetry_hold: hold,
+            ..RtConfig::lockstep()
+        };
+        let rig = common::rig(rt, common::lockstep_emu(), EmuLimits::default());
+        let telemetry = rig.rt.telemetry();
+        let handle = rig.rt.start().unwrap();
+        let mut periods = Vec::new();
+        while let Ok(t) = telemetry.recv_timeout(Duration::from_secs(5)) {
+            periods.push(t.period);
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let stats = handle.join().unwrap();
+        let _ = rig.emu.finish();
+        (stats, periods)
+    };
+    let (held, periods) = run(Some(Duration::from_secs(5)));
+    assert_eq!(held.telemetry_dropped, 0);
+    assert_eq!(held.telemetry_sent, 400);
+    assert_eq!(periods, (0..400).collect::<Vec<u64>>());
+    let (unheld, periods) = run(None);
+    assert!(unheld.telemetry_dropped > 0, "{unheld:?}");
+    assert_eq!(unheld.telemetry_sent + unheld.telemetry_dropped, 400);
+    assert_eq!(periods.len() as u64, unheld.telemetry_sent);
+}
+
+#[test]
+fn a_real_time_loop_refuses_a_telemetry_hold() {
+    let rt = RtConfig {
+        telemetry_hold: Some(Duration::from_millis(1)),
+        ..RtConfig::default()
+    };
+    let e = rt.validate().unwrap_err();
+    assert!(e.to_string().contains("telemetry_hold"), "{e}");
+}

@@ -10,6 +10,11 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
+/// Longest the loop, the fan-out or a subscription waits at one point for
+/// a reader at `pace = "max"` before it drops (and counts) what did not
+/// fit: a stalled client costs the run this once, never a hang.
+pub const TELEMETRY_HOLD: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// Everything `pmsmd` runs from. `Default` is the embedded drive (`sim`)
 /// at real-time pace, the paper's FTC+FTDO controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
@@ -564,6 +569,16 @@ impl Config {
             (Some(2), _) | (None, DriveMode::Can) => ActuationDelay::TwoSample,
             _ => ActuationDelay::OneSample,
         }
+    }
+
+    /// How long the telemetry chain may hold the loop for a slow reader:
+    /// only the embedded drive at `pace = "max"`, which has no schedule to
+    /// keep, so a stream there is complete whatever the host's load
+    /// (docs/service.md, "Telemetry"). `None`: readers that fall behind
+    /// lose samples, counted; the loop never waits.
+    pub fn telemetry_hold(&self) -> Option<std::time::Duration> {
+        (self.drive.mode == DriveMode::Sim && self.drive.pace == Pace::Max)
+            .then_some(TELEMETRY_HOLD)
     }
 
     /// Checks every value; the daemon only runs a validated configuration.

@@ -114,12 +114,16 @@ fn start_parts(config: &Config) -> Result<Parts, DaemonError> {
     } = drive;
     let link = LoopLink::start(config, bus)?;
     let cpu = config.realtime.cpu;
-    let fanout = Fanout::start(link.telemetry(), config.telemetry.broadcast_batches, cpu).map_err(
-        |source| DaemonError::Runtime {
-            what: "telemetry thread",
-            source,
-        },
-    )?;
+    let fanout = Fanout::start(
+        link.telemetry(),
+        config.telemetry.broadcast_batches,
+        config.telemetry_hold(),
+        cpu,
+    )
+    .map_err(|source| DaemonError::Runtime {
+        what: "telemetry thread",
+        source,
+    })?;
     Ok((
         link,
         fanout,

@@ -119,6 +119,7 @@ pub fn rt_config(config: &Config) -> Result<RtConfig, DaemonError> {
         quick_stop_decel_rpm_s: l.quick_stop_decel_rpm_s,
         nominal_dc_bus_v: crate::drive::sim::plant().dc_bus_v,
         telemetry_capacity: TELEMETRY_CAPACITY,
+        telemetry_hold: config.telemetry_hold(),
         telemetry_decimation: 1,
         flight_recorder_periods: config.flight_recorder.ring_periods(),
         // The daemon never ends on a bus fault: a closed bus is

@@ -2,8 +2,10 @@
 //! sample the loop publishes, in batches of at most a millisecond, and
 //! broadcasts them (`tokio::sync::broadcast`). A slow receiver loses whole
 //! batches (the broadcast overwrites them) and is told how many samples;
-//! the loop never waits for anyone. The thread also keeps the newest
-//! sample, which is fresher than the loop's status snapshot.
+//! the loop never waits for anyone, except with a hold (`pace = "max"`,
+//! no schedule to keep), where this thread waits for the slowest receiver
+//! and the loop for this thread. The thread also keeps the newest sample,
+//! which is fresher than the loop's status snapshot.
 
 use crate::sample::Sample;
 use crossbeam_channel::{Receiver, RecvTimeoutError};
@@ -65,13 +67,22 @@ pub struct Fanout {
 
 impl Fanout {
     /// Starts the thread on the loop's telemetry channel (off the loop's
-    /// CPU); `capacity` batches are kept for slow receivers.
+    /// CPU); `capacity` batches are kept for slow receivers. With `hold`,
+    /// a full broadcast waits up to that long for its slowest receiver
+    /// before it overwrites a batch.
     pub fn start(
         rx: Receiver<Telemetry>,
         capacity: usize,
+        hold: Option<Duration>,
         loop_cpu: Option<usize>,
     ) -> std::io::Result<Fanout> {
-        let (tx, _) = broadcast::channel(capacity.max(1));
+        let capacity = capacity.max(1);
+        let (tx, _) = broadcast::channel(capacity);
+        let hold = hold.map(|limit| Hold {
+            limit,
+            capacity,
+            gave_up: false,
+        });
         let view = Arc::new(Mutex::new(LoopView::default()));
         let stop = Arc::new(AtomicBool::new(false));
         let published = Arc::new(AtomicU64::new(0));
@@ -86,7 +97,7 @@ impl Fanout {
                 .name("pmsmd-telemetry".into())
                 .spawn(move || {
                     crate::affinity::exclude_cpu(loop_cpu);
-                    run(rx, tx, view, stop, published)
+                    run(rx, tx, view, stop, published, hold)
                 })?
         };
         Ok(Fanout {
@@ -137,6 +148,7 @@ fn run(
     view: Arc<Mutex<LoopView>>,
     stop: Arc<AtomicBool>,
     published: Arc<AtomicU64>,
+    mut hold: Option<Hold>,
 ) {
     let mut seq = 0u64;
     let mut gaps = 0u64;
@@ -181,8 +193,44 @@ fn run(
         });
         seq = batch.end_seq();
         let end = batch.samples.last().map_or(0, |s| s.period + 1);
+        if let Some(h) = hold.as_mut() {
+            h.wait_for_room(&tx, &stop);
+        }
         // No receiver is fine: nobody subscribed.
         let _ = tx.send(batch);
         published.store(end, Ordering::Release);
+    }
+}
+
+/// Waiting for the slowest receiver before a batch would be overwritten.
+struct Hold {
+    limit: Duration,
+    capacity: usize,
+    /// The last wait ran out: a receiver that is not reading at all must
+    /// not cost every batch the whole limit, so the thread waits again only
+    /// once the broadcast has drained to half.
+    gave_up: bool,
+}
+
+impl Hold {
+    fn wait_for_room(&mut self, tx: &broadcast::Sender<Arc<Batch>>, stop: &AtomicBool) {
+        if self.gave_up {
+            if tx.len() > self.capacity / 2 {
+                return;
+            }
+            self.gave_up = false;
+        }
+        let until = Instant::now() + self.limit;
+        while tx.receiver_count() > 0 && tx.len() >= self.capacity {
+            if Instant::now() >= until || stop.load(Ordering::Relaxed) {
+                self.gave_up = true;
+                tracing::warn!(
+                    "a telemetry reader took no batch for {:?}: it loses samples (counted)",
+                    self.limit
+                );
+                return;
+            }
+            std::thread::sleep(Duration::from_micros(100));
+        }
     }
 }

@@ -1,6 +1,8 @@
 //! `subscribe` / `unsubscribe`: this connection's telemetry stream,
 //! decimated to its rate. Windows that do not fit the connection's queue
-//! are dropped and counted in the next window's `lost`.
+//! are dropped and counted in the next window's `lost`; with a hold
+//! (`pace = "max"`) a window waits for room first, so the loop runs no
+//! faster than the client reads.
 
 use super::CmdResult;
 use crate::connection::ConnectionState;
@@ -37,6 +39,7 @@ pub fn subscribe(
     let mut rx = shared.fanout.subscribe();
     let mut shutdown = shared.shutdown.subscribe();
     let out = conn.out.clone();
+    let mut hold = shared.config.telemetry_hold();
     // The reply is queued before the first window: this task only starts
     // sending after the dispatcher has queued it.
     let gate = conn.reply_gate();
@@ -58,14 +61,14 @@ pub fn subscribe(
             };
             match received {
                 // A client that does not read costs no decimation.
-                Ok(batch) if out.capacity() == 0 => decimator.skip_batch(&batch),
+                Ok(batch) if hold.is_none() && out.capacity() == 0 => decimator.skip_batch(&batch),
                 Ok(batch) => decimator.push_batch(&batch, &mut windows),
                 // Whole batches overwritten: the next batch's sequence
                 // number says how many samples.
                 Err(RecvError::Lagged(_)) => continue,
                 Err(RecvError::Closed) => return,
             }
-            if !send(&out, &mut decimator, &mut windows) {
+            if !send(&out, &mut decimator, &mut windows, &mut hold).await {
                 return;
             }
         }
@@ -78,12 +81,15 @@ pub fn unsubscribe(conn: &mut ConnectionState) -> CmdResult {
     Ok(Default::default())
 }
 
-/// Queues `windows`; one that does not fit is lost (counted). False when
-/// the connection is gone.
-fn send(
+/// Queues `windows`; one that does not fit is lost (counted), after a wait
+/// of up to `hold` for room. A wait that runs out ends the holding for this
+/// subscription: a client that stopped reading must not slow the loop
+/// again. False when the connection is gone.
+async fn send(
     out: &tokio::sync::mpsc::Sender<String>,
     decimator: &mut Decimator,
     windows: &mut Vec<pmsm_api::TelemetryWindow>,
+    hold: &mut Option<Duration>,
 ) -> bool {
     for w in windows.drain(..) {
         let samples = w.samples;
@@ -93,7 +99,17 @@ fn send(
         line.push('\n');
         match out.try_send(line) {
             Ok(()) => {}
-            Err(TrySendError::Full(_)) => decimator.note_lost(samples),
+            Err(TrySendError::Full(line)) => match *hold {
+                Some(limit) => match tokio::time::timeout(limit, out.send(line)).await {
+                    Ok(Ok(())) => {}
+                    Ok(Err(_)) => return false,
+                    Err(_) => {
+                        *hold = None;
+                        decimator.note_lost(samples);
+                    }
+                },
+                None => decimator.note_lost(samples),
+            },
             Err(TrySendError::Closed(_)) => return false,
         }
     }
