@@ -344,26 +344,6 @@ fn a_silent_drive_heartbeat_and_a_closed_bus_are_faults() {
     );
 }
 
-/// From FTC+FTDO (the one running), every ordered pair of the four
-/// controllers exactly once.
-const SWITCH_TOUR: [ControllerKind; 12] = {
-    use ControllerKind::*;
-    [
-        Pi,
-        PEso,
-        FtcFtdo,
-        FtcFtdoPlus,
-        Pi,
-        FtcFtdo,
-        PEso,
-        FtcFtdoPlus,
-        PEso,
-        Pi,
-        FtcFtdoPlus,
-        FtcFtdo,
-    ]
-};
-
 /// Largest torque-reference step a switch may make, N m: under the DTC's
 /// own torque ripple (+-0.5 N m at one sample of delay,
 /// docs/experiments.md), so the drive cannot tell.
@@ -376,13 +356,13 @@ const SWITCH_SPEED_BAND_RPM: f64 = 15.0;
 #[test]
 fn every_controller_switch_at_steady_state_is_bumpless() {
     // 1000 rpm, 2 N m from 0.2 s, FTC+FTDO; from 0.5 s a switch every
-    // 0.1 s along SWITCH_TOUR. The loop runs at real time and until this
+    // 0.1 s along ControllerKind::SWITCH_TOUR. The loop runs at real time and until this
     // thread stops it: unpaced, with an end of its own, it could finish
     // before a thread the host keeps waiting has sent the last switch.
     // The telemetry holds 3.3 s, twice what the tour needs.
     let spacing = 2000u64;
     let first = 10_000u64;
-    let end = first + spacing * SWITCH_TOUR.len() as u64;
+    let end = first + spacing * ControllerKind::SWITCH_TOUR.len() as u64;
     let rt = RtConfig {
         pace: Some(1.0),
         telemetry_capacity: 65_536,
@@ -398,7 +378,7 @@ fn every_controller_switch_at_steady_state_is_bumpless() {
     let motor = pmsm_core::MotorParams::PAPER_TABLE1;
     let mut switched = Vec::new();
     let mut from = ControllerKind::FtcFtdo;
-    for (i, kind) in SWITCH_TOUR.into_iter().enumerate() {
+    for (i, kind) in ControllerKind::SWITCH_TOUR.into_iter().enumerate() {
         wait_for_period(&handle, first + spacing * i as u64);
         let next = SpeedGains::default()
             .build(

@@ -83,25 +83,6 @@ fn te_ref_range_nm(windows: &[pmsm_api::TelemetryWindow]) -> (f64, f64) {
         })
 }
 
-/// From FTC+FTDO, every ordered pair of the four controllers exactly once.
-const SWITCH_TOUR: [ControllerKind; 12] = {
-    use ControllerKind::*;
-    [
-        Pi,
-        PEso,
-        FtcFtdo,
-        FtcFtdoPlus,
-        Pi,
-        FtcFtdo,
-        PEso,
-        FtcFtdoPlus,
-        PEso,
-        Pi,
-        FtcFtdoPlus,
-        FtcFtdo,
-    ]
-};
-
 #[test]
 fn enable_speed_load_status_subscribe_quick_stop_disable() {
     let dir = tempfile::tempdir().unwrap();
@@ -177,7 +158,7 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
     let mut from = ControllerKind::FtcFtdo;
     assert_eq!(c.status().unwrap().controller, from.to_string());
     let mut before = seen.clone();
-    for (i, name) in SWITCH_TOUR.into_iter().enumerate() {
+    for (i, name) in ControllerKind::SWITCH_TOUR.into_iter().enumerate() {
         let (lo_nm, hi_nm) = te_ref_range_nm(&before[before.len().saturating_sub(100)..]);
         // Every sample's Te* around the switch, from a recording.
         let recording = dir.path().join(format!("switch-{i}.csv"));

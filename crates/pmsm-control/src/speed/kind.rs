@@ -53,6 +53,27 @@ impl ControllerKind {
         ControllerKind::FtcFtdoPlus,
     ];
 
+    /// A tour of run-time switches that, from FTC+FTDO (the default),
+    /// makes every ordered pair of the four controllers exactly once and
+    /// ends where it began: what a test of the bumpless switch walks.
+    pub const SWITCH_TOUR: [ControllerKind; 12] = {
+        use ControllerKind::*;
+        [
+            Pi,
+            PEso,
+            FtcFtdo,
+            FtcFtdoPlus,
+            Pi,
+            FtcFtdo,
+            PEso,
+            FtcFtdoPlus,
+            PEso,
+            Pi,
+            FtcFtdoPlus,
+            FtcFtdo,
+        ]
+    };
+
     /// Name in JSON, TOML and on the command line.
     pub fn key(self) -> &'static str {
         match self {
@@ -178,6 +199,24 @@ mod tests {
     use super::*;
     use crate::speed::{Handover, SpeedController, SpeedLoopInput};
     use pmsm_core::SAMPLE_PERIOD_S;
+
+    #[test]
+    fn the_switch_tour_makes_every_ordered_pair_once_from_the_default() {
+        let mut from = ControllerKind::FtcFtdo;
+        let index = |k: ControllerKind| ControllerKind::ALL.iter().position(|&a| a == k).unwrap();
+        let mut made = [[false; 4]; 4];
+        for to in ControllerKind::SWITCH_TOUR {
+            assert_ne!(from, to, "a switch changes the controller");
+            let pair = &mut made[index(from)][index(to)];
+            assert!(!*pair, "{from:?} -> {to:?} twice");
+            *pair = true;
+            from = to;
+        }
+        // 12 distinct ordered pairs of 4 controllers without self-pairs:
+        // every one of them.
+        assert_eq!(ControllerKind::SWITCH_TOUR.len(), 4 * 3);
+        assert_eq!(from, ControllerKind::FtcFtdo);
+    }
 
     #[test]
     fn names_round_trip_and_every_kind_builds_with_the_given_limit() {
