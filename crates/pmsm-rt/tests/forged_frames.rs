@@ -6,22 +6,12 @@
 
 mod common;
 
-use pmsm_bus::{CanBus, FaultAction, FaultyBus, IdFilter, InProcessBus, InProcessConfig, RawFrame};
-use pmsm_emu::{EmuLimits, Emulator};
-use pmsm_protocol::{can_id, DriveStatus, Frame, Function, NodeId};
-use pmsm_rt::{controller_filters, FaultCode, LoopState, LoopStats, RtConfig, RtLoop};
-use std::time::{Duration, Instant};
+use common::forger::hear;
+use pmsm_bus::{CanBus, FaultAction, RawFrame};
+use pmsm_protocol::{DriveStatus, Frame, Function, NodeId};
+use pmsm_rt::{FaultCode, LoopState, LoopStats, RtConfig};
 
 const PERIODS: u64 = 2000;
-
-fn rt_config() -> RtConfig {
-    RtConfig {
-        feedback_timeout: Duration::from_millis(200),
-        max_periods: Some(PERIODS),
-        shutdown_timeout: Duration::from_millis(50),
-        ..RtConfig::lockstep()
-    }
-}
 
 /// A lockstep run at 500 rpm, enabled, with `hook` on the drive's sends
 /// and `forger` on its own endpoint (it hears Feedback and DriveStatus).
@@ -29,56 +19,12 @@ fn run(
     hook: impl FnMut(&mut RawFrame) -> FaultAction + Send + 'static,
     forger: impl FnOnce(pmsm_bus::InProcessEndpoint) + Send + 'static,
 ) -> (LoopStats, LoopState) {
-    let rt = rt_config();
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
-    let emulator = Emulator::new(common::lockstep_emu()).expect("emulator");
-    let emu_endpoint = FaultyBus::new(bus.endpoint(&emulator.rx_filters()), hook);
-    let emu = emulator
-        .spawn(emu_endpoint, EmuLimits::default())
-        .expect("emulator thread");
-    let forger_endpoint = bus.endpoint(&[
-        IdFilter::exact(can_id(Function::Feedback, rt.node)),
-        IdFilter::exact(can_id(Function::DriveStatus, rt.node)),
-    ]);
-    let forger = std::thread::spawn(move || forger(forger_endpoint));
-    std::thread::sleep(Duration::from_millis(50));
-    let endpoint = bus.endpoint(&controller_filters(rt.node));
-    let rt = RtLoop::new(rt, endpoint, common::drive_controller()).expect("loop");
-    let c = rt.commander();
-    c.set_speed(500.0).unwrap();
-    c.enable().unwrap();
-    let handle = rt.start().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while handle.periods_done() < PERIODS && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    // The state of the last period (a fault latches until cleared).
-    let state = handle.state();
-    let stats = handle.join().unwrap();
-    bus.close();
-    let _ = emu.finish();
-    let _ = forger.join();
-    (stats, state)
+    let r = common::forger::run_with_forger(PERIODS, &[], hook, forger);
+    (r.stats, r.state)
 }
 
 fn the_drive() -> NodeId {
     RtConfig::lockstep().node
-}
-
-/// The next frame of `function` the forger hears (within 10 s).
-fn hear(ep: &mut pmsm_bus::InProcessEndpoint, function: Function) -> Option<(RawFrame, Frame)> {
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while let Ok(Some(raw)) = ep.recv_deadline(deadline) {
-        if let Ok((_, frame)) = Frame::decode(&raw) {
-            if frame.function() == function {
-                return Some((raw, frame));
-            }
-        }
-    }
-    None
 }
 
 #[test]

@@ -6,11 +6,10 @@
 
 mod common;
 
-use pmsm_bus::{CanBus, FaultAction, FaultyBus, IdFilter, InProcessBus, InProcessConfig, RawFrame};
-use pmsm_emu::{EmuLimits, Emulator};
-use pmsm_protocol::{can_id, crc16, DriveStatus, Frame, Function, NodeId};
-use pmsm_rt::{controller_filters, FrameCounters, LoopStats, LoopStatus, RtConfig, RtLoop};
-use std::time::{Duration, Instant};
+use common::forger::hear;
+use pmsm_bus::{CanBus, FaultAction, IdFilter, RawFrame};
+use pmsm_protocol::{crc16, DriveStatus, Frame, Function, NodeId};
+use pmsm_rt::{FrameCounters, LoopStats, LoopStatus, RtConfig};
 
 const PERIODS: u64 = 3000;
 /// An id of no function of the protocol (function 0x12).
@@ -18,19 +17,6 @@ const UNKNOWN_ID: u16 = 0x123;
 
 fn drive() -> NodeId {
     RtConfig::lockstep().node
-}
-
-/// The next frame of `function` the forger hears (within 10 s).
-fn hear(ep: &mut pmsm_bus::InProcessEndpoint, function: Function) -> Option<(RawFrame, Frame)> {
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while let Ok(Some(raw)) = ep.recv_deadline(deadline) {
-        if let Ok((_, frame)) = Frame::decode(&raw) {
-            if frame.function() == function {
-                return Some((raw, frame));
-            }
-        }
-    }
-    None
 }
 
 /// One frame of each class, from what the forger hears of the drive.
@@ -103,48 +89,11 @@ fn drive_hook() -> impl FnMut(&mut RawFrame) -> FaultAction {
 }
 
 fn run() -> (LoopStats, LoopStatus) {
-    let rt = RtConfig {
-        feedback_timeout: Duration::from_millis(200),
-        max_periods: Some(PERIODS),
-        shutdown_timeout: Duration::from_millis(50),
-        ..RtConfig::lockstep()
-    };
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
-    let emulator = Emulator::new(common::lockstep_emu()).expect("emulator");
-    let emu_endpoint = FaultyBus::new(bus.endpoint(&emulator.rx_filters()), drive_hook());
-    let emu = emulator
-        .spawn(emu_endpoint, EmuLimits::default())
-        .expect("emulator thread");
-    let forger_endpoint = bus.endpoint(&[
-        IdFilter::exact(can_id(Function::Feedback, rt.node)),
-        IdFilter::exact(can_id(Function::DriveStatus, rt.node)),
-    ]);
-    let forger = std::thread::spawn(move || forge(forger_endpoint));
-    std::thread::sleep(Duration::from_millis(50));
     // The loop also hears the unknown id and node 9's heartbeat (a real
     // bus filter passes what the loop cannot rule out by id alone).
-    let mut filters = controller_filters(rt.node).to_vec();
-    filters.push(IdFilter::exact(UNKNOWN_ID));
-    filters.push(IdFilter::exact(0x709));
-    let endpoint = bus.endpoint(&filters);
-    let rt = RtLoop::new(rt, endpoint, common::drive_controller()).expect("loop");
-    let c = rt.commander();
-    c.set_speed(500.0).unwrap();
-    c.enable().unwrap();
-    let handle = rt.start().unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while handle.periods_done() < PERIODS && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let status = handle.status();
-    let stats = handle.join().unwrap();
-    bus.close();
-    let _ = emu.finish();
-    let _ = forger.join();
-    (stats, status)
+    let extra = [IdFilter::exact(UNKNOWN_ID), IdFilter::exact(0x709)];
+    let r = common::forger::run_with_forger(PERIODS, &extra, drive_hook(), forge);
+    (r.stats, r.status)
 }
 
 #[test]

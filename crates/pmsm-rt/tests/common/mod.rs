@@ -2,6 +2,8 @@
 //! in-process bus.
 #![allow(dead_code)]
 
+pub mod forger;
+
 use pmsm_bus::{InProcessBus, InProcessConfig, InProcessEndpoint};
 use pmsm_control::{ActuationDelay, DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
 use pmsm_emu::{EmuConfig, EmuHandle, EmuLimits, EmuMode, Emulator};
