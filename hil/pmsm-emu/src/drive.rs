@@ -81,6 +81,8 @@ pub struct Emulator {
     saved: usize,
     /// Where finished runs go before their end is acknowledged.
     sink: Option<Box<dyn TraceSink>>,
+    /// The open run `finish` closed (run id, rows), if any.
+    closed_by_finish: Option<(u16, usize)>,
     stats: EmuStats,
 }
 
@@ -147,6 +149,7 @@ impl Emulator {
             runs: Vec::new(),
             saved: 0,
             sink,
+            closed_by_finish: None,
             stats: EmuStats::default(),
             cfg,
         })
@@ -181,10 +184,20 @@ impl Emulator {
         self.runs
     }
 
-    /// Closes the present run, if it has any Command, as if the controller
-    /// had said "stopped".
+    /// Closes the present run, if it has any Command, as the controller's
+    /// "stopped" would, but marked not ended ([`EmuRun::ended`] false):
+    /// the drive stopped before the run did.
     pub fn finish(&mut self) {
-        self.finish_run();
+        if self.run.commands > 0 || !self.recorder.is_empty() {
+            self.closed_by_finish = Some((self.run_id, self.recorder.len()));
+        }
+        self.finish_run(false);
+    }
+
+    /// The run id and rows of the run [`Emulator::finish`] closed, if it
+    /// closed one (the run the drive stopped in the middle of).
+    pub fn closed_by_finish(&self) -> Option<(u16, usize)> {
+        self.closed_by_finish
     }
 
     /// Puts `sink` in place of the trace files of the configuration: each
@@ -662,7 +675,7 @@ impl Emulator {
                 // controller knows the DC bus before its first period. A
                 // run still open is cut short here (saved with the next).
                 if self.run.commands > 0 {
-                    self.finish_run();
+                    self.finish_run(false);
                 }
                 self.reset_run()?;
                 self.run.booted = true;
@@ -687,7 +700,7 @@ impl Emulator {
                 // The controller ended its run: gates off, trace out.
                 self.run.enabled = false;
                 self.relatch(InverterCommand::GatesOff)?;
-                self.finish_run();
+                self.finish_run(true);
                 self.reset_run()?;
                 Ok(Event::RunEnded)
             }
@@ -701,7 +714,8 @@ impl Emulator {
         self.send_heartbeat(NodeState::Stopped, send);
     }
 
-    fn finish_run(&mut self) {
+    /// Files the present run; `ended`: by the controller's "stopped".
+    fn finish_run(&mut self, ended: bool) {
         if self.run.commands == 0 && self.recorder.is_empty() {
             return;
         }
@@ -709,6 +723,7 @@ impl Emulator {
         let index = u32::try_from(self.runs.len()).unwrap_or(u32::MAX);
         let mut run = self.recorder.take_run(index);
         run.run_id = self.run_id;
+        run.ended = ended;
         self.stats.trace_dropped += run.dropped;
         self.runs.push(run);
         self.stats.runs_finished += 1;

@@ -2,9 +2,17 @@
 //! quick look at what it would put on a bus).
 
 //!
-//! Exit status: 0 when a limit or a closed bus ended the run (or whoever
-//! read the standard output closed it), 2 for a command line it refuses
-//! (checked before anything runs), 1 when the run itself failed.
+//! Exit status: 0 when a limit, a closed bus or SIGTERM/SIGINT ended the
+//! run (or whoever read the standard output closed it), 2 for a command
+//! line it refuses (checked before anything runs), 1 when the run itself
+//! failed.
+//!
+//! SIGTERM or SIGINT stops it cleanly: the serving loop sees the flag
+//! within its wake-up interval (a period free-running, 20 ms lockstep),
+//! the open run is closed and its trace saved marked incomplete
+//! (`ended=0` in its run file), the final counts go to stderr (and the
+//! summary to stdout, as at any end), exit 0. A second signal while that
+//! runs ends the process at once (exit 1).
 
 use anyhow::{anyhow, Context};
 use clap::{Parser, ValueEnum};
@@ -22,7 +30,8 @@ use pmsm_protocol::{BusBudget, BusKind, NodeId, TrafficPlan};
 use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -265,7 +274,68 @@ fn serve<B: CanBus>(
     }
 }
 
+/// SIGTERM and SIGINT set `stop` (and note which one came in `which`);
+/// a second one while `stop` is set exits at once, status 1.
+fn stop_on_signals(stop: &Arc<AtomicBool>, which: &Arc<AtomicUsize>) -> std::io::Result<()> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    for signal in [SIGTERM, SIGINT] {
+        // Registered first, so it sees the flag as it was before this
+        // signal's own handler below set it.
+        signal_hook::flag::register_conditional_shutdown(signal, 1, Arc::clone(stop))?;
+        signal_hook::flag::register_usize(signal, Arc::clone(which), signal as usize)?;
+        signal_hook::flag::register(signal, Arc::clone(stop))?;
+    }
+    Ok(())
+}
+
+fn signal_name(signal: usize) -> &'static str {
+    match i32::try_from(signal) {
+        Ok(signal_hook::consts::SIGTERM) => "SIGTERM",
+        Ok(signal_hook::consts::SIGINT) => "SIGINT",
+        _ => "a signal",
+    }
+}
+
+/// The final counts after a signal stopped the drive, on stderr (stdout
+/// may be gone with whoever sent the signal).
+/// `saved`: the traces were written (there are trace files, and saving
+/// them at the end did not fail).
+fn report_signal_stop(signal: usize, emu: &Emulator, saved: bool) {
+    let s = emu.stats();
+    let ended = emu.runs().iter().filter(|r| r.ended).count();
+    let open = match (emu.closed_by_finish(), saved) {
+        (Some((run_id, rows)), true) => format!(
+            "run {run_id} was open: closed with {rows} rows, its trace saved marked incomplete \
+             (ended=0)"
+        ),
+        (Some((run_id, rows)), false) => {
+            format!("run {run_id} was open: closed with {rows} rows (no trace saved)")
+        }
+        (None, _) => "no run was open".to_owned(),
+    };
+    let _ = writeln!(
+        std::io::stderr(),
+        "pmsm-emu: stopped by {}: {} commands, {} frames sent ({} refused), {} bad frames, \
+         {} runs ({} ended by the controller's stopped); faults: {} watchdog trips, {} \
+         protection trips, {} plant errors; {open}",
+        signal_name(signal),
+        s.commands,
+        s.frames_sent,
+        s.send_failures,
+        s.bad_frames,
+        emu.runs().len(),
+        ended,
+        s.watchdog_trips,
+        s.protection_trips,
+        s.plant_errors,
+    );
+}
+
 fn run(args: Args) -> Result<(), Failure> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let which_signal = Arc::new(AtomicUsize::new(0));
+    stop_on_signals(&stop, &which_signal)
+        .map_err(|e| Failure::Run(anyhow!(e).context("installing the SIGTERM/SIGINT handlers")))?;
     let limits = EmuLimits {
         max_commands: args.periods,
         max_runs: args.runs,
@@ -344,7 +414,6 @@ fn run(args: Args) -> Result<(), Failure> {
         args.zero_vector_grace_periods
     )?;
     let filters = emu.rx_filters();
-    let stop = AtomicBool::new(false);
     let faults = args
         .inject
         .map(SeededFaults::new)
@@ -353,14 +422,20 @@ fn run(args: Args) -> Result<(), Failure> {
     if let Some(f) = &faults {
         say!("pmsm-emu: injecting frame faults {}", f.config())?;
     }
-    let bus_stats = if args.bus == "sim" {
+    let served = if args.bus == "sim" {
         let bus = InProcessBus::new(InProcessConfig::default());
-        serve(&mut emu, bus.endpoint(&filters), faults, &stop, limits)?
+        serve(&mut emu, bus.endpoint(&filters), faults, &stop, limits)
     } else {
         let socket = SocketCanBus::open(&args.bus, &filters)
             .with_context(|| format!("opening {}", args.bus))?;
-        serve(&mut emu, socket, faults, &stop, limits)?
+        serve(&mut emu, socket, faults, &stop, limits)
     };
+    let signal = which_signal.load(Ordering::Relaxed);
+    if signal != 0 {
+        let traced = emu.config().trace_dir.is_some() || emu.config().trace_path.is_some();
+        report_signal_stop(signal, &emu, traced && served.is_ok());
+    }
+    let bus_stats = served?;
     let s = emu.stats();
     say!(
         "pmsm-emu: {} commands, {} runs, {} bad frames, {} sequence gaps, {} watchdog trips, \

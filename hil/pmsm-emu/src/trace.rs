@@ -6,7 +6,11 @@
 //! complete on disk (written, fsync'd, renamed into place, the directory
 //! fsync'd) before the drive acknowledges the run's end: a reader that has
 //! the acknowledgement of run `id` reads that run's own rows, checked
-//! against its header ([`read_run_file`]). The multi-run file (`--trace
+//! against its header ([`read_run_file`]): its row count, whether the
+//! run ended by the controller's "stopped" (`ended=1`) or was closed by
+//! the emulator's exit (`ended=0`, incomplete), and an end line after
+//! the rows with their count and an FNV-1a 64 checksum of the CSV part,
+//! so that a file cut short or altered is refused. The multi-run file (`--trace
 //! FILE`) holds every run of the emulator in one CSV ([`write_csv`]), each
 //! run appended (and fsync'd) at its end; it is the file to compare or plot
 //! whole experiments with, not one a reader checks a run against.
@@ -44,6 +48,13 @@ pub struct EmuRun {
     pub points: Vec<TruePoint>,
     /// Samples not recorded because the trace was full.
     pub dropped: u64,
+    /// Whether the controller's "stopped" of this run ended it. `false`:
+    /// the emulator closed it without that (it exited or was stopped by a
+    /// signal mid-run, or a new run's boot-up cut it short), so the run's
+    /// rows end wherever the drive stopped, not where the loop did. The
+    /// multi-run CSV does not store it (it reads back as `false`); the run
+    /// file does (`ended=`).
+    pub ended: bool,
 }
 
 const HEADER: &str = "run,k,time_s,speed_rpm,torque_em_nm,load_torque_nm,flux_wb";
@@ -106,15 +117,55 @@ pub fn run_file_name(run_id: u16) -> String {
     format!("run-{run_id:05}.csv")
 }
 
-/// First line of a run file: its run id, index and row count.
+/// First line of a run file: its run id, index, row count, and whether
+/// the controller's "stopped" ended the run.
 fn run_file_header(run: &EmuRun) -> String {
     format!(
-        "# pmsm-emu run_id={} index={} rows={} dropped={}",
+        "# pmsm-emu run_id={} index={} rows={} dropped={} ended={}",
         run.run_id,
         run.index,
         run.points.len(),
-        run.dropped
+        run.dropped,
+        u8::from(run.ended)
     )
+}
+
+/// Last line of a run file, after the CSV part (column header and rows):
+/// the run id, the row count and the FNV-1a 64 checksum of that part's
+/// bytes.
+fn run_file_end(run_id: u16, rows: usize, checksum: u64) -> String {
+    format!("{END_PREFIX}run_id={run_id} rows={rows} fnv1a64={checksum:016x}")
+}
+
+const END_PREFIX: &str = "# end ";
+
+/// FNV-1a 64 over bytes, continued from `hash` (start: [`FNV_OFFSET`]).
+fn fnv1a64(mut hash: u64, bytes: &[u8]) -> u64 {
+    for &b in bytes {
+        hash ^= u64::from(b);
+        hash = hash.wrapping_mul(0x0000_0100_0000_01B3);
+    }
+    hash
+}
+
+const FNV_OFFSET: u64 = 0xCBF2_9CE4_8422_2325;
+
+/// A writer that checksums what passes through it.
+struct Checksummed<W: Write> {
+    inner: W,
+    hash: u64,
+}
+
+impl<W: Write> Write for Checksummed<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.hash = fnv1a64(self.hash, &buf[..n]);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
 }
 
 /// Writes `run` to `dir/run-<id>.csv` so that it is complete on disk when
@@ -127,8 +178,14 @@ pub fn write_run_file(dir: &Path, run: &EmuRun) -> std::io::Result<PathBuf> {
     let written = (|| {
         let mut f = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
         writeln!(f, "{}", run_file_header(run))?;
-        writeln!(f, "{HEADER}")?;
-        write_rows(&mut f, run)?;
+        let mut csv = Checksummed {
+            inner: f,
+            hash: FNV_OFFSET,
+        };
+        writeln!(csv, "{HEADER}")?;
+        write_rows(&mut csv, run)?;
+        let (mut f, checksum) = (csv.inner, csv.hash);
+        writeln!(f, "{}", run_file_end(run.run_id, run.points.len(), checksum))?;
         f.into_inner().map_err(|e| e.into_error())?.sync_all()?;
         std::fs::rename(&tmp, &path)?;
         std::fs::File::open(dir)?.sync_all()
@@ -154,9 +211,10 @@ pub fn check_trace_dir(dir: &Path) -> std::io::Result<()> {
     std::fs::remove_file(&probe)
 }
 
-/// Reads a run file written by [`write_run_file`]: its header's run id,
-/// and its rows, which must be as many as the header says and all of one
-/// run, numbered 0.. in order.
+/// Reads a run file written by [`write_run_file`]: its header's run id
+/// and `ended`, and its rows, which must be as many as the header and the
+/// end line say, match the end line's checksum, and be all of one run,
+/// numbered 0.. in order.
 pub fn read_run_file(path: &Path) -> Result<EmuRun, TraceParseError> {
     let text = std::fs::read_to_string(path)?;
     parse_run_file(&text)
@@ -173,6 +231,7 @@ pub fn parse_run_file(text: &str) -> Result<EmuRun, TraceParseError> {
     let mut index = None;
     let mut rows = None;
     let mut dropped = None;
+    let mut ended = None;
     for field in fields.split(' ') {
         let (key, value) = field
             .split_once('=')
@@ -185,14 +244,50 @@ pub fn parse_run_file(text: &str) -> Result<EmuRun, TraceParseError> {
             "index" => index = u32::try_from(value).ok(),
             "rows" => rows = Some(value),
             "dropped" => dropped = Some(value),
+            "ended" => ended = (value <= 1).then_some(value == 1),
             _ => return Err(bad(1, "unknown header field")),
         }
     }
-    let (Some(run_id), Some(index), Some(rows), Some(dropped)) = (run_id, index, rows, dropped)
+    let (Some(run_id), Some(index), Some(rows), Some(dropped), Some(ended)) =
+        (run_id, index, rows, dropped, ended)
     else {
-        return Err(bad(1, "header lacks run_id, index, rows or dropped"));
+        return Err(bad(
+            1,
+            "header lacks run_id, index, rows, dropped or ended (0 or 1)",
+        ));
     };
-    let mut runs = parse_runs_csv(rest).map_err(|e| match e {
+    // The end line: the last line, written after every row.
+    let body = rest.strip_suffix('\n').ok_or(bad(1, "no end line: the file is cut short"))?;
+    let (csv, end) = match body.rsplit_once('\n') {
+        Some((csv, end)) => (&rest[..csv.len() + 1], end),
+        None => ("", body),
+    };
+    let end_line = 1 + csv.lines().count() + 1;
+    let end_fields = end
+        .strip_prefix(END_PREFIX)
+        .ok_or(bad(end_line, "no end line: the file is cut short"))?;
+    let mut end_rows = None;
+    let mut end_run_id = None;
+    let mut checksum = None;
+    for field in end_fields.split(' ') {
+        match field.split_once('=') {
+            Some(("run_id", v)) => end_run_id = v.parse::<u16>().ok(),
+            Some(("rows", v)) => end_rows = v.parse::<u64>().ok(),
+            Some(("fnv1a64", v)) => checksum = u64::from_str_radix(v, 16).ok(),
+            _ => return Err(bad(end_line, "unknown end line field")),
+        }
+    }
+    let (Some(end_run_id), Some(end_rows), Some(checksum)) = (end_run_id, end_rows, checksum)
+    else {
+        return Err(bad(end_line, "end line lacks run_id, rows or fnv1a64"));
+    };
+    if end_run_id != run_id || end_rows != rows {
+        return Err(bad(end_line, "end line of another run id or row count than the header's"));
+    }
+    if fnv1a64(FNV_OFFSET, csv.as_bytes()) != checksum {
+        return Err(bad(end_line, "the rows do not match the end line's checksum"));
+    }
+    let mut runs = parse_runs_csv(csv).map_err(|e| match e {
         TraceParseError::Format { line, reason } => bad(line + 1, reason),
         other => other,
     })?;
@@ -212,6 +307,7 @@ pub fn parse_run_file(text: &str) -> Result<EmuRun, TraceParseError> {
     }
     run.run_id = run_id;
     run.dropped = dropped;
+    run.ended = ended;
     Ok(run)
 }
 
@@ -401,6 +497,7 @@ mod tests {
             run_id: 4660,
             points: vec![point; 3],
             dropped: 0,
+            ended: true,
         };
         let path = write_run_file(&dir, &run).unwrap();
         assert_eq!(path, dir.join("run-04660.csv"));
@@ -408,20 +505,43 @@ mod tests {
         assert_eq!(back.run_id, 4660);
         assert_eq!(back.points.len(), 3);
         assert_eq!(back.index, 3);
+        assert!(back.ended);
         // Only the run file is left: no temporary.
         let names: Vec<_> = std::fs::read_dir(&dir)
             .unwrap()
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, [std::ffi::OsString::from("run-04660.csv")]);
-        // A row missing, a second run, a header that lies: refused.
+        // Cut short (before or in the end line, or a row less), a second
+        // run, a header or end line that lies, a row altered: refused.
         let text = std::fs::read_to_string(&path).unwrap();
-        let short = text.rsplitn(3, '\n').nth(2).unwrap().to_owned() + "\n";
-        assert!(parse_run_file(&short).is_err());
-        assert!(parse_run_file(&text.replace("rows=3", "rows=4")).is_err());
-        assert!(parse_run_file(&(text.clone() + "4,0,0.0,1.5,0.25,0.0,0.1\n")).is_err());
+        let reason = |text: &str| match parse_run_file(text) {
+            Err(TraceParseError::Format { reason, .. }) => reason,
+            other => panic!("expected a format error, got {other:?}"),
+        };
+        let without_end = text.rsplitn(3, '\n').nth(2).unwrap().to_owned() + "\n";
+        assert!(reason(&without_end).contains("cut short"));
+        assert!(reason(&text[..text.len() - 5]).contains("cut short"));
+        let end_at = text.find(END_PREFIX).unwrap();
+        let row_less = text[..end_at].rsplitn(3, '\n').nth(2).unwrap().to_owned()
+            + "\n"
+            + &text[end_at..];
+        assert!(reason(&row_less).contains("checksum"));
+        assert!(reason(&text.replace("rows=3 dropped", "rows=4 dropped")).contains("row count"));
+        assert!(reason(&text.replace("0.25", "0.26")).contains("checksum"));
+        let extra_row = text[..end_at].to_owned() + "4,0,0.0,1.5,0.25,0.0,0.1\n" + &text[end_at..];
+        assert!(parse_run_file(&extra_row).is_err());
         assert!(parse_run_file(&text.replace("# pmsm-emu", "# other")).is_err());
+        assert!(reason(&text.replace(" ended=1", "")).contains("ended"));
         assert!(parse_run_file("").is_err());
+        // A run the emulator closed itself says so.
+        let open = EmuRun {
+            ended: false,
+            ..run.clone()
+        };
+        let path = write_run_file(&dir, &open).unwrap();
+        assert!(std::fs::read_to_string(&path).unwrap().contains(" ended=0\n"));
+        assert!(!read_run_file(&path).unwrap().ended);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -234,3 +234,51 @@ fn an_inject_spec_faults_the_frames_the_drive_sends() {
     assert!(drops >= 1, "{out}");
     assert_eq!(flood, 2 * (drops + count("frames_sent") - flood), "{out}");
 }
+
+/// Starts the binary on the in-process bus (no CAN needed) for ten
+/// minutes, waits until it serves (its first line out: the signal handlers
+/// are installed before it), sends `signal`, and returns what it left.
+fn stopped_by(signal: i32, name: &str) -> (Output, PathBuf) {
+    use std::io::BufRead;
+    let dir = scratch(&format!("signal-{name}"));
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pmsm-emu"))
+        .args(["--bus", "sim", "--duration", "600", "--trace-dir"])
+        .arg(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the pmsm-emu binary runs");
+    let mut stdout = std::io::BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    stdout.read_line(&mut first).unwrap();
+    assert!(first.starts_with("pmsm-emu: bus load"), "{first}");
+    let pid = i32::try_from(child.id()).unwrap();
+    // SAFETY: kill(2) on the child this test started and has not reaped.
+    assert_eq!(unsafe { libc::kill(pid, signal) }, 0);
+    let mut rest = Vec::new();
+    std::io::Read::read_to_end(&mut stdout, &mut rest).unwrap();
+    let mut o = child.wait_with_output().unwrap();
+    o.stdout = [first.into_bytes(), rest].concat();
+    (o, dir)
+}
+
+#[test]
+fn sigterm_and_sigint_stop_it_cleanly_with_its_final_counts() {
+    for (signal, name) in [(libc::SIGTERM, "SIGTERM"), (libc::SIGINT, "SIGINT")] {
+        let (o, dir) = stopped_by(signal, name);
+        let err = stderr(&o);
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert_eq!(o.status.code(), Some(0), "{name}: {err}");
+        assert!(
+            err.contains(&format!("pmsm-emu: stopped by {name}: 0 commands, 0 frames sent")),
+            "{name}: {err}"
+        );
+        assert!(err.contains("0 runs") && err.contains("no run was open"), "{err}");
+        assert!(!err.contains("panicked") && !err.contains("error:"), "{err}");
+        // The summary of any end, on stdout, after the signal too.
+        assert!(out.contains("pmsm-emu: 0 commands, 0 runs"), "{out}");
+        // Nothing half-written left in the trace directory.
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -296,3 +296,52 @@ fn a_trace_directory_that_is_not_one_is_refused_before_any_run() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_drive_stopped_mid_run_saves_the_open_run_marked_incomplete() {
+    // What SIGTERM does to `pmsm-emu` (its handler sets this stop flag):
+    // the open run is closed, its run file written whole but `ended=0`,
+    // and a run the controller ended before keeps `ended=1`.
+    let dir = scratch("stopped-mid-run");
+    let emu = Emulator::new(EmuConfig {
+        trace_capacity: 100,
+        trace_dir: Some(dir.clone()),
+        ..EmuConfig::default()
+    })
+    .unwrap();
+    let bus = InProcessBus::new(InProcessConfig::default());
+    let drive_end = bus.endpoint(&emu.rx_filters());
+    let mut controller_end = bus.endpoint(&pmsm_protocol::controller_rx_filters(node()));
+    let handle = emu.spawn(drive_end, EmuLimits::default()).unwrap();
+    let never = AtomicBool::new(true);
+    let (ack, _) = run_on(&mut controller_end, 601, 20, &never);
+    assert_eq!(ack.run_id, 601);
+    // The second run: boot-up and 7 Commands answered, then the drive stops.
+    controller_end
+        .send(&controller(NodeState::BootUp, 602))
+        .unwrap();
+    let mut feedbacks = 0;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    for k in 0..7 {
+        controller_end.send(&command(k)).unwrap();
+        while feedbacks <= k {
+            let raw = controller_end.recv_deadline(deadline).unwrap().unwrap();
+            if let Ok((_, Frame::Feedback(fb))) = Frame::decode(&raw) {
+                assert_eq!(fb.sequence, k);
+                feedbacks += 1;
+            }
+        }
+    }
+    let report = handle.finish().unwrap();
+    assert_eq!(report.runs.len(), 2);
+    let ended = read_run_file(&dir.join(run_file_name(601))).unwrap();
+    assert!(ended.ended);
+    assert_eq!(ended.points.len(), 20);
+    let open = read_run_file(&dir.join(run_file_name(602))).unwrap();
+    assert!(!open.ended, "the open run's file must say it did not end");
+    assert_eq!((open.run_id, open.points.len()), (602, 7));
+    assert!(std::fs::read_to_string(dir.join(run_file_name(602)))
+        .unwrap()
+        .starts_with("# pmsm-emu run_id=602 index=1 rows=7 dropped=0 ended=0\n"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

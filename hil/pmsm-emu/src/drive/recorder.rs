@@ -49,6 +49,11 @@ impl TrueStateRecorder {
         });
     }
 
+    /// Rows of the present run recorded so far.
+    pub(crate) fn len(&self) -> usize {
+        self.points.len()
+    }
+
     /// Whether the present run has no row.
     pub(crate) fn is_empty(&self) -> bool {
         self.points.is_empty()
@@ -74,6 +79,7 @@ impl TrueStateRecorder {
             points,
             dropped,
             run_id: 0,
+            ended: false,
         }
     }
 }
