@@ -528,7 +528,7 @@ fn not_acknowledged(stats: &LoopStats) -> RunError {
 }
 
 /// After a run against a drive elsewhere: its acknowledgement, then its
-/// own run file from `trace_dir`.
+/// own run file from `trace_dir`, waited for (see [`wait_for_run_file`]).
 fn read_acknowledged_run(
     stats: &LoopStats,
     trace_dir: &Path,
@@ -538,18 +538,17 @@ fn read_acknowledged_run(
         return Err(not_acknowledged(stats));
     }
     let path = trace_dir.join(pmsm_emu::trace::run_file_name(stats.run_id));
-    let run = pmsm_emu::trace::read_run_file(&path).map_err(|e| {
-        RunError::transport(
-            format!(
-                "reading the trace of run {} ({}) after the acknowledgement of its end (a drive \
-                 acknowledges only once the file is complete: one that is not there or not whole \
-                 was not acknowledged by the drive)",
-                stats.run_id,
-                path.display()
-            ),
-            e,
-        )
-    })?;
+    let run = wait_for_run_file(&path, stats.shutdown_wait, stats.run_id)?;
+    if !run.ended {
+        return Err(RunError::transport_failed(format!(
+            "the trace of run {} ({}) is marked incomplete (ended=0): the drive closed the run \
+             with {} rows when it stopped (a signal or its exit), not at this run's \
+             \"stopped\"; the loop ran {periods} periods",
+            stats.run_id,
+            path.display(),
+            run.points.len()
+        )));
+    }
     if run.points.len() != periods {
         return Err(RunError::transport_failed(format!(
             "the trace of run {} ({}) has {} rows, but the loop ran {periods} periods",
@@ -559,6 +558,53 @@ fn read_acknowledged_run(
         )));
     }
     Ok(run)
+}
+
+/// How often the reader looks for a run file not there yet.
+const RUN_FILE_POLL: Duration = Duration::from_millis(10);
+
+/// The run file at `path`, once it is there. A drive writes it whole
+/// (renamed into place) before it acknowledges the run's end, but an
+/// acknowledgement with the run's own id can come from elsewhere (any
+/// node can forge it, or replay the drive's), before the drive has
+/// written: so a file not there yet is waited for, up to `wait` (the
+/// acknowledgement's own wait, sized to the run's rows), then the run
+/// fails naming what is missing. A file that is there but not whole
+/// (cut short, checksum wrong) fails at once: a drive never renames such
+/// a file into place.
+fn wait_for_run_file(path: &Path, wait: Duration, run_id: u16) -> Result<EmuRun, RunError> {
+    use pmsm_emu::trace::TraceParseError;
+    let deadline = Instant::now() + wait;
+    loop {
+        match pmsm_emu::trace::read_run_file(path) {
+            Ok(run) => return Ok(run),
+            Err(TraceParseError::Io(e))
+                if e.kind() == std::io::ErrorKind::NotFound && Instant::now() < deadline =>
+            {
+                std::thread::sleep(RUN_FILE_POLL);
+            }
+            Err(TraceParseError::Io(e)) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Err(RunError::transport_failed(format!(
+                    "the trace of run {run_id} ({}) is not there {:.3} s after the \
+                     acknowledgement of its end (the wait for its rows): the acknowledgement \
+                     was not the drive's (a forged or replayed \"stopped\" with this run's id) \
+                     or the drive did not save the run, so the run has no trace to vouch for it",
+                    path.display(),
+                    wait.as_secs_f64()
+                )))
+            }
+            Err(e) => {
+                return Err(RunError::transport(
+                    format!(
+                        "reading the trace of run {run_id} ({}) after the acknowledgement of \
+                         its end",
+                        path.display()
+                    ),
+                    e,
+                ))
+            }
+        }
+    }
 }
 
 /// The drive's record must be of the run this loop ran (its run id) and
@@ -749,3 +795,6 @@ fn merge(
     }
     Ok(trace)
 }
+
+#[cfg(test)]
+mod tests;

@@ -297,13 +297,15 @@ fn a_trace_write_slower_than_the_wait_fails_the_run_saying_what_it_waited_for() 
 }
 
 #[test]
-fn a_forged_acknowledgement_never_hands_over_the_previous_runs_trace() {
+fn a_forged_acknowledgement_of_the_runs_own_id_waits_for_the_runs_own_trace() {
     let dir = scratch("forged-ack");
     let bus = threaded_bus();
     let drive = drive(&bus, &dir, Duration::from_millis(500));
     // In the second run, the drive's "stopped" with the run's own id, sent
-    // while the drive still writes: the first run's file is in the
-    // directory, the second's not yet.
+    // while the drive still writes (500 ms): the first run's file is in
+    // the directory, the second's not yet. The loop takes the forgery for
+    // the acknowledgement; the reader waits for the run's own file and
+    // gives the right result.
     let forger = Forger::start(&bus, Trigger::ControllerStopped { nth: 2 }, |id| {
         vec![stopped(node(), id)]
     });
@@ -318,22 +320,51 @@ fn a_forged_acknowledgement_never_hands_over_the_previous_runs_trace() {
         )
         .expect("first run");
     assert_eq!(first, reference(ControllerKind::Pi));
-    let second = hil.run_against(
+    let second = hil
+        .run_against(
+            loop_endpoint(&bus),
+            &dir,
+            &scenario(),
+            ControllerKind::FtcFtdo,
+            &|_| {},
+        )
+        .expect("the reader waits for the run's own file");
+    assert_eq!(second, reference(ControllerKind::FtcFtdo));
+    assert_eq!(forger.finish(), 1);
+    let report = end(bus, drive);
+    assert_eq!(report.runs.len(), 2);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_forged_acknowledgement_with_no_trace_to_follow_fails_the_run_clearly() {
+    // The forged "stopped" of the run's own id comes at once; the drive
+    // takes 1.5 s to write, longer than the wait for this run (0.24 s):
+    // the run fails naming its run and the missing file, never with
+    // another run's trace.
+    let dir = scratch("forged-ack-slow");
+    let bus = threaded_bus();
+    let drive = drive(&bus, &dir, Duration::from_millis(1500));
+    let forger = Forger::start(&bus, Trigger::ControllerStopped { nth: 1 }, |id| {
+        vec![stopped(node(), id)]
+    });
+    let mut config = HilConfig::paper(HilBus::Sim { emu_trace: None });
+    config.rt.shutdown_timeout = Duration::from_millis(200);
+    config.rt.shutdown_timeout_per_period = Duration::from_micros(100);
+    let mut hil = HilRunner::new(config);
+    let err = message(hil.run_against(
         loop_endpoint(&bus),
         &dir,
         &scenario(),
-        ControllerKind::FtcFtdo,
+        ControllerKind::Pi,
         &|_| {},
+    ));
+    assert!(err.contains("the trace of run"), "{err}");
+    assert!(
+        err.contains("is not there 0.240 s after the acknowledgement"),
+        "{err}"
     );
-    match second {
-        // The forgery came first: the run's own file is not there yet.
-        Err(e) => {
-            let err = message(Err(e));
-            assert!(err.contains("reading the trace of run"), "{err}");
-        }
-        // The drive's own acknowledgement came first: the right result.
-        Ok(trace) => assert_eq!(trace, reference(ControllerKind::FtcFtdo)),
-    }
+    assert!(err.contains("forged or replayed"), "{err}");
     assert_eq!(forger.finish(), 1);
     end(bus, drive);
     std::fs::remove_dir_all(&dir).unwrap();

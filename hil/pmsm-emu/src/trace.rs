@@ -185,7 +185,11 @@ pub fn write_run_file(dir: &Path, run: &EmuRun) -> std::io::Result<PathBuf> {
         writeln!(csv, "{HEADER}")?;
         write_rows(&mut csv, run)?;
         let (mut f, checksum) = (csv.inner, csv.hash);
-        writeln!(f, "{}", run_file_end(run.run_id, run.points.len(), checksum))?;
+        writeln!(
+            f,
+            "{}",
+            run_file_end(run.run_id, run.points.len(), checksum)
+        )?;
         f.into_inner().map_err(|e| e.into_error())?.sync_all()?;
         std::fs::rename(&tmp, &path)?;
         std::fs::File::open(dir)?.sync_all()
@@ -257,7 +261,9 @@ pub fn parse_run_file(text: &str) -> Result<EmuRun, TraceParseError> {
         ));
     };
     // The end line: the last line, written after every row.
-    let body = rest.strip_suffix('\n').ok_or(bad(1, "no end line: the file is cut short"))?;
+    let body = rest
+        .strip_suffix('\n')
+        .ok_or(bad(1, "no end line: the file is cut short"))?;
     let (csv, end) = match body.rsplit_once('\n') {
         Some((csv, end)) => (&rest[..csv.len() + 1], end),
         None => ("", body),
@@ -282,10 +288,16 @@ pub fn parse_run_file(text: &str) -> Result<EmuRun, TraceParseError> {
         return Err(bad(end_line, "end line lacks run_id, rows or fnv1a64"));
     };
     if end_run_id != run_id || end_rows != rows {
-        return Err(bad(end_line, "end line of another run id or row count than the header's"));
+        return Err(bad(
+            end_line,
+            "end line of another run id or row count than the header's",
+        ));
     }
     if fnv1a64(FNV_OFFSET, csv.as_bytes()) != checksum {
-        return Err(bad(end_line, "the rows do not match the end line's checksum"));
+        return Err(bad(
+            end_line,
+            "the rows do not match the end line's checksum",
+        ));
     }
     let mut runs = parse_runs_csv(csv).map_err(|e| match e {
         TraceParseError::Format { line, reason } => bad(line + 1, reason),
@@ -523,9 +535,8 @@ mod tests {
         assert!(reason(&without_end).contains("cut short"));
         assert!(reason(&text[..text.len() - 5]).contains("cut short"));
         let end_at = text.find(END_PREFIX).unwrap();
-        let row_less = text[..end_at].rsplitn(3, '\n').nth(2).unwrap().to_owned()
-            + "\n"
-            + &text[end_at..];
+        let row_less =
+            text[..end_at].rsplitn(3, '\n').nth(2).unwrap().to_owned() + "\n" + &text[end_at..];
         assert!(reason(&row_less).contains("checksum"));
         assert!(reason(&text.replace("rows=3 dropped", "rows=4 dropped")).contains("row count"));
         assert!(reason(&text.replace("0.25", "0.26")).contains("checksum"));
@@ -540,7 +551,9 @@ mod tests {
             ..run.clone()
         };
         let path = write_run_file(&dir, &open).unwrap();
-        assert!(std::fs::read_to_string(&path).unwrap().contains(" ended=0\n"));
+        assert!(std::fs::read_to_string(&path)
+            .unwrap()
+            .contains(" ended=0\n"));
         assert!(!read_run_file(&path).unwrap().ended);
         std::fs::remove_dir_all(&dir).unwrap();
     }

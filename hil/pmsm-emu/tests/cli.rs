@@ -270,11 +270,19 @@ fn sigterm_and_sigint_stop_it_cleanly_with_its_final_counts() {
         let out = String::from_utf8_lossy(&o.stdout);
         assert_eq!(o.status.code(), Some(0), "{name}: {err}");
         assert!(
-            err.contains(&format!("pmsm-emu: stopped by {name}: 0 commands, 0 frames sent")),
+            err.contains(&format!(
+                "pmsm-emu: stopped by {name}: 0 commands, 0 frames sent"
+            )),
             "{name}: {err}"
         );
-        assert!(err.contains("0 runs") && err.contains("no run was open"), "{err}");
-        assert!(!err.contains("panicked") && !err.contains("error:"), "{err}");
+        assert!(
+            err.contains("0 runs") && err.contains("no run was open"),
+            "{err}"
+        );
+        assert!(
+            !err.contains("panicked") && !err.contains("error:"),
+            "{err}"
+        );
         // The summary of any end, on stdout, after the signal too.
         assert!(out.contains("pmsm-emu: 0 commands, 0 runs"), "{out}");
         // Nothing half-written left in the trace directory.
