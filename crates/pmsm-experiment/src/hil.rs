@@ -674,6 +674,9 @@ fn join_loop(
 /// Follows a loop to its end, filing the torque reference of each of the
 /// scenario's samples from the telemetry as it comes (filed under the
 /// period of the Feedback it was computed from) and reporting progress.
+/// A lost Feedback loses the lockstep run: the loop is stopped there
+/// (else each further period would wait its feedback timeout for a drive
+/// that may be gone) and the run fails naming the period.
 fn follow_loop(
     handle: RtHandle,
     samples: usize,
@@ -683,11 +686,16 @@ fn follow_loop(
     let mut torque_ref = vec![f64::NAN; samples];
     let stride = progress_stride(samples) as u64;
     let mut last_seen = Instant::now();
+    let mut first_lost: Option<u64> = None;
     loop {
         match handle.telemetry().recv_timeout(Duration::from_millis(50)) {
             Ok(t) => {
                 last_seen = Instant::now();
                 file_torque_ref(&mut torque_ref, &t);
+                if let (Some(due), None, None) = (t.feedback_period, t.sample, first_lost) {
+                    first_lost = Some(due);
+                    let _ = handle.commander().stop();
+                }
                 if t.period % stride == 0 {
                     progress(t.period as f64 / samples as f64);
                 }
@@ -709,6 +717,14 @@ fn follow_loop(
     let stats = handle
         .join()
         .map_err(|e| RunError::transport("the loop thread", e))?;
+    if let Some(period) = first_lost {
+        return Err(RunError::transport_failed(format!(
+            "lockstep run {} incomplete: the drive's Feedback of period {period} did not come \
+             within the feedback timeout, so the run was given up there ({} of {periods} \
+             periods ran, {} lost feedbacks)",
+            stats.run_id, stats.periods, stats.lost_feedback
+        )));
+    }
     check_complete(stats, periods, torque_ref)
 }
 

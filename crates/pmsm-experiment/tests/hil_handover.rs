@@ -369,3 +369,55 @@ fn a_forged_acknowledgement_with_no_trace_to_follow_fails_the_run_clearly() {
     end(bus, drive);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_drive_stopped_mid_run_fails_the_run_and_leaves_its_trace_marked_incomplete() {
+    // What `pmsm-emu` does on SIGTERM (its handler sets the stop flag this
+    // handle sets): the drive closes the open run, saves it marked
+    // incomplete and goes; the loop's run fails, never with a result.
+    let dir = scratch("drive-stopped");
+    let bus = threaded_bus();
+    let drive = drive(&bus, &dir, Duration::ZERO);
+    let mut watch = bus.endpoint(&[IdFilter::exact(can_id(Function::Command, node()))]);
+    let mut hil = HilRunner::new(HilConfig::paper(HilBus::Sim { emu_trace: None }));
+    let started = Instant::now();
+    let result = std::thread::scope(|s| {
+        let run = s.spawn(|| {
+            hil.run_against(
+                loop_endpoint(&bus),
+                &dir,
+                &scenario(),
+                ControllerKind::Pi,
+                &|_| {},
+            )
+        });
+        let mut commands = 0;
+        while commands < 150 {
+            if let Ok(Some(_)) = watch.recv_deadline(Instant::now() + Duration::from_secs(30)) {
+                commands += 1;
+            }
+        }
+        drive.stop();
+        run.join().unwrap()
+    });
+    let err = message(result);
+    assert!(
+        err.contains("lockstep run") && err.contains("incomplete: the drive's Feedback of period"),
+        "{err}"
+    );
+    eprintln!("failed after {:?}: {err}", started.elapsed());
+    let report = drive.join().unwrap();
+    assert_eq!(report.runs.len(), 1);
+    let run = &report.runs[0];
+    assert!(!run.ended);
+    let file =
+        pmsm_emu::trace::read_run_file(&dir.join(pmsm_emu::trace::run_file_name(run.run_id)))
+            .unwrap();
+    assert!(!file.ended);
+    assert!(
+        file.points.len() >= 150 && file.points.len() < 400,
+        "{}",
+        file.points.len()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
