@@ -56,3 +56,50 @@ right-result:* | failed-clearly:*ended\ run*) ;;
     ;;
 esac
 echo "check-hil-vcan: $(wc -w <<<"$forged") forged stopped heartbeats inside the runs; $(cat "$verdict")"
+
+# The drive's "stopped" forged with each run's own id (hil-vcan-own-stop.sh): valid frames
+# (they decode with the DBC, CRC right), at least one of them on the bus before the
+# drive's own acknowledgement of its run (counter not 0), and the guest's verdict the right
+# result or the clear failure; then pmsm-emu stopped by SIGTERM mid-run left the open
+# run's file marked ended=0.
+own="$root/hil-vcan-own-stop"
+heartbeats="$own/heartbeats.log"
+[[ -s "$heartbeats" ]] || {
+    echo "check-hil-vcan: $heartbeats missing or empty" >&2
+    exit 1
+}
+python3 "$repo/scripts/decode_candump.py" "$repo/docs/pmsm-hil.dbc" "$heartbeats" >/dev/null || {
+    echo "check-hil-vcan: the heartbeats of the own-id forgery do not decode cleanly" >&2
+    exit 1
+}
+read -r forged ahead < <(awk '
+    { n = split($3, f, "#"); id = f[1]; d = f[2] }
+    id == "701" && substr(d, 1, 2) == "04" {
+        run = substr(d, 7, 4)
+        if (substr(d, 3, 4) == "0000") { forged++; if (!(run in acked)) ahead++ }
+        else acked[run] = 1
+    }
+    END { print forged + 0, ahead + 0 }' "$heartbeats")
+((forged >= 1 && ahead >= 1)) || {
+    echo "check-hil-vcan: $forged forged own-id stopped, $ahead before the drive's own" >&2
+    exit 1
+}
+verdict="$own/verdict.txt"
+[[ -s "$verdict" ]] || {
+    echo "check-hil-vcan: the guest left no verdict on the own-id forgery ($verdict)" >&2
+    exit 1
+}
+case "$(head -n1 "$verdict")" in
+right-result:* | failed-clearly:*is\ not\ there* | failed-clearly:*ended\ run*) ;;
+*)
+    echo "check-hil-vcan: verdict on the own-id forgery: $(head -n1 "$verdict")" >&2
+    exit 1
+    ;;
+esac
+grep -q '^sigterm-mid-run: # pmsm-emu run_id=.* ended=0; pmsmctl exit [1-9]' "$verdict" || {
+    echo "check-hil-vcan: no verdict of the SIGTERM mid-run case in $verdict" >&2
+    exit 1
+}
+echo "check-hil-vcan: $forged drive stopped forged with the run's own id, $ahead before the" \
+    "drive's own acknowledgement; $(head -n1 "$verdict")"
+echo "check-hil-vcan: $(grep '^sigterm-mid-run' "$verdict")"
