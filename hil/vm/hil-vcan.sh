@@ -8,8 +8,8 @@
 # During the vcan run a third process forges "stopped" heartbeats with cansend: the
 # controller's (0x700) and the drive's (0x701), with run id 0xDEAD, in the first run (after
 # its 2000th Command) and again later. They are not of the run going on: the drive counts
-# and ignores them (cargo test -p pmsm-emu --test run_handshake checks the counts; killed
-# at the end, the emulator prints none here), the loop too, and the result is the right
+# and ignores them (cargo test -p pmsm-emu --test run_handshake checks the counts; stopped
+# by SIGTERM at the end, the emulator prints them here), the loop too, and the result is the right
 # one: the trace identical to the in-process one. Only if 0xDEAD happened to be the run's own id (1 in 65 535 a run)
 # may the run fail instead, and then only with the clear "ended run" error. The verdict
 # goes to $out/forgery.txt for check-hil-vcan.sh.

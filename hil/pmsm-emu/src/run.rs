@@ -41,7 +41,8 @@ impl Emulator {
     /// counter 0: [`Emulator::announce`]), then wakes at least once a
     /// period for the watchdog and the slow frames. Each run's trace (if
     /// configured) is saved at its end, before the end is acknowledged,
-    /// and the open run's at exit.
+    /// and the open run's at exit, marked not ended ([`EmuRun::ended`]):
+    /// the stop flag is how `pmsm-emu` stops on SIGTERM/SIGINT.
     pub fn run<B: CanBus>(
         &mut self,
         bus: &mut B,
