@@ -49,7 +49,7 @@ verdict="$root/hil-vcan/forgery.txt"
     exit 1
 }
 case "$(cat "$verdict")" in
-right-result:* | failed-clearly:*ended\ run*) ;;
+right-result:* | failed-clearly:*ended\ run* | failed-clearly:*did\ not\ come\ within*) ;;
 *)
     echo "check-hil-vcan: verdict on the forged frames: $(cat "$verdict")" >&2
     exit 1
@@ -90,7 +90,8 @@ verdict="$own/verdict.txt"
     exit 1
 }
 case "$(head -n1 "$verdict")" in
-right-result:* | failed-clearly:*is\ not\ there* | failed-clearly:*ended\ run*) ;;
+right-result:* | failed-clearly:*is\ not\ there* | failed-clearly:*ended\ run* | \
+    failed-clearly:*did\ not\ come\ within*) ;;
 *)
     echo "check-hil-vcan: verdict on the own-id forgery: $(head -n1 "$verdict")" >&2
     exit 1

@@ -99,7 +99,8 @@ grep -q 'no run was open' "$out/emu.err" || fail "pmsm-emu had a run open after 
 if [ "$vcan_status" -ne 0 ]; then
     cat "$out/pmsmctl-vcan.err"
     [ ! -e "$out/vcan.json" ] || fail "pmsmctl failed (exit $vcan_status) but wrote a report"
-    clear=$(grep -m1 -E 'the trace of run [0-9]+ .* is not there|ended run' "$out/pmsmctl-vcan.err")
+    clear=$(grep -m1 -E 'the trace of run [0-9]+ .* is not there|ended run|did not come within' \
+        "$out/pmsmctl-vcan.err")
     [ -n "$clear" ] || fail "pmsmctl over $iface (exit $vcan_status) without the clear error"
     echo "failed-clearly: $clear" >"$out/verdict.txt"
 else

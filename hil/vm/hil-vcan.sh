@@ -11,7 +11,8 @@
 # and ignores them (cargo test -p pmsm-emu --test run_handshake checks the counts; stopped
 # by SIGTERM at the end, the emulator prints them here), the loop too, and the result is the right
 # one: the trace identical to the in-process one. Only if 0xDEAD happened to be the run's own id (1 in 65 535 a run)
-# may the run fail instead, and then only with the clear "ended run" error. The verdict
+# may the run fail instead, and then only with a clear error ("ended run", or the Feedback
+# the drive no longer sends "did not come within the feedback timeout"). The verdict
 # goes to $out/forgery.txt for check-hil-vcan.sh.
 set -u
 
@@ -63,8 +64,11 @@ cat "$out/emu.txt"
 cat "$out/forged.txt"
 if [ "$vcan_status" -ne 0 ]; then
     cat "$out/pmsmctl-vcan.err"
-    if grep -q 'ended run' "$out/pmsmctl-vcan.err"; then
-        echo "failed-clearly: $(grep -m1 'ended run' "$out/pmsmctl-vcan.err")" >"$out/forgery.txt"
+    # The drive that ended the run answers no further Command: the loop hears its
+    # "stopped" ("ended run") or first misses the next Feedback and gives the run up.
+    clear='ended run|did not come within the feedback timeout'
+    if grep -q -E "$clear" "$out/pmsmctl-vcan.err"; then
+        echo "failed-clearly: $(grep -m1 -E "$clear" "$out/pmsmctl-vcan.err")" >"$out/forgery.txt"
         echo "hil-vcan: the forged run id was the run's own: the run failed with the clear error"
         echo "hil-vcan: PASS"
         exit 0

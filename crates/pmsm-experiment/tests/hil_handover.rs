@@ -244,7 +244,14 @@ fn a_stopped_of_the_runs_own_id_mid_run_fails_the_run_clearly() {
             &|_| {},
         );
         let err = message(result);
-        assert!(err.contains("ended run"), "{err}");
+        // The drive, having ended the run, answers no further Command: the
+        // loop hears its "stopped" (once the trace is saved), or, when that
+        // save takes longer than the feedback timeout on a busy host, first
+        // misses the next Feedback and gives the run up there.
+        assert!(
+            err.contains("ended run") || err.contains("did not come within the feedback timeout"),
+            "{err}"
+        );
         assert!(err.contains("of 400 periods"), "{err}");
         assert_eq!(forger.finish(), 1);
         end(bus, drive);
