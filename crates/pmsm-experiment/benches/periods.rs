@@ -19,59 +19,17 @@
 //!
 //!   cargo bench -p pmsm-experiment --bench periods
 
+#[path = "../../pmsm-control/benches/fixtures.rs"]
+mod control_fixtures;
+#[path = "../../pmsm-plant/benches/fixtures.rs"]
+mod plant_fixtures;
+
 use criterion::{criterion_group, criterion_main, Criterion};
-use pmsm_control::pmsm_core::frames::inverse_clarke;
-use pmsm_control::pmsm_core::scaling::{
-    angle_to_counts, counts_to_angle_rad, current_from_raw, current_to_raw,
-};
-use pmsm_control::pmsm_core::units::rpm_to_rad_s;
-use pmsm_control::pmsm_core::{Dq, MotorParams, SensorSample, DEFAULT_DC_BUS_V, SAMPLE_PERIOD_S};
-use pmsm_control::{DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig, SpeedReference};
-use pmsm_core::VoltageVector;
 use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
 use pmsm_experiment::offline::OfflineRunner;
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, Scenario};
-use pmsm_plant::{LoadEvent, Plant, PlantConfig};
 use std::hint::black_box;
 use std::time::{Duration, Instant};
-
-/// Samples of a steady 1000 rpm, 2 N m operating point with a little
-/// current ripple, on the sensor grids.
-fn sample_stream(m: &MotorParams, n: usize) -> Vec<SensorSample> {
-    let w = rpm_to_rad_s(1000.0);
-    let iq = 2.0 / m.torque_constant_nm_a();
-    (0..n)
-        .map(|k| {
-            let t = k as f64 * SAMPLE_PERIOD_S;
-            let theta_m = w * t;
-            let theta_e = m.np() * theta_m;
-            let ripple = 0.2 * ((k * 7919 % 13) as f64 / 13.0 - 0.5);
-            let (a, b, _) = inverse_clarke(Dq::new(0.0, iq + ripple).to_alpha_beta(theta_e));
-            SensorSample {
-                i_a_a: current_from_raw(current_to_raw(a)),
-                i_b_a: current_from_raw(current_to_raw(b)),
-                theta_m_rad: counts_to_angle_rad(angle_to_counts(theta_m)),
-                dc_bus_v: DEFAULT_DC_BUS_V,
-            }
-        })
-        .collect()
-}
-
-/// A spinning, loaded plant.
-fn running_plant() -> Plant {
-    let mut plant = Plant::new(PlantConfig::default());
-    plant
-        .set_operating_point(104.7, Dq::new(0.0, 4.0))
-        .expect("valid operating point");
-    plant
-        .load_stand()
-        .schedule(LoadEvent::Step {
-            at_s: 1e-3,
-            torque_nm: 2.0,
-        })
-        .expect("valid load");
-    plant
-}
 
 /// The paper's scenario cut to `periods` periods (at least 8), the load
 /// step on the boundary half-way.
@@ -103,14 +61,9 @@ fn run_periods(runner: &mut dyn ClosedLoopRunner, iters: u64) -> Duration {
 fn periods(c: &mut Criterion) {
     let mut group = c.benchmark_group("period");
 
-    let cfg = DriveConfig::default();
-    let speed = FtcFtdo::new(FtcFtdoConfig::default(), &cfg.motor).expect("config");
-    let mut drive = DriveController::new(cfg, speed.into()).expect("config");
-    let samples = sample_stream(&cfg.motor, 6000);
-    let reference = SpeedReference {
-        omega_ref_rad_s: rpm_to_rad_s(1000.0),
-        omega_ref_dot_rad_s2: 0.0,
-    };
+    // The same work as pmsm-control's and pmsm-plant's own benches.
+    let (mut drive, samples) = control_fixtures::ftc_ftdo_drive();
+    let reference = control_fixtures::steady_reference();
     let mut k = 0usize;
     group.bench_function("control_sample", |b| {
         b.iter(|| {
@@ -120,12 +73,12 @@ fn periods(c: &mut Criterion) {
         })
     });
 
-    let mut plant = running_plant();
+    let mut plant = plant_fixtures::running_plant();
     let mut j = 0u64;
     group.bench_function("plant_period", |b| {
         b.iter(|| {
             j += 1;
-            plant.advance_period(black_box(VoltageVector::ALL[(j % 8) as usize]));
+            plant.advance_period(black_box(plant_fixtures::next_vector(j)));
             black_box(plant.sample())
         })
     });

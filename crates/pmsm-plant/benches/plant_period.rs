@@ -3,37 +3,19 @@
 //! Prints the criterion estimate, then a plain timing of a long run and its
 //! ratio to the 50 us real-time budget (the emulator must stay well below 1).
 
+mod fixtures;
+
 use std::hint::black_box;
 use std::time::Instant;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
-use pmsm_plant::{LoadEvent, Plant, PlantConfig};
-
-/// A spinning, loaded plant driven by a rotating vector pattern.
-fn running_plant() -> Plant {
-    let mut plant = Plant::new(PlantConfig::default());
-    plant
-        .set_operating_point(104.7, pmsm_core::Dq::new(0.0, 4.0))
-        .expect("valid operating point");
-    plant
-        .load_stand()
-        .schedule(LoadEvent::Step {
-            at_s: 1e-3,
-            torque_nm: 2.0,
-        })
-        .expect("valid load");
-    plant
-}
-
-fn next_vector(k: u64) -> VoltageVector {
-    VoltageVector::ALL[(k % 8) as usize]
-}
+use fixtures::{next_vector, running_plant};
+use pmsm_core::SAMPLE_PERIOD_S;
 
 fn bench_period(c: &mut Criterion) {
     let mut plant = running_plant();
     let mut k = 0u64;
-    c.bench_function("advance_period+sample (8 substeps)", |b| {
+    c.bench_function("advance_period+sample", |b| {
         b.iter(|| {
             k += 1;
             plant.advance_period(black_box(next_vector(k)));
