@@ -5,7 +5,9 @@ use std::ops::AddAssign;
 /// What an endpoint has carried and lost since it was opened.
 ///
 /// Bits are the exact on-wire bit times (with stuffing) a real classical
-/// CAN bus would spend on the frames: see [`crate::frame_bits`].
+/// CAN bus would spend on the frames: see [`crate::frame_bits`]. A bus
+/// without a wire may leave them at 0 and say so (the emulated drive
+/// served inline, `pmsm_emu::InlineBus`, does: it counts frames only).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BusStats {
     /// Frames sent.

@@ -48,9 +48,12 @@ use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
 use pmsm_control::DriveController;
 use pmsm_core::scaling::{torque_from_raw, torque_to_raw};
 use pmsm_core::SAMPLE_PERIOD_S;
-use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, EmuRun, Emulator, InlineBus};
+use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, EmuRun, Emulator, InlineBus, TruePoint};
 use pmsm_plant::time_s_to_ps;
-use pmsm_rt::{controller_filters, LoadInstant, LoopStats, RtConfig, RtHandle, RtLoop, StopReason};
+use pmsm_rt::{
+    controller_filters, LoadInstant, LoopStats, RtConfig, RtHandle, RtLoop, StopReason,
+    TelemetryChannel,
+};
 use std::num::NonZeroU16;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -113,6 +116,10 @@ impl HilConfig {
                 // acknowledgement comes.
                 shutdown_timeout: ACK_WAIT_BASE,
                 shutdown_timeout_per_period: ACK_WAIT_PER_PERIOD,
+                // The runner reads every period's telemetry and never the
+                // flight recorder, whose ring (2.5 s of periods) would be
+                // written whole, page by page, to build each run's loop.
+                flight_recorder_periods: 0,
                 ..RtConfig::lockstep()
             },
             bus,
@@ -165,6 +172,48 @@ pub struct HilRunner {
     /// runner nor, but by a 1 in 65 535 chance, one of an earlier process
     /// shares it.
     next_run_id: u16,
+    /// The telemetry channel of the in-process runs, kept from run to run.
+    telemetry: KeptTelemetry,
+    /// The last in-process run's true-state rows, handed to the next
+    /// run's emulator to record into (its pages are written already).
+    spare_points: KeptPoints,
+}
+
+/// A finished run's trace buffer, for the next run; a clone of the
+/// runner starts without one.
+#[derive(Debug, Default)]
+struct KeptPoints(Vec<TruePoint>);
+
+impl Clone for KeptPoints {
+    fn clone(&self) -> KeptPoints {
+        KeptPoints::default()
+    }
+}
+
+/// A telemetry channel that holds a whole inline run, built once and kept
+/// for the runner's next runs (drained after each): a fresh one per run
+/// would write, and so fault in, every slot again. A clone of the runner
+/// builds its own, so that two runners never share one.
+#[derive(Debug, Default)]
+struct KeptTelemetry(Option<TelemetryChannel>);
+
+impl Clone for KeptTelemetry {
+    fn clone(&self) -> KeptTelemetry {
+        KeptTelemetry(None)
+    }
+}
+
+impl KeptTelemetry {
+    /// The kept channel if it holds `capacity` samples, else a new one of
+    /// the next power of two (runs of growing length rebuild it rarely).
+    fn of_capacity(&mut self, capacity: usize) -> &TelemetryChannel {
+        if self.0.as_ref().is_none_or(|c| c.capacity() < capacity) {
+            self.0 = None;
+        }
+        self.0.get_or_insert_with(|| {
+            TelemetryChannel::bounded(capacity.checked_next_power_of_two().unwrap_or(capacity))
+        })
+    }
 }
 
 impl HilRunner {
@@ -176,6 +225,8 @@ impl HilRunner {
             history: Vec::new(),
             sim_runs_written: 0,
             next_run_id: first_run_id(),
+            telemetry: KeptTelemetry::default(),
+            spare_points: KeptPoints::default(),
         }
     }
 
@@ -328,8 +379,15 @@ impl RunPlan {
         scenario: &Scenario,
         progress: &dyn Fn(f64),
     ) -> Result<(LoopStats, Vec<f64>), RunError> {
-        start_loop(self.rt, bus, self.drive.clone(), scenario, self.load_at)
-            .and_then(|handle| follow_loop(handle, self.samples, self.periods as u64, progress))
+        start_loop(
+            self.rt,
+            bus,
+            self.drive.clone(),
+            scenario,
+            self.load_at,
+            None,
+        )
+        .and_then(|handle| follow_loop(handle, self.samples, self.periods as u64, progress))
     }
 }
 
@@ -446,14 +504,23 @@ impl ClosedLoopRunner for HilRunner {
         let plan = self.plan(scenario, controller)?;
         let node = plan.rt.node;
         let (samples, periods) = (plan.samples, plan.periods as u64);
-        let (stats, runs, torque_ref) = match &self.config.bus {
+        let (stats, mut runs, torque_ref) = match &self.config.bus {
             HilBus::Sim { .. } => {
-                let emu = Emulator::new(plan.emu_config.clone())
+                let mut emu = Emulator::new(plan.emu_config.clone())
                     .map_err(|e| RunError::setup(controller, e))?;
+                emu.reuse_trace_buffer(std::mem::take(&mut self.spare_points.0));
                 let (bus, emulated) = InlineBus::new(emu, &controller_filters(node))
                     .map_err(|e| RunError::setup(controller, e))?;
-                let result = start_loop(plan.rt, bus, plan.drive.clone(), scenario, plan.load_at)
-                    .and_then(|handle| join_loop(handle, samples, periods));
+                let telemetry = self.telemetry.of_capacity(plan.rt.telemetry_capacity);
+                let result = start_loop(
+                    plan.rt,
+                    bus,
+                    plan.drive.clone(),
+                    scenario,
+                    plan.load_at,
+                    Some(telemetry),
+                )
+                .and_then(|handle| join_loop(handle, samples, periods));
                 // The loop owned the bus: it is dropped, the report left.
                 let report = emulated
                     .take_report()
@@ -467,8 +534,9 @@ impl ClosedLoopRunner for HilRunner {
                     queue_capacity: 4096,
                     ..InProcessConfig::default()
                 });
-                let emu = Emulator::new(plan.emu_config.clone())
+                let mut emu = Emulator::new(plan.emu_config.clone())
                     .map_err(|e| RunError::setup(controller, e))?;
+                emu.reuse_trace_buffer(std::mem::take(&mut self.spare_points.0));
                 let emu_endpoint = bus.endpoint(&emu.rx_filters());
                 let loop_endpoint = bus.endpoint(&controller_filters(node));
                 let emu = emu
@@ -486,6 +554,7 @@ impl ClosedLoopRunner for HilRunner {
                     plan.drive.clone(),
                     scenario,
                     plan.load_at,
+                    None,
                 )
                 .and_then(|handle| follow_loop(handle, samples, periods, progress));
                 bus.close();
@@ -506,10 +575,11 @@ impl ClosedLoopRunner for HilRunner {
             return Err(not_acknowledged(&stats));
         }
         let run = runs
-            .last()
-            .ok_or_else(|| RunError::transport_failed("the emulator recorded no run"))?
-            .clone();
-        self.conclude(plan, scenario, stats, &run, &torque_ref, progress)
+            .pop()
+            .ok_or_else(|| RunError::transport_failed("the emulator recorded no run"))?;
+        let trace = self.conclude(plan, scenario, stats, &run, &torque_ref, progress);
+        self.spare_points.0 = run.points;
+        trace
     }
 }
 
@@ -582,16 +652,21 @@ fn check_own_run(run: &EmuRun, run_id: NonZeroU16, periods: usize) -> Result<(),
 
 /// The loop on its thread, with the run's set-point, enable and load step
 /// (sent before Command `load_at.0`, acting `load_at.1` after its
-/// boundary) queued for period 0.
+/// boundary) queued for period 0; publishing into `telemetry` if given
+/// (empty), else into a channel of its own.
 fn start_loop<B: CanBus + 'static>(
     rt: RtConfig,
     bus: B,
     drive: DriveController,
     scenario: &Scenario,
     load_at: (u64, LoadInstant),
+    telemetry: Option<&TelemetryChannel>,
 ) -> Result<RtHandle, RunError> {
-    let rt_loop =
-        RtLoop::new(rt, bus, drive).map_err(|e| RunError::transport("building the loop", e))?;
+    let rt_loop = match telemetry {
+        Some(channel) => RtLoop::with_telemetry(rt, bus, drive, channel),
+        None => RtLoop::new(rt, bus, drive),
+    }
+    .map_err(|e| RunError::transport("building the loop", e))?;
     let commander = rt_loop.commander();
     let queued = commander
         .set_speed(scenario.speed_ref_rpm)
@@ -615,13 +690,14 @@ fn join_loop(
     periods: u64,
 ) -> Result<(LoopStats, Vec<f64>), RunError> {
     let telemetry = handle.telemetry().clone();
-    let stats = handle
-        .join()
-        .map_err(|e| RunError::transport("the loop thread", e))?;
+    let joined = handle.join();
+    // Drained whatever the loop's end, so that a kept channel is empty
+    // for the next run.
     let mut torque_ref = vec![f64::NAN; samples];
     for t in telemetry.try_iter() {
         file_torque_ref(&mut torque_ref, &t);
     }
+    let stats = joined.map_err(|e| RunError::transport("the loop thread", e))?;
     check_complete(stats, periods, torque_ref)
 }
 

@@ -134,5 +134,5 @@ pub use supervisor::{
     FaultLimits, FaultRecord, FaultSet, FaultSnapshot, Findings, FirstFault, OutputSignals,
     Signals, Supervisor, Warning, Warnings,
 };
-pub use telemetry::Telemetry;
+pub use telemetry::{Telemetry, TelemetryChannel};
 pub use wire::shutdown_wait;

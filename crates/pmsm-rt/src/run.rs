@@ -9,7 +9,7 @@ use crate::sched::{LoopScheduling, RealtimeSetup};
 use crate::state::LoopState;
 use crate::stats::LoopStats;
 use crate::status::{LoopStatus, StatusBoard, StatusReader};
-use crate::telemetry::Telemetry;
+use crate::telemetry::{Telemetry, TelemetryChannel};
 use crossbeam_channel::{Receiver, Sender};
 use pmsm_bus::{CanBus, IdFilter};
 use pmsm_control::DriveController;
@@ -60,8 +60,48 @@ impl<B: CanBus + 'static> RtLoop<B> {
         controller: DriveController,
     ) -> Result<RtLoop<B>, RtError> {
         config.validate()?;
+        let telemetry = TelemetryChannel::bounded(config.telemetry_capacity);
+        Self::build(config, bus, controller, telemetry)
+    }
+
+    /// As [`RtLoop::new`], publishing into `telemetry`, a channel the
+    /// caller keeps across loops (one loop at a time; the loop's
+    /// `telemetry_capacity` is the channel's). Refused unless the channel
+    /// is empty, so that no sample of an earlier loop reads as this one's.
+    pub fn with_telemetry(
+        config: RtConfig,
+        bus: B,
+        controller: DriveController,
+        telemetry: &TelemetryChannel,
+    ) -> Result<RtLoop<B>, RtError> {
+        config.validate()?;
+        if !telemetry.rx.is_empty() {
+            return Err(RtError::Config(
+                "the telemetry channel still holds samples of an earlier loop",
+            ));
+        }
+        let channel = TelemetryChannel {
+            tx: telemetry.tx.clone(),
+            rx: telemetry.rx.clone(),
+        };
+        let config = RtConfig {
+            telemetry_capacity: channel.capacity(),
+            ..config
+        };
+        Self::build(config, bus, controller, channel)
+    }
+
+    fn build(
+        config: RtConfig,
+        bus: B,
+        controller: DriveController,
+        telemetry: TelemetryChannel,
+    ) -> Result<RtLoop<B>, RtError> {
         let (commands_tx, commands_rx) = crossbeam_channel::bounded(config.command_capacity);
-        let (telemetry_tx, telemetry_rx) = crossbeam_channel::bounded(config.telemetry_capacity);
+        let TelemetryChannel {
+            tx: telemetry_tx,
+            rx: telemetry_rx,
+        } = telemetry;
         let (acks_tx, acks_rx) = crossbeam_channel::bounded(config.ack_capacity);
         let initial = LoopStatus::initial(controller.speed_controller().kind());
         Ok(RtLoop {

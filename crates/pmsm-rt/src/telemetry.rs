@@ -3,6 +3,7 @@
 use crate::command::CommandId;
 use crate::state::LoopState;
 use crate::supervisor::{FaultSet, FirstFault, Warnings};
+use crossbeam_channel::{Receiver, Sender};
 use pmsm_control::DriveOutput;
 use pmsm_core::units::rad_s_to_rpm;
 use pmsm_core::{SensorSample, VoltageVector};
@@ -87,5 +88,35 @@ impl Telemetry {
     /// Phase currents of the sample, A.
     pub fn currents_a(&self) -> Option<(f64, f64)> {
         self.sample.map(|s| (s.i_a_a, s.i_b_a))
+    }
+}
+
+/// A bounded telemetry channel that outlives the loops it serves, one
+/// loop at a time ([`crate::RtLoop::with_telemetry`]). Building a bounded
+/// channel writes every one of its slots, so a channel sized to hold a
+/// whole run costs a page fault per few slots each time it is built; one
+/// that is kept costs that once.
+#[derive(Debug)]
+pub struct TelemetryChannel {
+    pub(crate) tx: Sender<Telemetry>,
+    pub(crate) rx: Receiver<Telemetry>,
+}
+
+impl TelemetryChannel {
+    /// A channel of `capacity` samples (at least 1). Setup only: this
+    /// allocates.
+    pub fn bounded(capacity: usize) -> TelemetryChannel {
+        let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
+        TelemetryChannel { tx, rx }
+    }
+
+    /// How many samples it holds.
+    pub fn capacity(&self) -> usize {
+        self.rx.capacity().unwrap_or(usize::MAX)
+    }
+
+    /// The receiving side (samples of the loop it serves).
+    pub fn receiver(&self) -> &Receiver<Telemetry> {
+        &self.rx
     }
 }

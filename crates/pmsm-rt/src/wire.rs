@@ -346,6 +346,14 @@ impl<B: CanBus> Core<'_, B> {
     /// The next frame before `deadline_ns` (busy-polling if configured);
     /// past the deadline, only what is already queued.
     fn receive_until(&mut self, deadline_ns: u64) -> Result<Option<pmsm_bus::RawFrame>, BusError> {
+        if self.bus.answers_inline() {
+            // Its answers were queued inside the send: a queued frame is
+            // taken whatever the time, so the clock is read only when
+            // none is (a receive is no system call here).
+            if let Some(raw) = self.bus.try_recv()? {
+                return Ok(Some(raw));
+            }
+        }
         if self.config.feedback_busy_poll {
             loop {
                 match self.bus.try_recv() {

@@ -40,11 +40,13 @@ pub use stats::EmuStats;
 use crate::config::{EmuConfig, EmuMode};
 use crate::error::EmuError;
 use crate::sink::{FileTraceSink, TraceSink};
-use crate::trace::EmuRun;
+use crate::trace::{EmuRun, TruePoint};
 use expiry::{Expiry, VectorExpiry};
 use pmsm_core::scaling::{dc_bus_to_raw, torque_to_raw};
-use pmsm_core::{VoltageVector, SAMPLE_PERIOD_S};
-use pmsm_plant::{time_s_to_ps, InverterCommand, LoadError, Plant, PlantError, MAX_ADVANCE_S};
+use pmsm_core::{SensorSample, VoltageVector, SAMPLE_PERIOD_S};
+use pmsm_plant::{
+    time_s_to_ps, InverterCommand, LoadError, Plant, PlantError, PlantState, MAX_ADVANCE_S,
+};
 use pmsm_protocol::{
     Command, DriveState, DriveStatus, FaultFlags, Feedback, Frame, Freshness, Function, Heartbeat,
     LoadFeedback, LoadState, NodeId, NodeState, RawFrame,
@@ -179,6 +181,14 @@ impl Emulator {
     /// present one).
     pub fn into_runs(self) -> Vec<EmuRun> {
         self.runs
+    }
+
+    /// Records the present run, if it has no row yet, into `buffer` (a
+    /// finished run's `points`, handed back) instead of the buffer it
+    /// reserved, if `buffer` holds `EmuConfig::trace_capacity` rows: its
+    /// pages are written already, so filling it costs no page faults.
+    pub fn reuse_trace_buffer(&mut self, buffer: Vec<TruePoint>) {
+        self.recorder.reuse_buffer(buffer);
     }
 
     /// Closes the present run, if it has any Command, as if the controller
@@ -381,8 +391,11 @@ impl Emulator {
 
     /// The run's period `period` as the protection measures it.
     fn measure(&self, period: u64) -> Measured {
-        let state = self.plant.state();
-        let sample = self.plant.sample();
+        self.measured(period, &self.plant.state(), &self.plant.sample())
+    }
+
+    /// The same from the plant's state and sample of now.
+    fn measured(&self, period: u64, state: &PlantState, sample: &SensorSample) -> Measured {
         Measured {
             period,
             i_a_a: sample.i_a_a,
@@ -521,10 +534,17 @@ impl Emulator {
         // acts from this instant (within the period it occurred in).
         let period = self.run.commands;
         self.run.commands += 1;
-        let measured = self.measure(period);
+        // The state and sample after the advance serve the protection, the
+        // Feedback and the trace row alike (each costs a rotation of the
+        // plant's currents): taken again only if a trip moved the plant.
+        let mut state = self.plant.state();
+        let mut sample = self.plant.sample();
+        let measured = self.measured(period, &state, &sample);
         if !self.protection.check(&measured).is_empty() {
             self.stats.protection_trips += 1;
             self.latch_safe(now_ns)?;
+            state = self.plant.state();
+            sample = self.plant.sample();
         }
         let next = if self.run.enabled {
             next
@@ -532,7 +552,6 @@ impl Emulator {
             self.plant.latched_command()
         };
 
-        let sample = self.plant.sample();
         // The wire has no code for "gates off": a disabled drive reports V0
         // with enabled = 0.
         let fb = Feedback::from_sample(
@@ -544,7 +563,7 @@ impl Emulator {
             c.sequence,
         );
         self.emit(Frame::Feedback(fb), send);
-        self.recorder.record(c.sequence, &self.plant.state());
+        self.recorder.record(c.sequence, &state);
         if self.cfg.mode == EmuMode::Lockstep {
             // Slow frames on the period count: deterministic, after the
             // period's Feedback.

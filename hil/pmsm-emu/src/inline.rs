@@ -18,12 +18,18 @@
 //! and the drive's [`EmuReport`] left in its [`InlineDrive`]. A frame the
 //! emulator cannot follow (its plant refused to advance, a trace write
 //! failed) closes the bus: the error is the report's.
+//!
+//! Bit times are not counted: this bus has no bit rate and no wire, so
+//! its `BusStats` count frames, and `bits_sent` / `bits_received` stay 0
+//! (a bit count of each frame, its CRC-15 and stuffing, would cost about
+//! a tenth of a lockstep period). The bit times of the loop's traffic at
+//! a real bit rate are the bus budget's (`pmsm_protocol::BusBudget`).
 
 use crate::config::EmuMode;
 use crate::drive::{Emulator, Event};
 use crate::error::EmuError;
 use crate::run::EmuReport;
-use pmsm_bus::{frame_bits, BusError, BusMedium, BusStats, CanBus, IdFilter, RawFrame};
+use pmsm_bus::{BusError, BusMedium, BusStats, CanBus, IdFilter, RawFrame};
 use pmsm_protocol::any_accepts;
 use std::collections::VecDeque;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -46,9 +52,8 @@ pub struct InlineBus {
     emulator: Option<Emulator>,
     drive_filters: [IdFilter; 3],
     caller_filters: Box<[IdFilter]>,
-    /// The drive's answers with their bit times, oldest first; never grows
-    /// past its reserve.
-    answers: VecDeque<(RawFrame, u32)>,
+    /// The drive's answers, oldest first; never grows past its reserve.
+    answers: VecDeque<RawFrame>,
     stats: BusStats,
     /// Why the drive stopped answering; the bus is closed from then on.
     failure: Option<EmuError>,
@@ -111,7 +116,7 @@ impl InlineBus {
         let mut deliver = |f: &RawFrame| {
             if any_accepts(caller_filters, f.id) {
                 if answers.len() < INLINE_QUEUE_CAPACITY {
-                    answers.push_back((*f, frame_bits(f)));
+                    answers.push_back(*f);
                 } else {
                     stats.rx_queue_full_drops += 1;
                 }
@@ -141,9 +146,8 @@ impl InlineBus {
     }
 
     fn pop(&mut self) -> Option<RawFrame> {
-        let (frame, bits) = self.answers.pop_front()?;
+        let frame = self.answers.pop_front()?;
         self.stats.frames_received += 1;
-        self.stats.bits_received += u64::from(bits);
         Some(frame)
     }
 }
@@ -160,7 +164,6 @@ impl CanBus for InlineBus {
             return Err(BusError::Closed);
         }
         self.stats.frames_sent += 1;
-        self.stats.bits_sent += u64::from(frame_bits(frame));
         if any_accepts(&self.drive_filters, frame.id) {
             self.serve(frame)?;
         }
@@ -305,6 +308,8 @@ mod tests {
         let stats = bus.stats();
         assert_eq!(stats.frames_sent, 5);
         assert_eq!(stats.frames_received, received as u64 + 1);
+        // No wire, no bit times.
+        assert_eq!((stats.bits_sent, stats.bits_received), (0, 0));
         assert!(drive.take_report().is_none(), "the bus still lives");
         drop(bus);
         let report = drive.take_report().unwrap().unwrap();

@@ -49,6 +49,17 @@ impl TrueStateRecorder {
         });
     }
 
+    /// Takes `buffer` (emptied) for the present run's rows if the run has
+    /// none yet and it holds `capacity` rows: a buffer whose pages an
+    /// earlier run wrote costs no page faults to fill again. Otherwise it
+    /// is dropped.
+    pub(crate) fn reuse_buffer(&mut self, mut buffer: Vec<TruePoint>) {
+        if self.points.is_empty() && buffer.capacity() >= self.capacity {
+            buffer.clear();
+            self.points = buffer;
+        }
+    }
+
     /// Whether the present run has no row.
     pub(crate) fn is_empty(&self) -> bool {
         self.points.is_empty()
