@@ -67,9 +67,11 @@ impl std::fmt::Debug for LatencyHistogram {
     }
 }
 
+/// Unbinned ([`LatencyHistogram::unbinned`]): [`LatencyHistogram::new`]
+/// allocates the bins.
 impl Default for LatencyHistogram {
     fn default() -> Self {
-        Self::new()
+        Self::unbinned()
     }
 }
 
@@ -79,6 +81,22 @@ impl LatencyHistogram {
         LatencyHistogram {
             bins: vec![0u32; BINS].into_boxed_slice(),
             groups: vec![0u64; GROUPS].into_boxed_slice(),
+            overflow: 0,
+            count: 0,
+            max_ns: 0,
+        }
+    }
+
+    /// A histogram without bins, for a loop that never records into it
+    /// (the wake-ups of a lockstep loop without a pace): nothing to
+    /// allocate or zero. A value recorded all the same is kept as one
+    /// beyond the range (its count and the exact maximum), so its
+    /// percentiles read as [`Percentiles::RANGE_NS`], flagged by
+    /// [`Percentiles::beyond_range`], never as a small latency.
+    pub fn unbinned() -> LatencyHistogram {
+        LatencyHistogram {
+            bins: Box::default(),
+            groups: Box::default(),
             overflow: 0,
             count: 0,
             max_ns: 0,
@@ -193,6 +211,18 @@ mod tests {
         assert_eq!((p.count, p.overflow, p.max_ns), (5001, 1, 50_000_000));
         assert!(!p.beyond_range(0.999));
         assert!(p.beyond_range(1.0));
+    }
+
+    #[test]
+    fn an_unbinned_histogram_reports_what_it_got_beyond_its_range() {
+        let mut h = LatencyHistogram::unbinned();
+        assert_eq!(h.percentiles(), Percentiles::default());
+        h.record(700);
+        h.record(300);
+        let p = h.percentiles();
+        assert_eq!((p.count, p.overflow, p.max_ns), (2, 2, 700));
+        assert_eq!(p.p50_ns, Percentiles::RANGE_NS);
+        assert!(p.beyond_range(0.5));
     }
 
     #[test]

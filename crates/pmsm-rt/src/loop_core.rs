@@ -178,7 +178,9 @@ impl<'m, B: CanBus> Core<'m, B> {
             board: channels.board,
             flight: channels.flight,
             clock: MonoClock::new(),
-            stats: LoopStats::default(),
+            stats: LoopStats::for_loop(
+                config.mode == crate::config::RtMode::FreeRunning || config.pace.is_some(),
+            ),
             state: LoopState::Disabled,
             reference: Reference::default(),
             standstill: Standstill::new(config.standstill_rpm, config.standstill_periods),

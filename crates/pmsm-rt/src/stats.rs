@@ -160,6 +160,28 @@ pub struct LoopStats {
 }
 
 impl LoopStats {
+    /// Zero counters for a loop; its round trips are binned, and so are
+    /// its wake-ups where they are timed (`timed_wakeups`: free-running,
+    /// or lockstep with a pace). A lockstep loop without a pace never
+    /// wakes on a deadline: its wake-up histograms have no bins (nothing
+    /// to allocate and zero per loop: see [`LatencyHistogram::unbinned`]).
+    pub(crate) fn for_loop(timed_wakeups: bool) -> LoopStats {
+        let wake_histogram = || {
+            if timed_wakeups {
+                LatencyHistogram::new()
+            } else {
+                LatencyHistogram::unbinned()
+            }
+        };
+        LoopStats {
+            wake_latency: wake_histogram(),
+            period_jitter: wake_histogram(),
+            round_trip: LatencyHistogram::new(),
+            // The default's histograms are unbinned: nothing allocated.
+            ..LoopStats::default()
+        }
+    }
+
     /// Counts what the recovery policy decided.
     pub(crate) fn count(&mut self, decision: &Decision) {
         match decision.action {
