@@ -153,8 +153,10 @@ pub struct HilRunSummary {
     pub wall_time_s: f64,
     /// Simulated seconds per wall-clock second.
     pub throughput: f64,
-    /// Median Command -> Feedback time, ns.
-    pub round_trip_p50_ns: u64,
+    /// Median Command -> Feedback time, ns; `None` where it is not timed:
+    /// the drive served inline answers inside the loop's send, and the
+    /// loop times no round trip there (`LoopStats::round_trip`).
+    pub round_trip_p50_ns: Option<u64>,
 }
 
 /// Runs the scenario through the real-time loop and the emulated drive.
@@ -479,7 +481,8 @@ impl HilRunner {
             } else {
                 f64::INFINITY
             },
-            round_trip_p50_ns: stats.round_trip.quantile_ns(0.5),
+            round_trip_p50_ns: (stats.round_trip.count() > 0)
+                .then(|| stats.round_trip.quantile_ns(0.5)),
         };
         self.last = Some(summary);
         self.history.push((plan.controller, summary));

@@ -89,7 +89,14 @@ fn assert_hil_equals_offline(delay: ActuationDelay, bus: HilBus) {
         );
         assert_eq!(summary.lost_feedback, 0);
         assert_eq!(summary.late_feedback, 0);
-        assert!(summary.round_trip_p50_ns > 0);
+        // A drive on its own thread answers across a hand-off, timed; one
+        // served inline answers inside the send, and nothing is timed.
+        match bus {
+            HilBus::SimThreaded { .. } => {
+                assert!(summary.round_trip_p50_ns.is_some_and(|ns| ns > 0))
+            }
+            _ => assert_eq!(summary.round_trip_p50_ns, None),
+        }
     }
 }
 

@@ -39,7 +39,8 @@ pub(crate) struct PendingLoad {
 pub(crate) struct Due {
     pub(crate) period: u64,
     pub(crate) sequence: u8,
-    pub(crate) sent_ns: u64,
+    /// When it left (`None`: not timed, see `Sent::sent_ns`).
+    pub(crate) sent_ns: Option<u64>,
 }
 
 /// The speed reference and where it is going.

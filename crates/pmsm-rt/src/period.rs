@@ -10,7 +10,7 @@ use crate::stats::StopReason;
 use crate::status::{BusCounters, LoopStatus};
 use crate::supervisor::{OutputSignals, Signals};
 use crate::telemetry::Telemetry;
-use crate::wire::Wait;
+use crate::wire::{Deadline, Wait};
 use crossbeam_channel::TrySendError;
 use pmsm_bus::CanBus;
 use pmsm_control::{ActuationDelay, DriveOutput};
@@ -44,7 +44,10 @@ struct Wake {
 struct Sent {
     vector: VoltageVector,
     sequence: u8,
-    sent_ns: u64,
+    /// When it left, ns; `None` for a lockstep Command on a bus that
+    /// answers inside `send`: nothing travels, so neither its departure
+    /// nor a round trip is timed (two clock reads a period less).
+    sent_ns: Option<u64>,
 }
 
 /// The Feedback this period was due to step on, and what came of it.
@@ -338,7 +341,8 @@ impl<B: CanBus> Core<'_, B> {
             command = command.with_fault_reset();
         }
         self.guard.sent(sequence, vector, enabled);
-        let sent_ns = self.clock.now_ns();
+        let timed = !(self.config.mode == RtMode::Lockstep && self.bus.answers_inline());
+        let sent_ns = timed.then(|| self.clock.now_ns());
         self.send(Frame::Command(command), self.node());
         if k.is_multiple_of(u64::from(self.config.heartbeat_every_periods)) {
             self.send_heartbeat(NodeState::Operational);
@@ -360,8 +364,8 @@ impl<B: CanBus> Core<'_, B> {
     fn wait(&mut self, grid: &mut Grid, wake: &Wake, sent: &Sent) -> Awaited {
         let timeout_ns = self.config.feedback_timeout.as_nanos() as u64;
         if !self.two_sample() {
-            let deadline_ns = sent.sent_ns + timeout_ns;
-            let w = self.wait_feedback(sent.sequence, deadline_ns, sent.sent_ns, None);
+            let deadline = Deadline::after(sent.sent_ns, timeout_ns);
+            let w = self.wait_feedback(sent.sequence, deadline, sent.sent_ns, None);
             return Awaited {
                 feedback_period: Some(grid.k),
                 wait: Some(w),
@@ -381,11 +385,11 @@ impl<B: CanBus> Core<'_, B> {
             };
         };
         let from = if self.free_running() {
-            wake.deadline_ns
+            Some(wake.deadline_ns)
         } else {
             sent.sent_ns
         };
-        let w = self.take_due_feedback(due, from + timeout_ns, sent.sequence);
+        let w = self.take_due_feedback(due, Deadline::after(from, timeout_ns), sent.sequence);
         Awaited {
             feedback_period: Some(due.period),
             wait: Some(w),

@@ -152,6 +152,8 @@ pub struct LoopStats {
     /// Time from sending Command k to receiving Feedback k. With two
     /// samples of actuation delay, to taking it, in period k+1 or later:
     /// an upper bound of the round trip (at least the rest of period k).
+    /// Empty in lockstep on a bus that answers inside `send`
+    /// (`CanBus::answers_inline`): nothing travels, nothing is timed.
     pub round_trip: LatencyHistogram,
     /// The bus endpoint's own counters at the end.
     pub bus: BusStats,

@@ -32,6 +32,28 @@ pub(crate) fn counter_went_back(before: u16, now: u16) -> bool {
     now < before && !wrapped
 }
 
+/// When a wait for a Feedback gives up.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Deadline {
+    /// At this time on the loop's clock, ns.
+    At(u64),
+    /// This long (ns) after the wait first finds nothing queued: for a
+    /// lockstep Command on a bus that answers inside `send`, where nothing
+    /// arrives later than the send, so no clock is read while answers are
+    /// queued.
+    AfterNothingQueued(u64),
+}
+
+impl Deadline {
+    /// `timeout_ns` after `from_ns`, or after nothing is found queued if
+    /// no time was taken.
+    pub(crate) fn after(from_ns: Option<u64>, timeout_ns: u64) -> Deadline {
+        from_ns.map_or(Deadline::AfterNothingQueued(timeout_ns), |t| {
+            Deadline::At(t + timeout_ns)
+        })
+    }
+}
+
 /// What waiting for the due Feedback gave.
 pub(crate) enum Wait {
     Feedback(Feedback),
@@ -277,12 +299,12 @@ impl<B: CanBus> Core<'_, B> {
     pub(crate) fn wait_feedback(
         &mut self,
         sequence: u8,
-        deadline_ns: u64,
-        sent_ns: u64,
+        mut deadline: Deadline,
+        sent_ns: Option<u64>,
         early_sequence: Option<u8>,
     ) -> Wait {
         loop {
-            let raw = match self.receive_until(deadline_ns) {
+            let raw = match self.receive_until(&mut deadline) {
                 Ok(Some(raw)) => raw,
                 Ok(None) => return Wait::Lost,
                 Err(BusError::Closed) => return Wait::Closed,
@@ -305,8 +327,10 @@ impl<B: CanBus> Core<'_, B> {
                         continue;
                     }
                     if awaited {
-                        let rtt = self.clock.now_ns().saturating_sub(sent_ns);
-                        self.stats.round_trip.record(rtt);
+                        if let Some(sent_ns) = sent_ns {
+                            let rtt = self.clock.now_ns().saturating_sub(sent_ns);
+                            self.stats.round_trip.record(rtt);
+                        }
                         return Wait::Feedback(fb);
                     }
                     self.early_feedback = Some(fb);
@@ -345,7 +369,10 @@ impl<B: CanBus> Core<'_, B> {
 
     /// The next frame before `deadline_ns` (busy-polling if configured);
     /// past the deadline, only what is already queued.
-    fn receive_until(&mut self, deadline_ns: u64) -> Result<Option<pmsm_bus::RawFrame>, BusError> {
+    fn receive_until(
+        &mut self,
+        deadline: &mut Deadline,
+    ) -> Result<Option<pmsm_bus::RawFrame>, BusError> {
         if self.bus.answers_inline() {
             // Its answers were queued inside the send: a queued frame is
             // taken whatever the time, so the clock is read only when
@@ -354,6 +381,14 @@ impl<B: CanBus> Core<'_, B> {
                 return Ok(Some(raw));
             }
         }
+        let deadline_ns = match *deadline {
+            Deadline::At(ns) => ns,
+            Deadline::AfterNothingQueued(timeout_ns) => {
+                let ns = self.clock.now_ns() + timeout_ns;
+                *deadline = Deadline::At(ns);
+                ns
+            }
+        };
         if self.config.feedback_busy_poll {
             loop {
                 match self.bus.try_recv() {
@@ -371,16 +406,23 @@ impl<B: CanBus> Core<'_, B> {
 
     /// Two-sample schedule: the Feedback of `due`, from the early slot or
     /// the bus (until `deadline_ns`).
-    pub(crate) fn take_due_feedback(&mut self, due: Due, deadline_ns: u64, just_sent: u8) -> Wait {
+    pub(crate) fn take_due_feedback(
+        &mut self,
+        due: Due,
+        deadline: Deadline,
+        just_sent: u8,
+    ) -> Wait {
         if let Some(fb) = self.early_feedback.take() {
             if fb.sequence == due.sequence {
-                let rtt = self.clock.now_ns().saturating_sub(due.sent_ns);
-                self.stats.round_trip.record(rtt);
+                if let Some(sent_ns) = due.sent_ns {
+                    let rtt = self.clock.now_ns().saturating_sub(sent_ns);
+                    self.stats.round_trip.record(rtt);
+                }
                 return Wait::Feedback(fb);
             }
             self.stats.late_feedback += 1;
         }
-        self.wait_feedback(due.sequence, deadline_ns, due.sent_ns, Some(just_sent))
+        self.wait_feedback(due.sequence, deadline, due.sent_ns, Some(just_sent))
     }
 
     /// Waits for a drive heartbeat satisfying `accept` until `deadline`,

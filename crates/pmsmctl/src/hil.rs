@@ -77,9 +77,13 @@ impl SharedHil {
     pub fn print_summary(&self) {
         let runner = self.0.lock().unwrap_or_else(|p| p.into_inner());
         for (kind, s) in runner.history() {
+            let round_trip = match s.round_trip_p50_ns {
+                Some(ns) => format!("round trip p50 {:.1} us", ns as f64 / 1e3),
+                None => "round trip not timed (drive served inline)".to_string(),
+            };
             println!(
                 "hil {:<9} {} periods, {} lost, {} late, {} bad frames; {:.3} s wall, \
-                 throughput {:.3} simulated s per wall-clock s; round trip p50 {:.1} us",
+                 throughput {:.3} simulated s per wall-clock s; {round_trip}",
                 kind.key(),
                 s.periods,
                 s.lost_feedback,
@@ -87,7 +91,6 @@ impl SharedHil {
                 s.bad_frames,
                 s.wall_time_s,
                 s.throughput,
-                s.round_trip_p50_ns as f64 / 1e3
             );
         }
     }
