@@ -39,7 +39,8 @@ pub(crate) struct PendingLoad {
 pub(crate) struct Due {
     pub(crate) period: u64,
     pub(crate) sequence: u8,
-    pub(crate) sent_ns: u64,
+    /// When it left (`None`: not timed, see `Sent::sent_ns`).
+    pub(crate) sent_ns: Option<u64>,
 }
 
 /// The speed reference and where it is going.
@@ -178,7 +179,9 @@ impl<'m, B: CanBus> Core<'m, B> {
             board: channels.board,
             flight: channels.flight,
             clock: MonoClock::new(),
-            stats: LoopStats::default(),
+            stats: LoopStats::for_loop(
+                config.mode == crate::config::RtMode::FreeRunning || config.pace.is_some(),
+            ),
             state: LoopState::Disabled,
             reference: Reference::default(),
             standstill: Standstill::new(config.standstill_rpm, config.standstill_periods),
