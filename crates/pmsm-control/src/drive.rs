@@ -195,15 +195,27 @@ impl DriveController {
         sample: &SensorSample,
         reference: &SpeedReference,
     ) -> Result<DriveOutput, InputError> {
-        let checks = [
-            (sample.i_a_a, "i_a_a"),
-            (sample.i_b_a, "i_b_a"),
-            (sample.theta_m_rad, "theta_m_rad"),
-            (sample.dc_bus_v, "dc_bus_v"),
-            (reference.omega_ref_rad_s, "omega_ref_rad_s"),
-            (reference.omega_ref_dot_rad_s2, "omega_ref_dot_rad_s2"),
-        ];
-        if let Some((_, field)) = checks.iter().find(|(x, _)| !x.is_finite()) {
+        // One test for the usual all-finite sample; the field named only
+        // when one is not.
+        let all_finite = sample.i_a_a.is_finite()
+            & sample.i_b_a.is_finite()
+            & sample.theta_m_rad.is_finite()
+            & sample.dc_bus_v.is_finite()
+            & reference.omega_ref_rad_s.is_finite()
+            & reference.omega_ref_dot_rad_s2.is_finite();
+        if !all_finite {
+            let checks = [
+                (sample.i_a_a, "i_a_a"),
+                (sample.i_b_a, "i_b_a"),
+                (sample.theta_m_rad, "theta_m_rad"),
+                (sample.dc_bus_v, "dc_bus_v"),
+                (reference.omega_ref_rad_s, "omega_ref_rad_s"),
+                (reference.omega_ref_dot_rad_s2, "omega_ref_dot_rad_s2"),
+            ];
+            let field = checks
+                .iter()
+                .find(|(x, _)| !x.is_finite())
+                .map_or("sample", |(_, field)| *field);
             return Err(InputError::NotFinite { field });
         }
         let m = self.config.motor;
@@ -339,7 +351,7 @@ impl DriveController {
         let theta_m = self.speed_estimator.angle_rad() + omega_m * h;
         // Back-EMF at the middle of the period.
         let theta_e_mid = np * (self.speed_estimator.angle_rad() + 0.5 * omega_m * h);
-        let (s, c) = libm::sincos(theta_e_mid);
+        let (s, c) = crate::trig::sincos(theta_e_mid);
         let back_emf = AlphaBeta::new(-s, c) * (np * omega_m * m.psi_r_wb);
         let u = self
             .dtc

@@ -180,6 +180,7 @@ impl Dtc {
     /// One sample: currents `i_ab` (A), electrical angle and speed from the
     /// encoder, bus voltage, torque reference. Inputs must be finite and
     /// bounded (the drive controller checks them).
+    #[inline]
     pub fn step(
         &mut self,
         i_ab: AlphaBeta,
@@ -291,7 +292,7 @@ impl Dtc {
             let v = self.history[n];
             let u = v.alpha_beta_v(dc_bus_v);
             let psi_next = self.observer.predict_from(psi, v, dc_bus_v, current);
-            let (s, c) = libm::sincos(theta);
+            let (s, c) = crate::trig::sincos(theta);
             let back_emf = AlphaBeta::new(-s, c) * (omega_e_rad_s * m.psi_r_wb);
             let di = (u - current * m.rs_ohm - back_emf) * (self.period_s / m.ls_h);
             psi = psi_next;

@@ -30,8 +30,9 @@ pub struct RotorPhasor {
 
 impl RotorPhasor {
     /// The phasor of the electrical angle `theta_e_rad`.
+    #[inline]
     pub fn of(theta_e_rad: f64) -> RotorPhasor {
-        let (sin, cos) = libm::sincos(theta_e_rad);
+        let (sin, cos) = crate::trig::sincos(theta_e_rad);
         RotorPhasor { cos, sin }
     }
 }
@@ -117,6 +118,7 @@ impl FluxObserver {
 
     /// [`Self::update`] with the rotor's `(cos, sin)` at `t_k` given (the
     /// DTC computes it once for the observer and its pull-out guard).
+    #[inline]
     pub fn update_at(
         &mut self,
         applied: VoltageVector,

@@ -153,6 +153,7 @@ impl Ftdo {
     /// `Te*/J` that acted over `[t_{k-1}, t_k]`. The first call only
     /// initialises `r1 = w`, `r2 = 0` (so `e = 0`, as the bound assumes).
     /// Non-finite inputs are ignored (no state change).
+    #[inline]
     pub fn update(&mut self, omega_meas_rad_s: f64, u_rad_s2: f64) {
         if !omega_meas_rad_s.is_finite() || !u_rad_s2.is_finite() {
             return;
@@ -174,18 +175,19 @@ impl Ftdo {
         self.r2_rad_s2 = bound(self.r2_rad_s2, MAX_ACCEL_RAD_S2);
     }
 
+    #[inline]
     fn implicit_step(&mut self, w: f64, u: f64) {
         let h = self.period_s;
         let (hk1, h2k2) = (self.hk1, self.h2k2);
         let z = self.r1_rad_s + h * (self.r2_rad_s2 + u) - w;
-        let (e, s) = if libm::fabs(z) <= h2k2 {
+        let (e, s) = if z.abs() <= h2k2 {
             (0.0, z * self.inv_h2k2)
         } else {
             // x^2 + hk1 x - c = 0, c = |z| - h^2 k2 > 0; the cancellation-free
             // form of the positive root.
-            let c = libm::fabs(z) - h2k2;
+            let c = z.abs() - h2k2;
             let x = 2.0 * c / (hk1 + libm::sqrt(hk1 * hk1 + 4.0 * c));
-            (libm::copysign(x * x, z), libm::copysign(1.0, z))
+            ((x * x).copysign(z), 1.0f64.copysign(z))
         };
         self.r2_rad_s2 -= self.hk2 * s;
         self.r1_rad_s = w + e;

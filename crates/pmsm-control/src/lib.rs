@@ -45,6 +45,7 @@ pub mod drive;
 pub mod dtc;
 pub mod error;
 pub mod flux;
+mod fpow;
 pub mod ftdo;
 pub mod hysteresis;
 mod limits;
@@ -54,6 +55,7 @@ pub mod speed;
 pub mod speed_est;
 pub mod switching;
 pub mod torque;
+mod trig;
 
 #[cfg(test)]
 mod toy_plant;

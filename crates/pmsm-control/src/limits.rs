@@ -17,6 +17,7 @@ pub(crate) const MAX_DC_BUS_V: f64 = 2.0e3;
 pub(crate) const MAX_TORQUE_NM: f64 = 1.0e3;
 
 /// Clamp a finite value; NaN maps to 0 (callers reject NaN before this).
+#[inline]
 pub(crate) fn bound(x: f64, limit: f64) -> f64 {
     if x.is_nan() {
         0.0
@@ -27,7 +28,29 @@ pub(crate) fn bound(x: f64, limit: f64) -> f64 {
 
 /// Wrap any finite angle exactly into `[0, 2 pi)`. `fmod` is exact, so even
 /// 1e300 lands in range (the floor-based wrap loses all digits there).
+///
+/// The angles of a sample (encoder, electrical, the estimator's prediction
+/// and innovation) are in `(-2 pi, 16 (2 pi))`: they take the two short
+/// paths, which give what the general one gives bit for bit (tested).
+#[inline]
 pub(crate) fn wrap_angle_exact(angle_rad: f64) -> f64 {
+    if (0.0..TAU).contains(&angle_rad) {
+        return angle_rad;
+    }
+    if (0.0..16.0 * TAU).contains(&angle_rad) {
+        // fmod_tau's subtractions; the sign is already the result's.
+        return reduce_below_16_tau(angle_rad);
+    }
+    if angle_rad < 0.0 && angle_rad > -TAU {
+        // fmod of |x| < 2 pi is x itself.
+        let r = angle_rad + TAU;
+        return if r >= TAU { 0.0 } else { r };
+    }
+    wrap_angle_general(angle_rad)
+}
+
+/// [`wrap_angle_exact`] through `fmod_tau` for any angle.
+fn wrap_angle_general(angle_rad: f64) -> f64 {
     if !angle_rad.is_finite() {
         return 0.0;
     }
@@ -40,12 +63,25 @@ pub(crate) fn wrap_angle_exact(angle_rad: f64) -> f64 {
     }
 }
 
-/// Wrap an angle difference into `(-pi, pi]`, exactly for any finite input.
-/// `libm::fmod(x, TAU)`, bit for bit, without its bit-by-bit loop for
-/// the angles a drive sees (`|x| < 16 TAU`): binary long division by `TAU`,
-/// where each subtraction of `m TAU` (m = 8, 4, 2, 1) from an `r` in
-/// `[m TAU, 2 m TAU)` is exact (Sterbenz), so the remainder is the exact
-/// one, as fmod's.
+/// `fmod(r, 2 pi)` for `0 <= r < 16 (2 pi)`: each subtraction takes an `r`
+/// in `[m 2 pi, 2m 2 pi)` and is exact (Sterbenz).
+#[inline]
+fn reduce_below_16_tau(mut r: f64) -> f64 {
+    if r >= 8.0 * TAU {
+        r -= 8.0 * TAU;
+    }
+    if r >= 4.0 * TAU {
+        r -= 4.0 * TAU;
+    }
+    if r >= 2.0 * TAU {
+        r -= 2.0 * TAU;
+    }
+    if r >= TAU {
+        r -= TAU;
+    }
+    r
+}
+
 fn fmod_tau(x: f64) -> f64 {
     let a = libm::fabs(x);
     if a.is_nan() || a >= 16.0 * TAU {
@@ -69,6 +105,7 @@ fn fmod_tau(x: f64) -> f64 {
     libm::copysign(r, x)
 }
 
+#[inline]
 pub(crate) fn wrap_delta_exact(delta_rad: f64) -> f64 {
     let w = wrap_angle_exact(delta_rad);
     if w > core::f64::consts::PI {
@@ -83,7 +120,7 @@ pub(crate) fn sig_pow(x: f64, a: f64) -> f64 {
     if x == 0.0 {
         0.0
     } else {
-        libm::copysign(pow_positive(libm::fabs(x), a), x)
+        pow_positive(x.abs(), a).copysign(x)
     }
 }
 
@@ -205,6 +242,50 @@ mod tests {
             (wrap_delta_exact(1.5 * core::f64::consts::PI) + 0.5 * core::f64::consts::PI).abs()
                 < 1e-12
         );
+    }
+
+    #[test]
+    fn short_wrap_paths_equal_the_general_wrap_bit_for_bit() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let edges = [
+            0.0,
+            -0.0,
+            TAU,
+            -TAU,
+            16.0 * TAU,
+            8.0 * TAU,
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            1e-300,
+            -1e-300,
+            1e300,
+            f64::NAN,
+            f64::INFINITY,
+        ];
+        for x in edges {
+            for v in [x, libm::nextafter(x, 1e308), libm::nextafter(x, -1e308)] {
+                assert_eq!(
+                    wrap_angle_exact(v).to_bits(),
+                    wrap_angle_general(v).to_bits(),
+                    "{v:e}"
+                );
+            }
+        }
+        for _ in 0..400_000 {
+            seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+            let u = (seed >> 11) as f64 / (1u64 << 53) as f64;
+            for v in [
+                (u - 0.1) * 17.0 * TAU,
+                (u - 0.5) * 2.2 * TAU,
+                u * 1e-6 - 5e-7,
+            ] {
+                assert_eq!(
+                    wrap_angle_exact(v).to_bits(),
+                    wrap_angle_general(v).to_bits(),
+                    "{v:e}"
+                );
+            }
+        }
     }
 
     #[test]

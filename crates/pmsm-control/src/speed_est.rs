@@ -84,6 +84,7 @@ impl SpeedEstimator {
     /// the known acceleration over `[t_{k-1}, t_k]` (rad/s^2, used only with
     /// feed-forward on). Returns the speed estimate at `t_k`, rad/s. A
     /// non-finite angle is ignored (the estimate coasts one period).
+    #[inline]
     pub fn step(&mut self, theta_m_rad: f64, accel_feedforward_rad_s2: f64) -> f64 {
         let omega = self.step_on(theta_m_rad, accel_feedforward_rad_s2);
         if theta_m_rad.is_finite() {
@@ -99,6 +100,7 @@ impl SpeedEstimator {
         self.step_on(theta_m_rad, accel_feedforward_rad_s2)
     }
 
+    #[inline]
     fn step_on(&mut self, theta_m_rad: f64, accel_feedforward_rad_s2: f64) -> f64 {
         if !self.initialised {
             if theta_m_rad.is_finite() {

@@ -45,6 +45,7 @@ impl AlphaBeta {
     }
 
     /// Euclidean length of the vector.
+    #[inline]
     pub fn magnitude(self) -> f64 {
         libm::hypot(self.alpha, self.beta)
     }
@@ -64,6 +65,7 @@ impl AlphaBeta {
     }
 
     /// The z-component of `self x other` (alpha*beta' - beta*alpha').
+    #[inline]
     pub fn cross(self, other: AlphaBeta) -> f64 {
         self.alpha * other.beta - self.beta * other.alpha
     }
@@ -71,6 +73,7 @@ impl AlphaBeta {
 
 impl core::ops::Add for AlphaBeta {
     type Output = AlphaBeta;
+    #[inline]
     fn add(self, o: AlphaBeta) -> AlphaBeta {
         AlphaBeta::new(self.alpha + o.alpha, self.beta + o.beta)
     }
@@ -78,6 +81,7 @@ impl core::ops::Add for AlphaBeta {
 
 impl core::ops::Sub for AlphaBeta {
     type Output = AlphaBeta;
+    #[inline]
     fn sub(self, o: AlphaBeta) -> AlphaBeta {
         AlphaBeta::new(self.alpha - o.alpha, self.beta - o.beta)
     }
@@ -85,6 +89,7 @@ impl core::ops::Sub for AlphaBeta {
 
 impl core::ops::Mul<f64> for AlphaBeta {
     type Output = AlphaBeta;
+    #[inline]
     fn mul(self, k: f64) -> AlphaBeta {
         AlphaBeta::new(self.alpha * k, self.beta * k)
     }
@@ -109,6 +114,7 @@ impl Dq {
 impl PhaseCurrents {
     /// Phase currents from two measured phases of a wye winding with no
     /// neutral connection (`i_c = -i_a - i_b`).
+    #[inline]
     pub fn from_two(a_a: f64, b_a: f64) -> Self {
         Self {
             a_a,
@@ -118,12 +124,14 @@ impl PhaseCurrents {
     }
 
     /// Amplitude-invariant Clarke transform; the zero-sequence part is dropped.
+    #[inline]
     pub fn to_alpha_beta(self) -> AlphaBeta {
         clarke(self.a_a, self.b_a, self.c_a)
     }
 }
 
 /// Amplitude-invariant Clarke transform of any three-phase quantity.
+#[inline]
 pub fn clarke(a: f64, b: f64, c: f64) -> AlphaBeta {
     AlphaBeta {
         alpha: (2.0 * a - b - c) / 3.0,

@@ -84,6 +84,7 @@ impl VoltageVector {
 
     /// Active vector `k` in 1..=6, wrapping any integer onto that ring
     /// (k = 0 gives V6, k = 7 gives V1).
+    #[inline]
     pub const fn active_wrapping(k: i32) -> VoltageVector {
         match (k - 1).rem_euclid(6) {
             0 => VoltageVector::V1,
@@ -106,6 +107,7 @@ impl VoltageVector {
     }
 
     /// Switch states `[Sa, Sb, Sc]`, true = upper switch on.
+    #[inline]
     pub const fn switch_states(self) -> [bool; 3] {
         match self {
             VoltageVector::V0 => [false, false, false],
@@ -121,17 +123,31 @@ impl VoltageVector {
 
     /// Phase-to-neutral voltages of a balanced wye load, in volts:
     /// `v_a = Vdc/3 * (2 Sa - Sb - Sc)` and cyclic.
+    #[inline]
     pub fn phase_voltages_v(self, dc_bus_v: f64) -> [f64; 3] {
-        let [sa, sb, sc] = self.switch_states().map(|s| if s { 1.0 } else { 0.0 });
+        // `2 Sa - Sb - Sc` and cyclic per vector: small integers, so the
+        // products are those of the switch-state formula bit for bit.
+        const PATTERNS: [[f64; 3]; 8] = {
+            let mut p = [[0.0; 3]; 8];
+            let mut i = 0;
+            while i < 8 {
+                let s = match VoltageVector::from_index(i as u8) {
+                    Some(v) => v.switch_states(),
+                    None => [false; 3],
+                };
+                let [sa, sb, sc] = [s[0] as u8 as f64, s[1] as u8 as f64, s[2] as u8 as f64];
+                p[i] = [2.0 * sa - sb - sc, 2.0 * sb - sa - sc, 2.0 * sc - sa - sb];
+                i += 1;
+            }
+            p
+        };
         let k = dc_bus_v / 3.0;
-        [
-            k * (2.0 * sa - sb - sc),
-            k * (2.0 * sb - sa - sc),
-            k * (2.0 * sc - sa - sb),
-        ]
+        let [a, b, c] = PATTERNS[self.index() as usize];
+        [k * a, k * b, k * c]
     }
 
     /// The vector in the amplitude-invariant alpha-beta frame, in volts.
+    #[inline]
     pub fn alpha_beta_v(self, dc_bus_v: f64) -> AlphaBeta {
         let [a, b, c] = self.phase_voltages_v(dc_bus_v);
         crate::frames::clarke(a, b, c)

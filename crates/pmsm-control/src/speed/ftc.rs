@@ -3,8 +3,8 @@
 use super::{Handover, SpeedController, SpeedLoopInput, TorqueLimit};
 use crate::delay::ActuationDelay;
 use crate::error::{in_range, positive, ConfigError};
+use crate::fpow::SignedPower;
 use crate::ftdo::{Ftdo, FtdoConfig};
-use crate::limits::sig_pow;
 use pmsm_core::{MotorParams, SAMPLE_PERIOD_S};
 
 /// Gains of eq. 12 in the project's parametrisation:
@@ -60,6 +60,8 @@ impl Default for FtcFtdoConfig {
 pub struct FtcFtdo {
     config: FtcFtdoConfig,
     j_kg_m2: f64,
+    /// `sig(x)^alpha`, tabulated for the configured `alpha`.
+    power: SignedPower,
     ftdo: Ftdo,
     /// `[u_{k-1}, u_{k-2}]`, saturated `Te*/J`. With the drive's one-sample
     /// delay `u_{k-2}` is what acted over `[t_{k-1}, t_k]`; feeding the FTDO
@@ -93,6 +95,7 @@ impl FtcFtdo {
         Ok(Self {
             config,
             j_kg_m2: positive("j_kg_m2", motor.j_kg_m2)?,
+            power: SignedPower::new(config.alpha),
             ftdo: Ftdo::new(config.ftdo(), sample_period_s)?,
             u_history_rad_s2: [0.0; 3],
             applied: ActuationDelay::OneSample.periods(),
@@ -113,11 +116,12 @@ impl FtcFtdo {
     /// The feedback acceleration `kp e0 sig(e/e0)^alpha`, rad/s^2.
     fn finite_time_term(&self, error_rad_s: f64) -> f64 {
         let c = &self.config;
-        c.kp * c.e0_rad_s * sig_pow(error_rad_s / c.e0_rad_s, c.alpha)
+        c.kp * c.e0_rad_s * self.power.eval(error_rad_s / c.e0_rad_s)
     }
 
     /// Eq. 12 with the disturbance term entering as `compensation_sign * J
     /// r2`; the controller uses -1. Tests use +1 to show it fails.
+    #[inline]
     fn law(&mut self, input: &SpeedLoopInput, compensation_sign: f64) -> f64 {
         let Some(input) = input.bounded() else {
             return self.last_torque_nm;
@@ -143,6 +147,7 @@ pub(super) fn push(history: &mut [f64; 3], u: f64) {
 }
 
 impl SpeedController for FtcFtdo {
+    #[inline]
     fn step(&mut self, input: &SpeedLoopInput) -> f64 {
         self.law(input, -1.0)
     }

@@ -27,8 +27,8 @@ use super::ftc::push;
 use super::{Handover, SpeedController, SpeedLoopInput, TorqueLimit};
 use crate::delay::ActuationDelay;
 use crate::error::{in_range, positive, ConfigError};
+use crate::fpow::SignedPower;
 use crate::ftdo::{Ftdo, FtdoConfig};
-use crate::limits::sig_pow;
 use crate::reference::{ReferenceShaper, ReferenceShaperConfig};
 use pmsm_core::{MotorParams, SAMPLE_PERIOD_S};
 
@@ -85,6 +85,8 @@ impl Default for FtcFtdoPlusConfig {
 pub struct FtcFtdoPlus {
     config: FtcFtdoPlusConfig,
     j_kg_m2: f64,
+    /// `sig(x)^alpha`, tabulated for the configured `alpha`.
+    power: SignedPower,
     ftdo: Ftdo,
     shaper: Option<ReferenceShaper>,
     /// Profile speeds of the last `lead + 1` samples, newest first.
@@ -142,6 +144,7 @@ impl FtcFtdoPlus {
         Ok(Self {
             config,
             j_kg_m2: positive("j_kg_m2", motor.j_kg_m2)?,
+            power: SignedPower::new(config.alpha),
             ftdo: Ftdo::new(config.ftdo(), sample_period_s)?,
             shaper,
             profile_rad_s: [0.0; MAX_LEAD_SAMPLES + 1],
@@ -172,7 +175,7 @@ impl FtcFtdoPlus {
     /// `kp e + kf e0 sig(e/e0)^alpha`, rad/s^2.
     fn feedback(&self, error_rad_s: f64) -> f64 {
         let c = &self.config;
-        c.kp * error_rad_s + c.kf * c.e0_rad_s * sig_pow(error_rad_s / c.e0_rad_s, c.alpha)
+        c.kp * error_rad_s + c.kf * c.e0_rad_s * self.power.eval(error_rad_s / c.e0_rad_s)
     }
 
     /// `(feedback reference, feed-forward acceleration)` for this sample.
