@@ -24,6 +24,7 @@ pub enum ActuationDelay {
 
 impl ActuationDelay {
     /// Periods from the sample to the start of the decided vector: 1 or 2.
+    #[inline]
     pub const fn periods(self) -> usize {
         match self {
             ActuationDelay::OneSample => 1,

@@ -17,7 +17,7 @@
 use crate::delay::ActuationDelay;
 use crate::dtc::{Dtc, DtcConfig};
 use crate::error::{positive, ConfigError, InputError};
-use crate::limits::{bound, wrap_angle_exact, MAX_CURRENT_A, MAX_DC_BUS_V};
+use crate::limits::{wrap_angle_exact, MAX_CURRENT_A, MAX_DC_BUS_V};
 use crate::speed::{AnySpeedController, Handover, SpeedController, SpeedLoopInput};
 use crate::speed_est::SpeedEstimator;
 use pmsm_core::{
@@ -190,6 +190,7 @@ impl DriveController {
     /// One sample. Refuses (with no state change) a sample or reference
     /// with a NaN or infinity; finite values are bounded to plausible
     /// ranges (currents +-1 kA, bus 0..2 kV, any angle wrapped exactly).
+    #[inline]
     pub fn try_step(
         &mut self,
         sample: &SensorSample,
@@ -220,9 +221,10 @@ impl DriveController {
         }
         let m = self.config.motor;
         let np = m.np();
+        // Finite here: a clamp is the bound.
         let i_ab = PhaseCurrents::from_two(
-            bound(sample.i_a_a, MAX_CURRENT_A),
-            bound(sample.i_b_a, MAX_CURRENT_A),
+            sample.i_a_a.clamp(-MAX_CURRENT_A, MAX_CURRENT_A),
+            sample.i_b_a.clamp(-MAX_CURRENT_A, MAX_CURRENT_A),
         )
         .to_alpha_beta();
         let dc_bus_v = sample.dc_bus_v.clamp(0.0, MAX_DC_BUS_V);
@@ -264,10 +266,12 @@ impl DriveController {
     }
 
     /// The torque reference whose vector acted over `[t_{k-1}, t_k]`.
+    #[inline]
     fn applied_torque_ref_nm(&self) -> f64 {
         self.torque_ref_history_nm[self.config.actuation_delay.periods()]
     }
 
+    #[inline]
     fn push_torque_ref(&mut self, torque_ref_nm: f64) {
         self.torque_ref_history_nm.copy_within(0..2, 1);
         self.torque_ref_history_nm[0] = torque_ref_nm;

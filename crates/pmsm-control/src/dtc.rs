@@ -154,6 +154,7 @@ impl Dtc {
 
     /// The vector on the motor during `[t_{k-1}, t_k]`, as seen from the
     /// next sample `t_k`.
+    #[inline]
     pub fn applied_last_period(&self) -> VoltageVector {
         self.history[self.delay.periods()]
     }
@@ -165,6 +166,7 @@ impl Dtc {
     }
 
     /// `|psi_s|*` for a torque reference, Wb.
+    #[inline]
     pub fn flux_reference_wb(&self, torque_ref_nm: f64) -> f64 {
         match self.config.flux_reference {
             FluxReference::Constant(wb) => wb,
@@ -239,6 +241,7 @@ impl Dtc {
     /// - flux during `Hold`: a zero vector cannot raise the flux (it loses
     ///   `Rs i`); if the flux has sagged below its band while torque rests,
     ///   the sector's own vector V(k) raises it with little torque change.
+    #[inline]
     fn choose_vector(
         &self,
         psi: AlphaBeta,
@@ -304,6 +307,7 @@ impl Dtc {
 
     /// Record a vector as decided this sample without running the table
     /// (the drive commits V0 when it refuses a sample).
+    #[inline]
     pub fn commit(&mut self, vector: VoltageVector) {
         self.history.copy_within(0..HISTORY_LEN - 1, 1);
         self.history[0] = vector;

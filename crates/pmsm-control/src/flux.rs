@@ -97,6 +97,7 @@ impl FluxObserver {
     }
 
     /// [`Self::current_model`] with the rotor's `(cos, sin)` given.
+    #[inline]
     pub fn current_model_at(&self, i_ab: AlphaBeta, rotor: RotorPhasor) -> AlphaBeta {
         i_ab * self.ls_h + AlphaBeta::new(self.psi_r_wb * rotor.cos, self.psi_r_wb * rotor.sin)
     }

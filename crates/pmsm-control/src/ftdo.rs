@@ -248,6 +248,7 @@ impl Ftdo {
     }
 
     /// `r2`: the disturbance estimate `~ +d`, rad/s^2.
+    #[inline]
     pub fn r2_rad_s2(&self) -> f64 {
         self.r2_rad_s2
     }

@@ -25,6 +25,7 @@ impl FluxComparator {
 
     /// Feed the flux error (reference minus estimate), get "flux up?".
     /// A NaN error keeps the last demand.
+    #[inline]
     pub fn update(&mut self, error_wb: f64) -> bool {
         if error_wb > self.band_wb {
             self.flux_up = true;
@@ -86,6 +87,7 @@ impl TorqueComparator {
 
     /// Feed the torque error (reference minus estimate), get the demand.
     /// A NaN error keeps the last demand.
+    #[inline]
     pub fn update(&mut self, error_nm: f64) -> TorqueDemand {
         use TorqueDemand::*;
         let b = self.band_nm;

@@ -25,6 +25,7 @@ pub fn sector_of(angle_rad: f64) -> u8 {
 /// of an `atan2`: the lines at 30, 90 and 150 degrees split the plane into
 /// the six sectors. Equal to `sector_of(psi.angle_rad())` but within a
 /// rounding of a boundary; the zero vector is sector 1 (`atan2(0, 0) = 0`).
+#[inline]
 pub fn sector_of_flux(psi: AlphaBeta) -> u8 {
     const COS_30: f64 = 0.866_025_403_784_438_6;
     let (a, b) = (psi.alpha, psi.beta);

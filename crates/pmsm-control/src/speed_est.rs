@@ -36,6 +36,8 @@ pub const INNOVATION_GATE_RAD: f64 = 0.5;
 #[derive(Debug, Clone, PartialEq)]
 pub struct SpeedEstimator {
     period_s: f64,
+    /// `h^2 / 2`, s^2, as `0.5 * h * h` rounds it.
+    half_period_sq_s2: f64,
     bandwidth_rad_s: f64,
     torque_feedforward: bool,
     g1: f64,
@@ -67,6 +69,7 @@ impl SpeedEstimator {
         let one_minus = 1.0 - r;
         Ok(Self {
             period_s: h,
+            half_period_sq_s2: 0.5 * h * h,
             bandwidth_rad_s: wb,
             torque_feedforward,
             g1: 1.0 - r * r * r,
@@ -116,7 +119,7 @@ impl SpeedEstimator {
             0.0
         };
         let a = self.accel_rad_s2 + u;
-        let theta_pred = self.theta_rad + h * self.omega_rad_s + 0.5 * h * h * a;
+        let theta_pred = self.theta_rad + h * self.omega_rad_s + self.half_period_sq_s2 * a;
         let omega_pred = self.omega_rad_s + h * a;
         let innovation = if theta_m_rad.is_finite() {
             wrap_delta_exact(theta_m_rad - theta_pred)

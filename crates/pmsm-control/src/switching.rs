@@ -14,6 +14,7 @@ use pmsm_core::VoltageVector;
 /// The table's vector for sector 1..=6 (other values are taken modulo 6,
 /// so 0 acts as 6). `Hold` gives V0; use [`switching_table_after`] to pick
 /// the zero vector that costs the fewest switch transitions.
+#[inline]
 pub fn switching_table(sector: u8, flux_up: bool, torque: TorqueDemand) -> VoltageVector {
     let k = sector as i32;
     match (torque, flux_up) {
@@ -28,6 +29,7 @@ pub fn switching_table(sector: u8, flux_up: bool, torque: TorqueDemand) -> Volta
 /// As [`switching_table`], but `Hold` picks the zero vector nearest to
 /// `previous` in switch transitions: V0 after a vector with at most one
 /// upper switch on (V0, V1, V3, V5), V7 after one with two or three.
+#[inline]
 pub fn switching_table_after(
     previous: VoltageVector,
     sector: u8,
@@ -41,6 +43,7 @@ pub fn switching_table_after(
 }
 
 /// The zero vector reachable from `previous` with the fewest switchings.
+#[inline]
 pub fn nearest_zero_vector(previous: VoltageVector) -> VoltageVector {
     let upper_on = previous.switch_states().iter().filter(|s| **s).count();
     if upper_on >= 2 {

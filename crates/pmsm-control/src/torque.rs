@@ -5,6 +5,7 @@ use pmsm_core::{AlphaBeta, MotorParams};
 
 /// `Te = 1.5 * np * (psi_alpha * i_beta - psi_beta * i_alpha)`, N m
 /// (amplitude-invariant Clarke, hence the 3/2).
+#[inline]
 pub fn estimate_torque_nm(psi_ab: AlphaBeta, i_ab: AlphaBeta, motor: &MotorParams) -> f64 {
     1.5 * motor.np() * psi_ab.cross(i_ab)
 }

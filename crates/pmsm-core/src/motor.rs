@@ -31,11 +31,13 @@ impl MotorParams {
     };
 
     /// Pole pairs as a float, for arithmetic.
+    #[inline]
     pub fn np(&self) -> f64 {
         self.pole_pairs as f64
     }
 
     /// Torque per ampere of q-axis current: `1.5 * np * psi_r`, N m / A.
+    #[inline]
     pub fn torque_constant_nm_a(&self) -> f64 {
         1.5 * self.np() * self.psi_r_wb
     }

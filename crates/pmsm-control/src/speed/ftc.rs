@@ -141,6 +141,7 @@ impl FtcFtdo {
 }
 
 /// Shifts `u` into a newest-first history.
+#[inline]
 pub(super) fn push(history: &mut [f64; 3], u: f64) {
     history.copy_within(0..2, 1);
     history[0] = u;
@@ -184,6 +185,7 @@ impl SpeedController for FtcFtdo {
         "FTC+FTDO"
     }
 
+    #[inline]
     fn disturbance_estimate_rad_s2(&self) -> Option<f64> {
         Some(self.ftdo.r2_rad_s2())
     }

@@ -39,6 +39,7 @@ pub struct SpeedLoopInput {
 impl SpeedLoopInput {
     /// The input with every value clamped to the plausibility bounds, or
     /// `None` if any value is NaN or infinite.
+    #[inline]
     pub(crate) fn bounded(&self) -> Option<SpeedLoopInput> {
         if !(self.omega_ref_rad_s.is_finite()
             && self.omega_ref_dot_rad_s2.is_finite()
@@ -91,6 +92,7 @@ impl TorqueLimit {
     }
 
     /// Clamp into `[-max, max]`; NaN gives 0.
+    #[inline]
     pub fn clamp(&self, torque_nm: f64) -> f64 {
         if torque_nm.is_nan() {
             0.0
@@ -154,6 +156,7 @@ pub enum AnySpeedController {
 }
 
 impl SpeedController for AnySpeedController {
+    #[inline]
     fn step(&mut self, input: &SpeedLoopInput) -> f64 {
         match self {
             AnySpeedController::Pi(c) => c.step(input),
@@ -208,6 +211,7 @@ impl SpeedController for AnySpeedController {
         }
     }
 
+    #[inline]
     fn disturbance_estimate_rad_s2(&self) -> Option<f64> {
         match self {
             AnySpeedController::Pi(c) => c.disturbance_estimate_rad_s2(),
