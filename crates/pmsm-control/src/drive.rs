@@ -17,7 +17,7 @@
 use crate::delay::ActuationDelay;
 use crate::dtc::{Dtc, DtcConfig};
 use crate::error::{positive, ConfigError, InputError};
-use crate::limits::{bound, wrap_angle_exact, MAX_CURRENT_A, MAX_DC_BUS_V};
+use crate::limits::{wrap_angle_exact, MAX_CURRENT_A, MAX_DC_BUS_V};
 use crate::speed::{AnySpeedController, Handover, SpeedController, SpeedLoopInput};
 use crate::speed_est::SpeedEstimator;
 use pmsm_core::{
@@ -190,27 +190,41 @@ impl DriveController {
     /// One sample. Refuses (with no state change) a sample or reference
     /// with a NaN or infinity; finite values are bounded to plausible
     /// ranges (currents +-1 kA, bus 0..2 kV, any angle wrapped exactly).
+    #[inline]
     pub fn try_step(
         &mut self,
         sample: &SensorSample,
         reference: &SpeedReference,
     ) -> Result<DriveOutput, InputError> {
-        let checks = [
-            (sample.i_a_a, "i_a_a"),
-            (sample.i_b_a, "i_b_a"),
-            (sample.theta_m_rad, "theta_m_rad"),
-            (sample.dc_bus_v, "dc_bus_v"),
-            (reference.omega_ref_rad_s, "omega_ref_rad_s"),
-            (reference.omega_ref_dot_rad_s2, "omega_ref_dot_rad_s2"),
-        ];
-        if let Some((_, field)) = checks.iter().find(|(x, _)| !x.is_finite()) {
+        // One test for the usual all-finite sample; the field named only
+        // when one is not.
+        let all_finite = sample.i_a_a.is_finite()
+            & sample.i_b_a.is_finite()
+            & sample.theta_m_rad.is_finite()
+            & sample.dc_bus_v.is_finite()
+            & reference.omega_ref_rad_s.is_finite()
+            & reference.omega_ref_dot_rad_s2.is_finite();
+        if !all_finite {
+            let checks = [
+                (sample.i_a_a, "i_a_a"),
+                (sample.i_b_a, "i_b_a"),
+                (sample.theta_m_rad, "theta_m_rad"),
+                (sample.dc_bus_v, "dc_bus_v"),
+                (reference.omega_ref_rad_s, "omega_ref_rad_s"),
+                (reference.omega_ref_dot_rad_s2, "omega_ref_dot_rad_s2"),
+            ];
+            let field = checks
+                .iter()
+                .find(|(x, _)| !x.is_finite())
+                .map_or("sample", |(_, field)| *field);
             return Err(InputError::NotFinite { field });
         }
         let m = self.config.motor;
         let np = m.np();
+        // Finite here: a clamp is the bound.
         let i_ab = PhaseCurrents::from_two(
-            bound(sample.i_a_a, MAX_CURRENT_A),
-            bound(sample.i_b_a, MAX_CURRENT_A),
+            sample.i_a_a.clamp(-MAX_CURRENT_A, MAX_CURRENT_A),
+            sample.i_b_a.clamp(-MAX_CURRENT_A, MAX_CURRENT_A),
         )
         .to_alpha_beta();
         let dc_bus_v = sample.dc_bus_v.clamp(0.0, MAX_DC_BUS_V);
@@ -252,10 +266,12 @@ impl DriveController {
     }
 
     /// The torque reference whose vector acted over `[t_{k-1}, t_k]`.
+    #[inline]
     fn applied_torque_ref_nm(&self) -> f64 {
         self.torque_ref_history_nm[self.config.actuation_delay.periods()]
     }
 
+    #[inline]
     fn push_torque_ref(&mut self, torque_ref_nm: f64) {
         self.torque_ref_history_nm.copy_within(0..2, 1);
         self.torque_ref_history_nm[0] = torque_ref_nm;
@@ -339,7 +355,7 @@ impl DriveController {
         let theta_m = self.speed_estimator.angle_rad() + omega_m * h;
         // Back-EMF at the middle of the period.
         let theta_e_mid = np * (self.speed_estimator.angle_rad() + 0.5 * omega_m * h);
-        let (s, c) = libm::sincos(theta_e_mid);
+        let (s, c) = crate::trig::sincos(theta_e_mid);
         let back_emf = AlphaBeta::new(-s, c) * (np * omega_m * m.psi_r_wb);
         let u = self
             .dtc
