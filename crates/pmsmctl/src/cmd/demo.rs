@@ -382,7 +382,7 @@ fn print_report(args: &Args, outcome: &Outcome, wall_s: f64) {
         );
     }
     println!(
-        "  times resolve to one telemetry window ({:.3} ms); `pmsmctl experiment paper` runs the same scenario sample by sample",
+        "  from the loop's speed estimate, what a drive controller sees; times resolve to one telemetry window ({:.3} ms); `pmsmctl experiment paper` measures the plant's true speed sample by sample",
         1e3 / args.rate
     );
 }
