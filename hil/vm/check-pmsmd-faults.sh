@@ -7,6 +7,10 @@
 # latched fault or out of band); c: hand-made frames counted in bad_frames, none acted on;
 # d: under pmsm-emu --inject (1 % of the drive's frames dropped, 0.2 % another DLC) in band
 # with no fault for a second, lost_feedback and bad_frames rising.
+# A guest stall (the loop's thread held off for the drive-heartbeat timeout or longer,
+# counted in missed_periods) latches heartbeat-lost, as it must: a status that shows
+# that fault with such a stall counted since the status before it is accepted and
+# reported, never taken for a case's failure.
 # Prints each case's detection time (periods, guest ms) and counters.
 # Usage: check-pmsmd-faults.sh <guest output dir>
 set -euo pipefail
@@ -33,7 +37,20 @@ def in_band(s, band=50.0):
 def say(*a):
     print("check-pmsmd-faults:", *a)
 INTERFACE_DOWN = 19
+HEARTBEAT_LOST = 4
 GATES_OFF = ("fault", "disabled", "ready")
+# pmsm-rt's drive_heartbeat_timeout (1 s) in 50 us periods.
+HEARTBEAT_TIMEOUT_PERIODS = 20000
+def stalled(prev, s, case):
+    """s latched heartbeat-lost after a stall of the loop counted since prev."""
+    latched = s["faults"].get("latched") or {}
+    stall = s["loop"]["missed_periods"] - prev["loop"]["missed_periods"]
+    if s["state"] != "fault" or latched.get("code") != HEARTBEAT_LOST or stall < HEARTBEAT_TIMEOUT_PERIODS:
+        return False
+    say(f"{case}: the guest held the loop off for {stall} periods ({stall * 0.05:.0f} ms, counted as "
+        f"missed periods): heartbeat-lost latched at period {latched.get('period')}, the right reaction; "
+        f"this status is not judged")
+    return True
 
 with open(f"{d}/start-trips.txt") as ft:
     start_trips = int(ft.read().strip() or 0)
@@ -95,7 +112,7 @@ else:
 check(rnd["loop"]["bad_frames"] > fa["loop"]["bad_frames"],
       f"b: the random flood raised no bad_frames ({fa['loop']['bad_frames']} -> {rnd['loop']['bad_frames']})")
 ba = load("b-after")
-check(in_band(ba), f"b: not in band after the floods: {ba['state']} {ba['speed_rpm']:.1f}")
+check(in_band(ba) or stalled(rnd, ba, "b"), f"b: not in band after the floods: {ba['state']} {ba['speed_rpm']:.1f}")
 say(f"b: random ids (ours included, 1 s): {verdict}; bad frames {fa['loop']['bad_frames']} -> "
     f"{rnd['loop']['bad_frames']}, lost feedback {fa['loop']['lost_feedback']} -> {rnd['loop']['lost_feedback']}, "
     f"bus errors {rnd['bus']['errors']}")
@@ -106,7 +123,9 @@ cf = ca["faults"]
 added = ca["loop"]["bad_frames"] - ba["loop"]["bad_frames"]
 # To pmsmd: 4 wrong lengths and 3 bad CRC-16s (the 0x011 ones go to the drive).
 check(added >= 7, f"c: bad_frames rose by {added}, expected at least 7")
-if ca["state"] == "running":
+if stalled(rnd, ca, "c"):
+    verdict = "not judged (the stall above)"
+elif ca["state"] == "running":
     check(cf["latched_mask"] == 0 and abs(ca["speed_rpm"] - 1000.0) <= 50.0,
           f"c: running but {ca['speed_rpm']:.1f} rpm, latched {cf['latched_mask']:#x}")
     verdict = f"control kept, {ca['speed_rpm']:.1f} rpm, nothing latched"
