@@ -88,22 +88,12 @@ fn reports() -> String {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-/// Periods the loop runs past the window: enough that it is still running
-/// (and its emulator has not begun to wrap up the run, which allocates)
-/// when a test thread that a loaded host held off the CPU reads the count:
-/// half a second of loop time, and for an unpaced lockstep loop 50 000
-/// periods (50 to 150 ms served inline, longer across threads).
-fn window_margin(rt: &RtConfig) -> u64 {
-    match (rt.mode, rt.pace) {
-        (RtMode::Lockstep, None) => 50_000,
-        (_, pace) => (10_000.0 * pace.unwrap_or(1.0)) as u64,
-    }
-}
-
-/// The loop's settings for a window ending at period `to`.
-fn window_config(rt: RtConfig, to: u64) -> RtConfig {
+/// The loop's settings for a window: no period limit, the test stops the
+/// loop once it has made its checks (a limit would race a test thread that
+/// a loaded host held off the CPU).
+fn window_config(rt: RtConfig) -> RtConfig {
     RtConfig {
-        max_periods: Some(to + window_margin(&rt)),
+        max_periods: None,
         // Nobody reads the telemetry: the channel fills and the loop
         // drops (and counts) samples, which must not allocate either.
         telemetry_capacity: 16,
@@ -125,7 +115,7 @@ fn allocations_between(
     to: u64,
 ) -> (u64, String, pmsm_rt::LoopStats) {
     let rig = common::rig_with(
-        window_config(rt, to),
+        window_config(rt),
         EmuConfig {
             mode,
             ..EmuConfig::default()
@@ -145,7 +135,7 @@ fn allocations_between(
     // Say why a run ended early (a failed emulator closes its endpoint).
     assert_eq!(
         stats.stop_reason,
-        pmsm_rt::StopReason::PeriodLimit,
+        pmsm_rt::StopReason::StopCommand,
         "{mode:?} {delay:?}: the loop ended early; emulator: {emu}"
     );
     (allocations, report, stats)
@@ -158,7 +148,7 @@ fn inline_allocations_between(
     from: u64,
     to: u64,
 ) -> (u64, String, pmsm_rt::LoopStats) {
-    let rt = window_config(rt, to);
+    let rt = window_config(rt);
     let emulator = Emulator::new(EmuConfig {
         node: rt.node,
         ..common::lockstep_emu()
@@ -174,7 +164,7 @@ fn inline_allocations_between(
     };
     assert_eq!(
         stats.stop_reason,
-        pmsm_rt::StopReason::PeriodLimit,
+        pmsm_rt::StopReason::StopCommand,
         "inline {delay:?}: the loop ended early; emulator: {emu}"
     );
     (allocations, report, stats)
@@ -237,6 +227,9 @@ fn run_window<B: CanBus + 'static>(
     common::wait_for_period(&handle, from + 3 * (to - from) / 4);
     c.send(4, Request::ClearFaults).unwrap();
     c.send(5, Request::Enable).unwrap();
+    // A host that held this thread off may have let the loop pass `to`
+    // before these went out: the checks below wait from here.
+    let last_sent = handle.periods_done();
     let mut seen = 0;
     // At least once, while still counting: a host that held this thread
     // off may bring it here only after the loop passed `to`.
@@ -267,8 +260,12 @@ fn run_window<B: CanBus + 'static>(
         window.windows(2).all(|p| p[0].index + 1 == p[1].index),
         "a copy holds consecutive samples"
     );
-    common::wait_for_period(&handle, to + 400);
+    // Drained in the next period, then in a snapshot at most
+    // `status_every_periods` (200) later; and time for a fault cycle's
+    // second trip after its enable.
+    common::wait_for_period(&handle, to.max(last_sent) + 2_000);
     assert_eq!(reader.status().controller, ControllerKind::FtcFtdoPlus);
+    c.send(0, Request::Stop).unwrap();
     let stats = handle.join().unwrap();
     // The status snapshot published at the end carries the same counts.
     let last = reader.status();
@@ -404,13 +401,13 @@ fn free_running(delay: ActuationDelay) {
         "{delay:?}: allocations in 6 000 free-running periods:\n{report}"
     );
     // Whatever the host's timing, every period is accounted for: one wake
-    // per period sent plus the one that found the limit, and each period
+    // per period sent plus the one that took the Stop, and each period
     // sent stepped the controller, counted a lost feedback, had none due
     // (period 0 with two samples of delay) or held with the gates off (its
     // Feedback came while the drive was disabled or in Fault: on a loaded
     // host, overruns trip the drive's watchdog and so the loop's Fault).
     assert_eq!(stats.wake_latency.count(), stats.periods + 1);
-    assert_eq!(stats.periods, 8_000 + window_margin(&rt));
+    assert!(stats.periods >= 8_000);
     assert_eq!(stats.no_feedback_due, delay.periods() as u64 - 1);
     assert_eq!(
         stats.periods,
