@@ -166,6 +166,8 @@ pub fn run_experiment(
                 return;
             }
         };
+        // Outside every run's time, inside the experiment's.
+        runner.prepare(&plan.scenario);
         loop {
             let index = next_job.fetch_add(1, Ordering::Relaxed);
             if index >= jobs.len() || failed.load(Ordering::Relaxed) {

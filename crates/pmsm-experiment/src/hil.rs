@@ -492,6 +492,35 @@ impl HilRunner {
 }
 
 impl ClosedLoopRunner for HilRunner {
+    /// The telemetry channel that holds a run and the emulator's trace
+    /// rows, at the sizes of a run of `scenario`, every page written: the
+    /// first run would otherwise build both (a few MB, about a thousand
+    /// page faults: a third of a run's time). A drive over SocketCAN has
+    /// its trace elsewhere: nothing to build.
+    fn prepare(&mut self, scenario: &Scenario) {
+        if matches!(self.config.bus, HilBus::SocketCan { .. }) {
+            return;
+        }
+        let samples = scenario.sample_count();
+        // As `plan` sizes them: the channel, and a row per period (one
+        // more period than samples with two samples of delay).
+        self.telemetry.of_capacity(samples + 16);
+        let rows = samples + 1;
+        if self.spare_points.0.capacity() < rows {
+            let zero = TruePoint {
+                sequence: 0,
+                time_s: 0.0,
+                speed_rpm: 0.0,
+                torque_em_nm: 0.0,
+                load_torque_nm: 0.0,
+                flux_wb: 0.0,
+            };
+            let mut points = vec![zero; rows];
+            points.clear();
+            self.spare_points.0 = points;
+        }
+    }
+
     fn run(
         &mut self,
         scenario: &Scenario,

@@ -112,6 +112,12 @@ pub trait ClosedLoopRunner {
         controller: ControllerKind,
         progress: &dyn Fn(f64),
     ) -> Result<Trace, RunError>;
+
+    /// Builds, before the first run of `scenario`, the buffers its runs
+    /// reuse, so that a run's own time is the run's alone and not the
+    /// building of what every later run gets for free. A runner with
+    /// nothing to build does nothing.
+    fn prepare(&mut self, _scenario: &Scenario) {}
 }
 
 /// How often (in samples) a runner reports progress: about a hundred times a

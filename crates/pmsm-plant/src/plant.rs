@@ -94,6 +94,10 @@ pub struct Plant {
     /// What the bus-voltage sensor reads (constant: the bus is stiff), V.
     measured_dc_bus_v: f64,
     x: MachineState,
+    /// The trig of the electrical angle of `x` (`np theta_m`, from one
+    /// `sincos`), refreshed wherever the angle changes: the next advance
+    /// starts from it and [`Plant::state`] transforms with it.
+    trig: RotorTrig,
     time_ps: u64,
     latched: InverterCommand,
     /// Conduction state of the diodes; meaningful while the gates are off.
@@ -120,12 +124,15 @@ impl Plant {
     /// Like [`Plant::new`], with a typed error for an invalid configuration.
     pub fn try_new(cfg: PlantConfig) -> Result<Plant, PlantError> {
         cfg.validate()?;
+        let x = MachineState {
+            theta_m_rad: wrap_angle_rad(cfg.initial_theta_m_rad),
+            ..MachineState::default()
+        };
+        let consts = MotorConstants::new(&cfg.motor);
         Ok(Plant {
-            x: MachineState {
-                theta_m_rad: wrap_angle_rad(cfg.initial_theta_m_rad),
-                ..MachineState::default()
-            },
-            consts: MotorConstants::new(&cfg.motor),
+            trig: RotorTrig::of(consts.electrical_rad(x.theta_m_rad)),
+            x,
+            consts,
             period_ps: s_to_ps(SAMPLE_PERIOD_S).unwrap_or(50_000_000),
             measured_dc_bus_v: match cfg.current_sensor {
                 CurrentSensorModel::Ideal => cfg.dc_bus_v,
@@ -252,9 +259,9 @@ impl Plant {
             .latched
             .vector()
             .map(|v| v.alpha_beta_v(self.cfg.dc_bus_v));
-        // The rotor's trig, from one `sincos` per call, then carried from
-        // sub-step to sub-step (see `RotorTrig`).
-        let mut trig = RotorTrig::of(self.consts.electrical_rad(self.x.theta_m_rad));
+        // The rotor's trig, from one `sincos` per call (at the end of the
+        // last), then carried from sub-step to sub-step (see `RotorTrig`).
+        let mut trig = self.trig;
 
         let mut ta = t0;
         for k in 1..=n {
@@ -274,6 +281,7 @@ impl Plant {
         }
         self.stand.activate_due(t_end);
         self.x.theta_m_rad = wrap_angle_rad(self.x.theta_m_rad);
+        self.trig = RotorTrig::of(self.consts.electrical_rad(self.x.theta_m_rad));
         // A state decaying at rest reaches subnormal floats, each operation
         // on which costs as much as a hundred normal ones (measured: 1.45 us
         // instead of 0.22 us per period); nothing physical is that small.
@@ -430,9 +438,10 @@ impl Plant {
         let m = &self.cfg.motor;
         let theta_e = wrap_angle_rad(m.np() * self.x.theta_m_rad);
         let i_ab = AlphaBeta::new(self.x.i_alpha_a, self.x.i_beta_a);
-        // One sincos for the Park transform, the magnet flux and the torque
-        // (`Te = 1.5 np psi_r i_q` of a surface PMSM).
-        let (s, c) = libm::sincos(theta_e);
+        // The advance's sincos of the angle for the Park transform, the
+        // magnet flux and the torque (`Te = 1.5 np psi_r i_q` of a surface
+        // PMSM): `np theta_m` and `theta_e` (its wrap) differ by whole turns.
+        let (s, c) = (self.trig.sin, self.trig.cos);
         let i_dq = Dq::new(
             i_ab.alpha * c + i_ab.beta * s,
             -i_ab.alpha * s + i_ab.beta * c,

@@ -34,14 +34,18 @@ impl FaultSet {
 
     /// The lowest code in the set.
     pub fn first(self) -> Option<FaultCode> {
-        FaultCode::ALL.into_iter().find(|c| self.contains(*c))
+        self.iter().next()
     }
 
-    /// The codes in the set, in order.
+    /// The codes in the set, in order. An empty set, the loop's every
+    /// period, walks no code.
     pub fn iter(self) -> impl Iterator<Item = FaultCode> {
-        FaultCode::ALL
-            .into_iter()
-            .filter(move |c| self.contains(*c))
+        let codes: &'static [FaultCode] = if self.is_empty() {
+            &[]
+        } else {
+            &FaultCode::ALL
+        };
+        codes.iter().copied().filter(move |c| self.contains(*c))
     }
 }
 

@@ -106,4 +106,9 @@ impl ClosedLoopRunner for SharedHil {
         let mut runner = self.0.lock().unwrap_or_else(|p| p.into_inner());
         runner.run(scenario, controller, progress)
     }
+
+    fn prepare(&mut self, scenario: &Scenario) {
+        let mut runner = self.0.lock().unwrap_or_else(|p| p.into_inner());
+        runner.prepare(scenario);
+    }
 }

@@ -125,3 +125,47 @@ fn a_run_file_cut_short_or_of_other_rows_fails_at_once() {
     assert!(err.contains("cut short"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `prepare` builds the buffers a run of the scenario reuses, and a run
+/// after it uses them (no rebuild) and gives the very trace of a runner
+/// that was not prepared.
+#[test]
+fn a_prepared_runner_reuses_its_buffers_and_runs_the_same() {
+    let paper = Scenario::paper();
+    let h = paper.sample_period_s;
+    let scenario = Scenario {
+        duration_s: 400.0 * h,
+        load_step_at_s: 200.0 * h,
+        ripple_window_start_s: 0.0,
+        ..paper
+    };
+    let config = || HilConfig::paper(HilBus::Sim { emu_trace: None });
+    let mut prepared = HilRunner::new(config());
+    prepared.prepare(&scenario);
+    let rows = scenario.sample_count() + 1;
+    let channel = prepared.telemetry.0.as_ref().expect("a channel");
+    assert!(channel.capacity() >= scenario.sample_count() + 16);
+    let receiver = channel.receiver().clone();
+    assert!(prepared.spare_points.0.capacity() >= rows);
+    assert!(prepared.spare_points.0.is_empty());
+
+    let kind = ControllerKind::FtcFtdo;
+    let trace = prepared.run(&scenario, kind, &|_| {}).unwrap();
+    let kept = prepared.telemetry.0.as_ref().unwrap().receiver();
+    assert!(
+        kept.same_channel(&receiver),
+        "the prepared channel was kept"
+    );
+    let unprepared = HilRunner::new(config())
+        .run(&scenario, kind, &|_| {})
+        .unwrap();
+    assert_eq!(trace, unprepared);
+
+    // Over SocketCAN the trace is the emulator process's: nothing to build.
+    let mut socket = HilRunner::new(HilConfig::paper(HilBus::SocketCan {
+        ifname: "vcan0".into(),
+        trace_dir: std::env::temp_dir(),
+    }));
+    socket.prepare(&scenario);
+    assert!(socket.telemetry.0.is_none() && socket.spare_points.0.capacity() == 0);
+}
