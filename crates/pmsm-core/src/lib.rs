@@ -41,7 +41,7 @@ pub mod vector;
 
 pub use frames::{AlphaBeta, Dq, PhaseCurrents};
 pub use motor::MotorParams;
-pub use sample::SensorSample;
+pub use sample::{RawSample, SensorSample};
 pub use vector::VoltageVector;
 
 /// Control sample period: 20 kHz.

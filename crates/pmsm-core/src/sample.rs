@@ -18,3 +18,31 @@ pub struct SensorSample {
     /// DC-bus voltage, V.
     pub dc_bus_v: f64,
 }
+
+/// A sample as the wire carries it (the Feedback frame's fields): phase
+/// currents in 1 mA counts and the 17-bit encoder count. A plant with
+/// quantising sensors has these before it turns them into a
+/// [`SensorSample`]; handing them on spares a second rounding that would
+/// give them back bit for bit ([`crate::scaling`]'s round trips are exact
+/// on the grid).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RawSample {
+    /// Phase-a current, raw (1 mA/LSB).
+    pub i_a_raw: i16,
+    /// Phase-b current, raw (1 mA/LSB).
+    pub i_b_raw: i16,
+    /// Encoder count, 0..2^17.
+    pub angle_counts: u32,
+}
+
+impl RawSample {
+    /// The wire's values of `sample` (the shared scalings).
+    pub fn of(sample: &SensorSample) -> RawSample {
+        use crate::scaling::{angle_to_counts, current_to_raw};
+        RawSample {
+            i_a_raw: current_to_raw(sample.i_a_a),
+            i_b_raw: current_to_raw(sample.i_b_a),
+            angle_counts: angle_to_counts(sample.theta_m_rad),
+        }
+    }
+}

@@ -28,7 +28,7 @@
 
 use pmsm_core::frames::inverse_clarke;
 use pmsm_core::units::wrap_angle_rad;
-use pmsm_core::{scaling, AlphaBeta, Dq, SensorSample, VoltageVector, SAMPLE_PERIOD_S};
+use pmsm_core::{scaling, AlphaBeta, Dq, RawSample, SensorSample, VoltageVector, SAMPLE_PERIOD_S};
 
 use crate::clock::{ps_to_s, s_to_ps, span_s};
 use crate::config::{CurrentSensorModel, EncoderModel, PlantConfig};
@@ -168,27 +168,45 @@ impl Plant {
 
     /// The sensors at the present boundary, through the configured models.
     pub fn sample(&self) -> SensorSample {
+        self.sample_with_raw().0
+    }
+
+    /// [`Plant::sample`] with the wire's values of it
+    /// ([`RawSample::of`] of the sample, bit for bit): a quantising sensor
+    /// model's own counts, the scalings of an ideal one's values.
+    pub fn sample_with_raw(&self) -> (SensorSample, RawSample) {
         let (ia, ib, _) = inverse_clarke(AlphaBeta::new(self.x.i_alpha_a, self.x.i_beta_a));
-        let theta = match self.cfg.encoder {
-            EncoderModel::Ideal => wrap_angle_rad(self.x.theta_m_rad),
+        let (theta, angle_counts) = match self.cfg.encoder {
+            EncoderModel::Ideal => {
+                let theta = wrap_angle_rad(self.x.theta_m_rad);
+                (theta, scaling::angle_to_counts(theta))
+            }
             EncoderModel::Quantised17 => {
-                scaling::counts_to_angle_rad(scaling::angle_to_counts(self.x.theta_m_rad))
+                let counts = scaling::angle_to_counts(self.x.theta_m_rad);
+                (scaling::counts_to_angle_rad(counts), counts)
             }
         };
+        let (i_a_raw, i_b_raw) = (scaling::current_to_raw(ia), scaling::current_to_raw(ib));
         let (i_a_a, i_b_a) = match self.cfg.current_sensor {
             CurrentSensorModel::Ideal => (ia, ib),
             CurrentSensorModel::Quantised1mA => (
-                scaling::current_from_raw(scaling::current_to_raw(ia)),
-                scaling::current_from_raw(scaling::current_to_raw(ib)),
+                scaling::current_from_raw(i_a_raw),
+                scaling::current_from_raw(i_b_raw),
             ),
         };
+        let raw = RawSample {
+            i_a_raw,
+            i_b_raw,
+            angle_counts,
+        };
         let dc_bus_v = self.measured_dc_bus_v;
-        SensorSample {
+        let sample = SensorSample {
             i_a_a,
             i_b_a,
             theta_m_rad: theta,
             dc_bus_v,
-        }
+        };
+        (sample, raw)
     }
 
     /// Integrate one control period `[t_k, t_{k+1}]` with the vector latched

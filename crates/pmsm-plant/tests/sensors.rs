@@ -104,3 +104,35 @@ fn invalid_configurations_are_typed_errors() {
         .is_err());
     assert_eq!(plant.state().omega_m_rad_s, 0.0);
 }
+
+#[test]
+fn the_raw_sample_is_the_wire_scaling_of_the_sample_for_every_sensor_model() {
+    // The emulated drive sends the plant's own counts instead of quantising
+    // its sample a second time: the two must agree bit for bit.
+    for (encoder, current_sensor) in [
+        (EncoderModel::Quantised17, CurrentSensorModel::Quantised1mA),
+        (EncoderModel::Ideal, CurrentSensorModel::Ideal),
+        (EncoderModel::Quantised17, CurrentSensorModel::Ideal),
+        (EncoderModel::Ideal, CurrentSensorModel::Quantised1mA),
+    ] {
+        let mut plant = Plant::new(PlantConfig {
+            encoder,
+            current_sensor,
+            initial_theta_m_rad: 2.5,
+            ..PlantConfig::default()
+        });
+        plant
+            .set_operating_point(120.0, Dq::new(-0.4, 3.3))
+            .unwrap();
+        for k in 0..4000 {
+            plant.advance_period(VoltageVector::active_wrapping(k / 3));
+            let (sample, raw) = plant.sample_with_raw();
+            assert_eq!(sample, plant.sample());
+            assert_eq!(
+                raw,
+                pmsm_core::RawSample::of(&sample),
+                "{encoder:?} {current_sensor:?} k {k}"
+            );
+        }
+    }
+}

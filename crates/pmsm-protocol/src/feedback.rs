@@ -18,10 +18,8 @@
 //! answered yet, the latched vector that Command's (V0 when disabled),
 //! the reserved bits 0, and one answer per period (docs/protocol.md).
 
-use pmsm_core::scaling::{
-    angle_to_counts, counts_to_angle_rad, current_from_raw, current_to_raw, ENCODER_COUNTS_PER_REV,
-};
-use pmsm_core::{SensorSample, VoltageVector};
+use pmsm_core::scaling::{counts_to_angle_rad, current_from_raw, ENCODER_COUNTS_PER_REV};
+use pmsm_core::{RawSample, SensorSample, VoltageVector};
 
 use crate::wire::{get_i16, put_i16, reserved_zero};
 use crate::DecodeError;
@@ -57,10 +55,28 @@ impl Feedback {
         fault: bool,
         sequence: u8,
     ) -> Feedback {
+        Feedback::from_raw(
+            &RawSample::of(sample),
+            latched_vector,
+            enabled,
+            fault,
+            sequence,
+        )
+    }
+
+    /// The same from the wire's values of a sample (a quantising plant's
+    /// own, [`pmsm_core::RawSample`]).
+    pub fn from_raw(
+        raw: &RawSample,
+        latched_vector: VoltageVector,
+        enabled: bool,
+        fault: bool,
+        sequence: u8,
+    ) -> Feedback {
         Feedback {
-            i_a_raw: current_to_raw(sample.i_a_a),
-            i_b_raw: current_to_raw(sample.i_b_a),
-            angle_counts: angle_to_counts(sample.theta_m_rad),
+            i_a_raw: raw.i_a_raw,
+            i_b_raw: raw.i_b_raw,
+            angle_counts: raw.angle_counts,
             latched_vector,
             enabled,
             fault,

@@ -92,6 +92,7 @@
 
 #![deny(missing_docs)]
 
+mod cadence;
 mod clock;
 mod command;
 mod config;

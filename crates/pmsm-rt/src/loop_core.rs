@@ -2,6 +2,7 @@
 //! recovery policy and the state machine to the controller, the counters
 //! and the state.
 
+use crate::cadence::Every;
 use crate::clock::MonoClock;
 use crate::command::{Ack, CommandId, Envelope, Outcome, RtCommand, MAX_COMMANDS_PER_PERIOD};
 use crate::config::RtConfig;
@@ -150,6 +151,14 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) bus_closed: bool,
     /// What was sent and accepted, to judge the drive's frames by.
     pub(crate) guard: crate::frame_check::FrameGuard,
+    /// The periods of a heartbeat, a telemetry sample, a status snapshot.
+    pub(crate) heartbeat_due: Every,
+    pub(crate) telemetry_due: Every,
+    pub(crate) status_due: Every,
+    /// `drive_heartbeat_timeout` in whole periods.
+    pub(crate) drive_heartbeat_timeout_periods: u64,
+    /// The period, s (`config.period_s()`, kept: a division each call).
+    pub(crate) period_s: f64,
 }
 
 /// The channels and the status board the loop talks through.
@@ -217,6 +226,12 @@ impl<'m, B: CanBus> Core<'m, B> {
             fault_reset_periods: 0,
             bus_closed: false,
             guard: crate::frame_check::FrameGuard::new(),
+            heartbeat_due: Every::new(config.heartbeat_every_periods),
+            telemetry_due: Every::new(config.telemetry_decimation),
+            status_due: Every::new(config.status_every_periods),
+            drive_heartbeat_timeout_periods: config.drive_heartbeat_timeout.as_nanos() as u64
+                / config.period_ns(),
+            period_s: config.period_s(),
         }
     }
 

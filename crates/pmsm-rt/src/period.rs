@@ -194,7 +194,7 @@ impl<B: CanBus> Core<'_, B> {
         }
         let r = &mut self.reference;
         let delta = r.setpoint_rpm - r.now_rpm;
-        let period_s = self.config.period_s();
+        let period_s = self.period_s;
         match r.rate_rpm_s {
             Some(rate) if delta.abs() > rate * period_s => {
                 r.now_rpm += (rate * period_s).copysign(delta);
@@ -255,8 +255,7 @@ impl<B: CanBus> Core<'_, B> {
     /// events of its DriveStatus).
     fn supervise(&mut self) {
         self.take_bus_events();
-        let timeout_periods =
-            self.config.drive_heartbeat_timeout.as_nanos() as u64 / self.config.period_ns();
+        let timeout_periods = self.drive_heartbeat_timeout_periods;
         if std::mem::take(&mut self.health.bus_error) {
             self.health.bus_error_periods += 1;
         } else {
@@ -344,7 +343,7 @@ impl<B: CanBus> Core<'_, B> {
         let timed = !(self.config.mode == RtMode::Lockstep && self.bus.answers_inline());
         let sent_ns = timed.then(|| self.clock.now_ns());
         self.send(Frame::Command(command), self.node());
-        if k.is_multiple_of(u64::from(self.config.heartbeat_every_periods)) {
+        if self.heartbeat_due.at(k) {
             self.send_heartbeat(NodeState::Operational);
         }
         self.stats.periods += 1;
@@ -466,10 +465,10 @@ impl<B: CanBus> Core<'_, B> {
             &decided.sample,
             &decided.output,
         );
-        if k.is_multiple_of(u64::from(self.config.telemetry_decimation)) {
+        if self.telemetry_due.at(k) {
             let t = Telemetry {
                 period: k,
-                time_s: k as f64 * self.config.period_s(),
+                time_s: k as f64 * self.period_s,
                 sequence: sent.sequence,
                 vector_sent: sent.vector,
                 feedback_period,
@@ -502,7 +501,7 @@ impl<B: CanBus> Core<'_, B> {
             }
         }
         self.board.store_periods(self.stats.periods);
-        if k.is_multiple_of(u64::from(self.config.status_every_periods)) {
+        if self.status_due.at(k) {
             self.publish_status();
         }
     }

@@ -551,13 +551,13 @@ impl Emulator {
         // Feedback and the trace row alike (each costs a rotation of the
         // plant's currents): taken again only if a trip moved the plant.
         let mut state = self.plant.state();
-        let mut sample = self.plant.sample();
+        let (sample, mut raw) = self.plant.sample_with_raw();
         let measured = self.measured(period, &state, &sample);
         if !self.protection.check(&measured).is_empty() {
             self.stats.protection_trips += 1;
             self.latch_safe(now_ns)?;
             state = self.plant.state();
-            sample = self.plant.sample();
+            raw = self.plant.sample_with_raw().1;
         }
         let next = if self.run.enabled {
             next
@@ -567,8 +567,8 @@ impl Emulator {
 
         // The wire has no code for "gates off": a disabled drive reports V0
         // with enabled = 0.
-        let fb = Feedback::from_sample(
-            &sample,
+        let fb = Feedback::from_raw(
+            &raw,
             next.vector().unwrap_or(VoltageVector::V0),
             self.run.enabled,
             // Latched faults only (bad frame and sequence gap are events).
