@@ -73,6 +73,18 @@ impl std::error::Error for ErrorSource {
 }
 
 impl RunError {
+    /// The error and each of its causes, `": "`-joined: the one line a
+    /// user reads (what `anyhow` prints with `{:#}`).
+    pub fn full_message(&self) -> String {
+        let mut text = self.to_string();
+        let mut source = std::error::Error::source(self);
+        while let Some(cause) = source {
+            text += &format!(": {cause}");
+            source = cause.source();
+        }
+        text
+    }
+
     /// The plant or controller of a `kind` run could not be built.
     pub(crate) fn setup(kind: ControllerKind, reason: impl std::fmt::Display) -> RunError {
         RunError::Setup {

@@ -179,15 +179,7 @@ fn end(bus: InProcessBus, drive: EmuHandle) -> EmuReport {
 fn message(result: Result<Trace, RunError>) -> String {
     match result {
         Ok(_) => panic!("expected the run to fail"),
-        Err(e) => {
-            let mut text = e.to_string();
-            let mut source = std::error::Error::source(&e);
-            while let Some(s) = source {
-                text += &format!(": {s}");
-                source = s.source();
-            }
-            text
-        }
+        Err(e) => e.full_message(),
     }
 }
 
@@ -234,8 +226,14 @@ fn a_stopped_of_the_runs_own_id_mid_run_fails_the_run_clearly() {
         let dir = scratch(&format!("own-{i}"));
         let bus = threaded_bus();
         let drive = drive(&bus, &dir, Duration::ZERO);
-        let forger = Forger::start(&bus, Trigger::Command { nth: 1, k: 150 }, forge);
-        let mut hil = HilRunner::new(HilConfig::paper(HilBus::Sim { emu_trace: None }));
+        let forger = Forger::start(&bus, Trigger::Command { nth: 1, k: 20 }, forge);
+        // Paced at 1/20 of real time (1 ms a period): the forger, a thread
+        // of its own, strikes at Command 20 with 380 ms of the run left for
+        // a loaded host to hold it off the CPU in (unpaced, the loop could
+        // end before the forgery went out).
+        let mut config = HilConfig::paper(HilBus::Sim { emu_trace: None });
+        config.rt.pace = Some(0.05);
+        let mut hil = HilRunner::new(config);
         let result = hil.run_against(
             loop_endpoint(&bus),
             &dir,

@@ -67,7 +67,12 @@ fn the_embedded_drive_keeps_control_under_one_percent_loss_and_status_counts_it(
     let daemon = Daemon::start(config).expect("daemon starts");
     let path = daemon.socket_path().to_path_buf();
     let mut c = client(&path);
-    assert!(c.request(Action::Enable).unwrap().ok);
+    let enabled = c.request(Action::Enable).unwrap();
+    assert!(enabled.ok, "{enabled:?}");
+    let enabled_at = enabled
+        .body
+        .applied_period
+        .expect("the loop says when it applied the enable");
     let reply = c
         .request(Action::Speed {
             rpm: 1000.0,
@@ -79,7 +84,20 @@ fn the_embedded_drive_keeps_control_under_one_percent_loss_and_status_counts_it(
     // 200 ms of loop time in a band of +-20 rpm.
     let (_, seen) = wait_until(&mut sub, 20_000, 200, |w| in_band(w, 1000.0, 20.0))
         .expect("the speed reaches 1000 rpm +- 20 and stays");
-    assert!(seen.iter().all(|w| w.state == "running"));
+    // The stream may begin with windows of periods before the enable,
+    // still on their way through the telemetry chain when the subscription
+    // started (on a loaded host the fan-out lags the loop): from the
+    // enable on, the drive runs in every window.
+    let odd: Vec<_> = seen
+        .iter()
+        .filter(|w| w.period > enabled_at && w.state != "running")
+        .map(|w| (w.period, w.state.as_str(), w.fault_code))
+        .collect();
+    assert!(
+        odd.is_empty(),
+        "windows after the enable (period {enabled_at}) not running: {odd:?}"
+    );
+    assert!(seen.iter().any(|w| w.period > enabled_at));
     let st = c.status().unwrap();
     assert_eq!(st.state, "running", "{st:?}");
     let l = &st.loop_status;

@@ -44,14 +44,7 @@ fn acknowledged(run_id: u16, periods: u64, wait: Duration) -> LoopStats {
 }
 
 fn error_text(result: Result<EmuRun, RunError>) -> String {
-    let e = result.expect_err("the read must fail");
-    let mut text = e.to_string();
-    let mut source = std::error::Error::source(&e);
-    while let Some(s) = source {
-        text += &format!(": {s}");
-        source = s.source();
-    }
-    text
+    result.expect_err("the read must fail").full_message()
 }
 
 #[test]
