@@ -407,36 +407,45 @@ fn a_safe_state_longer_than_the_unpowered_coast_bound_is_not_coasted_through() {
 
 #[test]
 fn a_telemetry_hold_waits_for_a_slow_reader_and_loses_nothing() {
-    // A channel of 8 samples and a reader that takes one sample per
-    // millisecond: without a hold the unpaced loop drops most of them,
-    // with one it waits and every period's sample arrives, in order.
-    let run = |hold: Option<Duration>| {
+    // A channel of 8 samples and an unpaced loop of 400 periods. With a
+    // hold, a reader that starts 50 ms late finds the loop waiting on its
+    // ninth sample, then reads every period's sample, in order. Without
+    // one, a reader that reads only once the loop has ended gets the first
+    // 8 and the loop counts the other 392 dropped. Neither depends on how
+    // fast the host runs the loop.
+    let rig_of = |hold: Option<Duration>| {
         let rt = RtConfig {
             max_periods: Some(400),
             telemetry_capacity: 8,
             telemetry_hold: hold,
             ..RtConfig::lockstep()
         };
-        let rig = common::rig(rt, common::lockstep_emu(), EmuLimits::default());
-        let telemetry = rig.rt.telemetry();
-        let handle = rig.rt.start().unwrap();
-        let mut periods = Vec::new();
-        while let Ok(t) = telemetry.recv_timeout(Duration::from_secs(5)) {
-            periods.push(t.period);
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        let stats = handle.join().unwrap();
-        let _ = rig.emu.finish();
-        (stats, periods)
+        common::rig(rt, common::lockstep_emu(), EmuLimits::default())
     };
-    let (held, periods) = run(Some(Duration::from_secs(5)));
+
+    let rig = rig_of(Some(Duration::from_secs(5)));
+    let telemetry = rig.rt.telemetry();
+    let handle = rig.rt.start().unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    // Period k publishes sample k: the loop is in period 8 at the most.
+    assert!(handle.periods_done() <= 9, "{}", handle.periods_done());
+    let mut periods = Vec::new();
+    while let Ok(t) = telemetry.recv_timeout(Duration::from_secs(5)) {
+        periods.push(t.period);
+    }
+    let held = handle.join().unwrap();
+    let _ = rig.emu.finish();
     assert_eq!(held.telemetry_dropped, 0);
     assert_eq!(held.telemetry_sent, 400);
     assert_eq!(periods, (0..400).collect::<Vec<u64>>());
-    let (unheld, periods) = run(None);
-    assert!(unheld.telemetry_dropped > 0, "{unheld:?}");
-    assert_eq!(unheld.telemetry_sent + unheld.telemetry_dropped, 400);
-    assert_eq!(periods.len() as u64, unheld.telemetry_sent);
+
+    let rig = rig_of(None);
+    let telemetry = rig.rt.telemetry();
+    let unheld = rig.rt.start().unwrap().join().unwrap();
+    let _ = rig.emu.finish();
+    let periods: Vec<u64> = telemetry.try_iter().map(|t| t.period).collect();
+    assert_eq!((unheld.telemetry_sent, unheld.telemetry_dropped), (8, 392));
+    assert_eq!(periods, (0..8).collect::<Vec<u64>>());
 }
 
 #[test]
