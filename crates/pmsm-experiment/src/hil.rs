@@ -45,7 +45,7 @@ use crate::runner::{progress_stride, ClosedLoopRunner, ControllerKind, RunError}
 use crate::scenario::Scenario;
 use crate::trace::{Trace, TracePoint};
 use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
-use pmsm_control::DriveController;
+use pmsm_control::{ActuationDelay, DriveController};
 use pmsm_core::scaling::{torque_from_raw, torque_to_raw};
 use pmsm_core::SAMPLE_PERIOD_S;
 use pmsm_emu::{EmuConfig, EmuLimits, EmuMode, EmuRun, Emulator, InlineBus, TruePoint};
@@ -360,6 +360,18 @@ fn first_run_id() -> u16 {
     }
 }
 
+/// Periods a run of `samples` takes: one more per extra sample of delay
+/// (the last sample is stepped on then).
+fn run_periods(samples: usize, delay: ActuationDelay) -> usize {
+    samples + delay.periods() - 1
+}
+
+/// Samples the telemetry channel of a run of `samples` holds: every
+/// period's, with room to spare.
+fn telemetry_capacity(samples: usize) -> usize {
+    samples + 16
+}
+
 /// What one run is made of, before it runs.
 struct RunPlan {
     rt: RtConfig,
@@ -407,12 +419,10 @@ impl HilRunner {
         let cfg = &self.config;
         let drive = cfg.closed_loop.drive_controller(controller, scenario)?;
         let samples = scenario.sample_count();
-        // One more period per extra sample of delay: the last sample is
-        // stepped on then.
-        let periods = samples + drive.config().actuation_delay.periods() - 1;
+        let periods = run_periods(samples, drive.config().actuation_delay);
         let rt = RtConfig {
             max_periods: Some(periods as u64),
-            telemetry_capacity: samples + 16,
+            telemetry_capacity: telemetry_capacity(samples),
             telemetry_decimation: 1,
             nominal_dc_bus_v: cfg.closed_loop.plant.dc_bus_v,
             run_id: Some(run_id),
@@ -502,10 +512,10 @@ impl ClosedLoopRunner for HilRunner {
             return;
         }
         let samples = scenario.sample_count();
-        // As `plan` sizes them: the channel, and a row per period (one
-        // more period than samples with two samples of delay).
-        self.telemetry.of_capacity(samples + 16);
-        let rows = samples + 1;
+        // As `plan` sizes them: the channel, and a row per period of the
+        // longer run (two samples of delay).
+        self.telemetry.of_capacity(telemetry_capacity(samples));
+        let rows = run_periods(samples, ActuationDelay::TwoSample);
         if self.spare_points.0.capacity() < rows {
             let zero = TruePoint {
                 sequence: 0,
