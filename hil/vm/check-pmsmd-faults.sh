@@ -81,7 +81,8 @@ check("the interface is down" in emu, "a: pmsm-emu did not report the interface 
 check("the interface is back" in emu, "a: pmsm-emu did not report the interface back")
 if first is not None:
     snap = faulted[-1]["faults"].get("snapshot") or {}
-    det_periods = first["period"] - before["loop"]["periods"]
+    # Both in the loop's period index (loop.period counts the periods overruns skipped).
+    det_periods = first["period"] - before["loop"]["period"]
     say(f"a: link down -> Fault({first['name']}) latched at period {first['period']}, "
         f"<= {det_periods} periods ({det_periods * 0.05:.1f} ms) after the last status before the down "
         f"(an upper bound: it includes that status call); snapshot {snap}")

@@ -3,7 +3,9 @@
 # accounted for (each window's period advance = samples + lost + loop-dropped), each
 # injected fault detected with its expected code and cleared back to control, the speed
 # in its band (5 % of the set-point, at least 50 rpm) in every window outside the fault
-# and profile-change windows; prints the faults and the loop's statistics. The last line
+# and profile-change windows; prints the faults and the loop's statistics. A heartbeat-lost
+# fault in a step that counted a stall of the loop of at least the heartbeat timeout is
+# printed with the stall and the guest's kernel log, counted, and not judged. The last line
 # is the verdict: `soak: PASS|FAIL ...`, exit status 0|1 to match.
 # Usage: check-soak.sh <dir>   (a VM output root holding soak/, or the soak's own dir)
 set -euo pipefail
@@ -43,7 +45,23 @@ if unaccounted != 0:
 say(f"telemetry: {len(rows)} windows over {span} periods: {received} received, {lost} lost by the "
     f"client, {dropped} dropped by the loop, {unaccounted} unaccounted")
 
-# Faults and the windows excluded from the band.
+# Faults and the windows excluded from the band. Event periods are the loop's period index
+# (status loop.period), the index the telemetry windows carry.
+HEARTBEAT_LOST = "4"
+# pmsm-rt's drive_heartbeat_timeout (1 s) in 50 us periods.
+HEARTBEAT_TIMEOUT_PERIODS = 20000
+stalls = []
+def stalled(kv, what):
+    """A heartbeat-lost fault after a stall of the loop of at least the heartbeat timeout,
+    counted in missed_periods within the step: the loop's right reaction to being held off
+    (seen on a loaded host under the instruction clock), printed and not judged."""
+    stall = int(kv.get("stall", "0"))
+    if kv["code"] != HEARTBEAT_LOST or stall < HEARTBEAT_TIMEOUT_PERIODS:
+        return False
+    stalls.append(stall)
+    say(f"{what}: the guest held the loop off for {stall} periods ({stall * 0.05:.0f} ms, counted as "
+        f"missed periods): heartbeat-lost latched, the right reaction; not judged")
+    return True
 excluded = []
 faults = []
 for e in events:
@@ -51,13 +69,15 @@ for e in events:
     excluded.append((p0, p1))
     if kind == "unexpected":
         kv = dict(x.split("=", 1) for x in e[3:])
-        problems.append(f"a fault nobody injected: code {kv['code']} at a change to {kv['speed']} rpm, "
-                        f"{kv['load']} N m (periods {p0}..{p1})")
+        doing = "back to" if kv.get("during") == "recovery" else "at a change to"
+        where = f"{doing} {kv['speed']} rpm, {kv['load']} N m (periods {p0}..{p1})"
+        if not stalled(kv, f"fault code {kv['code']} {where}"):
+            problems.append(f"a fault nobody injected: code {kv['code']} {where}")
         continue
     if kind == "fault":
         kv = dict(x.split("=", 1) for x in e[3:])
         faults.append(kv | {"p0": p0, "p1": p1})
-detected = cleared = 0
+detected = cleared = excused = 0
 for f in faults:
     ok_code = f["code"] == f["expect"]
     detected += ok_code
@@ -67,7 +87,9 @@ for f in faults:
     say(f"fault {f['kind']} (held {f['hold_ms']} ms): code {f['code']} (expected {f['expect']}), latched "
         f"<= {periods} periods after the status before it, seen {f['detect_ms']} ms after the injection, "
         f"back in band {f['recover_ms']} ms later")
-    if not ok_code:
+    if not ok_code and stalled(f, f"fault {f['kind']} (periods {f['p0']}..{f['p1']})"):
+        excused += 1
+    elif not ok_code:
         problems.append(f"{f['kind']}: code {f['code']}, expected {f['expect']}")
     if not back:
         problems.append(f"{f['kind']}: no fault seen (state {f['state']})")
@@ -115,6 +137,15 @@ if frame_faults != "none":
         f"feedbacks in all")
     if "length=" in frame_faults and frames.get("bad_length", 0) == 0:
         problems.append(f"{frame_faults} injected, yet the loop counted no frame of another length")
+if stalls:
+    # What the guest kernel logged, to help explain a stall.
+    try:
+        kmsg = [l.rstrip() for l in open(f"{d}/dmesg.txt") if l.strip()]
+    except OSError:
+        kmsg = []
+    say(f"guest kernel log: {len(kmsg)} lines" + (", the last ones:" if kmsg else ""))
+    for l in kmsg[-10:]:
+        say("  " + l)
 if start_trips:
     say(f"start: {start_trips} trip(s) before the first speed --wait held (cleared, retried)")
 for p in problems:
@@ -122,7 +153,9 @@ for p in problems:
 verdict = "PASS" if not problems else "FAIL"
 print(f"soak: {verdict} seed {seed}, {duration} s: {span} periods, {received} samples received, "
       f"{lost + dropped} counted dropped, {unaccounted} unaccounted; {len(faults)} faults injected, "
-      f"{detected} detected with their code, {cleared} cleared; {checked - out}/{checked} windows in band "
+      f"{detected} detected with their code, {cleared} cleared; "
+      + (f"{len(stalls)} stall(s) of the loop counted and not judged ({excused} of an injected fault); " if stalls else "")
+      + f"{checked - out}/{checked} windows in band "
       f"(worst {worst:.1f} rpm); {lp['overruns']} overruns, {lp['lost_feedback']} lost feedbacks")
 sys.exit(0 if not problems else 1)
 PY

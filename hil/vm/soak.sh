@@ -32,6 +32,7 @@ echo "seed $seed duration $duration" >"$out/run.txt"
 fail() {
     echo "soak: FAIL: $*"
     [ -f "$out/pmsmd.log" ] && tail -n 20 "$out/pmsmd.log"
+    dmesg >"$out/dmesg.txt" 2>&1
     exit 1
 }
 ctl() { pmsmctl --socket "$sock" "$@"; }
@@ -43,19 +44,39 @@ rand() {
 }
 status() { ctl status --json >"$out/status.json" || fail "status"; }
 field() { sed -n "s/.*\"$1\":\"\{0,1\}\([a-z0-9.-]*\).*/\1/p" "$out/status.json"; }
-periods() { status && field periods; }
+# The loop's period index (loop.period, first in "loop"): the index telemetry windows and
+# fault records carry. It counts the periods an overrun skipped; loop.periods does not.
+period_of() { sed -n 's/.*"loop":{"period":\([0-9]*\).*/\1/p' "$out/status.json"; }
+periods() { status && period_of; }
+# Periods skipped by overruns so far, from the last status.
+missed() { sed -n 's/.*"missed_periods":\([0-9]*\).*/\1/p' "$out/status.json"; }
 alive() {
     kill -0 "$daemon" 2>/dev/null || fail "pmsmd is gone"
     kill -0 "$emu" 2>/dev/null || fail "pmsm-emu is gone"
 }
+# The fault latched now (0: none), from the last status.
+latched_code() { sed -n 's/.*"latched":{"code":\([0-9]*\).*/\1/p' "$out/status.json"; }
+# Clears, enables and waits for $speed. A fault that comes during that wait is recorded as
+# one nobody injected (with the stall the loop counted since the step began: check-soak.sh
+# judges it), and the clear is tried again, three times at most.
 recover() {
-    tries=0
-    until ctl clear >/dev/null 2>&1 && ctl enable >/dev/null 2>&1; do
-        tries=$((tries + 1))
-        [ "$tries" -lt 50 ] || fail "clear + enable refused 50 times"
-        sleep 0.1
+    attempt=0
+    while :; do
+        tries=0
+        until ctl clear >/dev/null 2>&1 && ctl enable >/dev/null 2>&1; do
+            tries=$((tries + 1))
+            [ "$tries" -lt 50 ] || fail "clear + enable refused 50 times"
+            sleep 0.1
+        done
+        ctl speed "$speed" --wait --timeout 30 >/dev/null && return
+        attempt=$((attempt + 1))
+        status
+        cp "$out/status.json" "$out/unexpected-$step-recovery-$attempt.json"
+        rcode=$(latched_code)
+        echo "unexpected $p0 $(period_of) code=${rcode:-0} speed=$speed load=$load" \
+            "stall=$(($(missed) - m0)) during=recovery" >>"$out/events.txt"
+        [ "$attempt" -lt 3 ] || fail "speed $speed --wait after a clear failed 3 times"
     done
-    ctl speed "$speed" --wait --timeout 30 >/dev/null || fail "speed $speed --wait after a clear"
 }
 
 [ -r "$forged" ] || fail "no forged-frame log at $forged"
@@ -89,6 +110,7 @@ step=0
 while [ "$(now_ms)" -lt "$end_ms" ]; do
     alive
     p0=$(periods)
+    m0=$(missed)
     rand
     if [ $((step % 2)) -eq 0 ]; then
         # The profile: a set-point of 600..1400 rpm, a load of 0..2 N m ramped over 0.2 s.
@@ -103,9 +125,12 @@ while [ "$(now_ms)" -lt "$end_ms" ]; do
             # A fault nobody injected: recorded (check-soak.sh fails on it), cleared.
             status
             cp "$out/status.json" "$out/unexpected-$step.json"
-            code=$(sed -n 's/.*"latched":{"code":\([0-9]*\).*/\1/p' "$out/status.json")
+            code=$(latched_code)
+            # The periods overruns skipped in this step: a stall of the loop (check-soak.sh).
+            stall=$(($(missed) - m0))
             recover
-            echo "unexpected $p0 $(periods) code=${code:-0} speed=$speed load=$load" >>"$out/events.txt"
+            echo "unexpected $p0 $(periods) code=${code:-0} speed=$speed load=$load stall=$stall" \
+                >>"$out/events.txt"
         fi
     else
         kind=$((r % 3))
@@ -140,15 +165,17 @@ while [ "$(now_ms)" -lt "$end_ms" ]; do
             sleep 0.02
         done
         t1=$(now_ms)
-        code=$(sed -n 's/.*"latched":{"code":\([0-9]*\).*/\1/p' "$out/status.json")
+        code=$(latched_code)
         at=$(sed -n 's/.*"latched":{[^}]*"period":\([0-9]*\).*/\1/p' "$out/status.json")
         cp "$out/status.json" "$out/fault-$step.json"
+        stall=$(($(missed) - m0))
         if [ "$state" = fault ]; then
             recover
         fi
         t2=$(now_ms)
         echo "fault $p0 $(periods) kind=$what expect=$expect code=${code:-0} latched_at=${at:-0}" \
-            "hold_ms=$ms detect_ms=$((t1 - t0)) recover_ms=$((t2 - t1)) state=$state" >>"$out/events.txt"
+            "hold_ms=$ms detect_ms=$((t1 - t0)) recover_ms=$((t2 - t1)) state=$state stall=$stall" \
+            >>"$out/events.txt"
     fi
     step=$((step + 1))
 done
@@ -164,5 +191,7 @@ rc=$?
 [ "$rc" -eq 0 ] || fail "pmsmd exited $rc after SIGTERM"
 kill "$emu" 2>/dev/null
 wait "$emu" 2>/dev/null
+# The guest kernel's log, for check-soak.sh to show beside a stall of the loop.
+dmesg >"$out/dmesg.txt" 2>&1
 cat "$out/monitor.err"
 echo "soak: $step steps (checked by check-soak.sh)"

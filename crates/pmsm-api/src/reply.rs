@@ -270,6 +270,11 @@ impl LatencyUs {
 /// The loop's counters (`pmsm_rt` `LoopStats`).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct LoopStatus {
+    /// The newest period index the daemon knows of: the index that
+    /// telemetry windows and fault records carry. It counts the periods an
+    /// overrun skipped, so it runs ahead of `periods` by `missed_periods`.
+    #[serde(default)]
+    pub period: u64,
     /// Periods run (Commands sent).
     pub periods: u64,
     /// Wake-ups late by a period or more.

@@ -457,3 +457,76 @@ fn a_real_time_loop_refuses_a_telemetry_hold() {
     let e = rt.validate().unwrap_err();
     assert!(e.to_string().contains("telemetry_hold"), "{e}");
 }
+
+#[test]
+fn an_overrun_skips_period_indices_and_the_status_period_counts_them() {
+    // The loop's 500th Command stalls it for 5 ms (100 periods) inside its
+    // send: the next wake-up is an overrun. The skipped periods are counted
+    // missed and skipped in the period index that telemetry and the status
+    // carry, so that index runs ahead of the periods run by exactly the
+    // missed ones (a loaded host may add overruns of its own; the
+    // accounting holds for all of them).
+    let rt = RtConfig {
+        max_periods: Some(2000),
+        feedback_timeout: Duration::from_micros(40),
+        auto_reenable: true,
+        lock_memory: false,
+        shutdown_timeout: Duration::from_secs(10),
+        ..RtConfig::default()
+    };
+    let bus = InProcessBus::new(InProcessConfig {
+        queue_capacity: 4096,
+        ..InProcessConfig::default()
+    });
+    let emulator = pmsm_emu::Emulator::new(pmsm_emu::EmuConfig {
+        node: rt.node,
+        mode: pmsm_emu::EmuMode::FreeRunning,
+        ..pmsm_emu::EmuConfig::default()
+    })
+    .unwrap();
+    let emu_endpoint = bus.endpoint(&emulator.rx_filters());
+    let emu = emulator.spawn(emu_endpoint, EmuLimits::default()).unwrap();
+    let mut commands = 0u32;
+    let stall_once = move |f: &mut pmsm_bus::RawFrame| {
+        if matches!(
+            pmsm_protocol::Frame::decode(f),
+            Ok((_, pmsm_protocol::Frame::Command(_)))
+        ) {
+            commands += 1;
+            if commands == 500 {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        pmsm_bus::FaultAction::Deliver
+    };
+    let endpoint = pmsm_bus::FaultyBus::new(bus.endpoint(&controller_filters(rt.node)), stall_once);
+    let rt = RtLoop::new(rt, endpoint, common::drive_controller()).unwrap();
+    let c = rt.commander();
+    c.set_speed(100.0).unwrap();
+    c.enable().unwrap();
+    let telemetry = rt.telemetry();
+    let handle = rt.start().unwrap();
+    while !handle.is_finished() {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let status = handle.status();
+    let stats = handle.join().unwrap();
+    let _ = emu.finish();
+    let t: Vec<_> = telemetry.try_iter().collect();
+    assert_eq!(t.len() as u64, stats.periods);
+    let skipped: u64 = t.windows(2).map(|w| w[1].period - w[0].period - 1).sum();
+    assert!(
+        stats.overruns >= 1 && stats.missed_periods >= 99,
+        "{stats:?}"
+    );
+    assert_eq!(skipped, stats.missed_periods);
+    assert_eq!(
+        t[0].period + stats.periods - 1 + stats.missed_periods,
+        t.last().unwrap().period
+    );
+    // The final status, published as the loop stopped, names the period it
+    // stopped in: the one after the last it ran.
+    assert_eq!(status.periods, stats.periods);
+    assert_eq!(status.missed_periods, stats.missed_periods);
+    assert_eq!(status.period, t.last().unwrap().period + 1);
+}

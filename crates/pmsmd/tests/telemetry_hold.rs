@@ -50,10 +50,17 @@ fn a_slow_reader_at_max_pace_gets_every_sample_and_holds_the_loop() {
     // chain holds (loop channel 8192, broadcast 2 x 1024, the connection's
     // queue and socket), not by the 100 000s of periods it would have run
     // unheld in the reader's 0.6 s.
-    let ahead = st.loop_status.periods.saturating_sub(read_until);
+    // `period` is the index the windows carry, and the status knows at
+    // least the newest window read.
+    assert!(
+        st.loop_status.period >= read_until,
+        "status period {} behind the window read at {read_until}",
+        st.loop_status.period
+    );
+    let ahead = st.loop_status.period - read_until;
     println!(
-        "loop {} periods, read to {read_until}: {ahead} ahead",
-        st.loop_status.periods
+        "loop at period {}, read to {read_until}: {ahead} ahead",
+        st.loop_status.period
     );
     assert!(
         ahead < 40_000,

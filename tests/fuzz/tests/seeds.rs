@@ -240,6 +240,7 @@ fn status() -> Status {
             }),
         },
         loop_status: LoopStatus {
+            period: 200_001,
             periods: 200_000,
             overruns: 1,
             missed_periods: 1,

@@ -90,6 +90,7 @@ pub fn build(shared: &Shared) -> Status {
             },
         ),
         loop_status: LoopStatus {
+            period: latest.map_or(rt.period, |s| s.period.max(rt.period)),
             periods: shared.link.periods().max(rt.periods),
             overruns: rt.overruns,
             missed_periods: rt.missed_periods,
