@@ -272,7 +272,8 @@ impl LatencyUs {
 pub struct LoopStatus {
     /// The newest period index the daemon knows of: the index that
     /// telemetry windows and fault records carry. It counts the periods an
-    /// overrun skipped, so it runs ahead of `periods` by `missed_periods`.
+    /// overrun skipped: while the loop runs it is `periods +
+    /// missed_periods - 1` (the index of the period being run, from 0).
     #[serde(default)]
     pub period: u64,
     /// Periods run (Commands sent).

@@ -515,18 +515,18 @@ fn an_overrun_skips_period_indices_and_the_status_period_counts_them() {
     let t: Vec<_> = telemetry.try_iter().collect();
     assert_eq!(t.len() as u64, stats.periods);
     let skipped: u64 = t.windows(2).map(|w| w[1].period - w[0].period - 1).sum();
-    assert!(
-        stats.overruns >= 1 && stats.missed_periods >= 99,
-        "{stats:?}"
-    );
-    assert_eq!(skipped, stats.missed_periods);
+    assert!(stats.overruns >= 1 && skipped >= 99, "{stats:?}");
     assert_eq!(
-        t[0].period + stats.periods - 1 + stats.missed_periods,
-        t.last().unwrap().period
+        t.last().unwrap().period,
+        t[0].period + stats.periods - 1 + skipped
     );
+    // The index starts at 0; a loaded host may also make the first wake-up
+    // (before sample 0) or the last (the one that found the period limit)
+    // late: missed periods with no sample after or before them.
+    assert!(t[0].period + skipped <= stats.missed_periods);
     // The final status, published as the loop stopped, names the period it
-    // stopped in: the one after the last it ran.
+    // stopped in: every period run or skipped so far.
     assert_eq!(status.periods, stats.periods);
     assert_eq!(status.missed_periods, stats.missed_periods);
-    assert_eq!(status.period, t.last().unwrap().period + 1);
+    assert_eq!(status.period, stats.periods + stats.missed_periods);
 }
