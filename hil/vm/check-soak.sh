@@ -50,7 +50,8 @@ say(f"telemetry: {len(rows)} windows over {span} periods: {received} received, {
 HEARTBEAT_LOST = "4"
 # pmsm-rt's drive_heartbeat_timeout (1 s) in 50 us periods.
 HEARTBEAT_TIMEOUT_PERIODS = 20000
-stalls = []
+# Heartbeat-lost faults that a stall of the loop explains: printed, counted, not judged.
+after_stalls = 0
 def stalled(kv, what):
     """A heartbeat-lost fault after a stall of the loop of at least the heartbeat timeout,
     counted in missed_periods within the step: the loop's right reaction to being held off
@@ -58,7 +59,8 @@ def stalled(kv, what):
     stall = int(kv.get("stall", "0"))
     if kv["code"] != HEARTBEAT_LOST or stall < HEARTBEAT_TIMEOUT_PERIODS:
         return False
-    stalls.append(stall)
+    global after_stalls
+    after_stalls += 1
     say(f"{what}: the guest held the loop off for {stall} periods ({stall * 0.05:.0f} ms, counted as "
         f"missed periods): heartbeat-lost latched, the right reaction; not judged")
     return True
@@ -96,12 +98,35 @@ for f in faults:
 if not faults:
     problems.append("no fault injected (run too short)")
 
-# The band, outside the excluded windows.
-checked = out = 0
+# Stalls of the loop in the telemetry: the periods an overrun skipped have no sample and
+# are counted in the window's loop_dropped, so a window with at least the heartbeat
+# timeout of them spans one long hold-off, from its period on.
+stall_spans = [(int(r["period"]), int(r["period"]) + int(r["loop_dropped"])) for r in rows
+               if int(r["loop_dropped"]) >= HEARTBEAT_TIMEOUT_PERIODS]
+def latched_after_stall(p):
+    """A heartbeat-lost latched at period p, within 800 periods after a stall's end."""
+    return any(end <= p <= end + 800 for _, end in stall_spans)
+
+# The band, outside the excluded windows; there, the drive must be running. A window in
+# heartbeat-lost that follows a stall (and every one after it until the drive runs again)
+# is the stall's, counted above, not judged.
+checked = out = not_running = 0
 worst = 0.0
+in_stall_fault = False
 for row in rows:
     p = int(row["period"])
-    if any(a <= p <= b + 1000 for a, b in excluded) or row["state"] != "running":
+    if row["state"] == "running":
+        in_stall_fault = False
+    elif row["fault_code"] == HEARTBEAT_LOST and latched_after_stall(p):
+        in_stall_fault = True
+    if any(a <= p <= b + 1000 for a, b in excluded):
+        continue
+    if row["state"] != "running":
+        if not in_stall_fault:
+            not_running += 1
+            if not_running <= 5:
+                say(f"not running at period {p}, outside the steps: state {row['state']}, "
+                    f"fault code {row['fault_code']}")
         continue
     try:
         ref = float(row["speed_ref_rpm"])
@@ -118,11 +143,22 @@ for row in rows:
             say(f"out of band at period {p}: {lo:.1f} .. {hi:.1f} rpm around {ref:.1f}")
 if out:
     problems.append(f"{out} of {checked} windows out of band")
+if not_running:
+    problems.append(f"{not_running} windows not running outside the fault and profile steps")
 if checked == 0:
     problems.append("no window to judge the band on")
 say(f"band: {checked} windows judged, {out} out of band, largest deviation {worst:.1f} rpm")
 
 lp = end["loop"]
+# The end: running, nothing latched; or a heartbeat-lost the last stall latched.
+end_latched = end["faults"].get("latched") or {}
+if end["state"] != "running" or end_latched:
+    if str(end_latched.get("code")) == HEARTBEAT_LOST and latched_after_stall(end_latched.get("period", -1)):
+        after_stalls += 1
+        say(f"end: heartbeat-lost latched at period {end_latched.get('period')}, right after a stall of "
+            f"the loop counted in the telemetry; not judged")
+    else:
+        problems.append(f"the run ended in state {end['state']} with {end_latched or 'nothing'} latched")
 lat = lp["wake_latency_us"]
 say(f"loop: {lp['periods']} periods, {lp['overruns']} overruns, {lp['missed_periods']} missed, "
     f"{lp['lost_feedback']} lost and {lp['late_feedback']} late feedbacks, {lp['bad_frames']} bad frames, "
@@ -137,7 +173,9 @@ if frame_faults != "none":
         f"feedbacks in all")
     if "length=" in frame_faults and frames.get("bad_length", 0) == 0:
         problems.append(f"{frame_faults} injected, yet the loop counted no frame of another length")
-if stalls:
+if stall_spans:
+    say(f"stalls of the loop of at least the heartbeat timeout: "
+        + ", ".join(f"periods {a}..{b} ({(b - a) * 0.05:.0f} ms)" for a, b in stall_spans))
     # What the guest kernel logged, to help explain a stall.
     try:
         kmsg = [l.rstrip() for l in open(f"{d}/dmesg.txt") if l.strip()]
@@ -154,7 +192,8 @@ verdict = "PASS" if not problems else "FAIL"
 print(f"soak: {verdict} seed {seed}, {duration} s: {span} periods, {received} samples received, "
       f"{lost + dropped} counted dropped, {unaccounted} unaccounted; {len(faults)} faults injected, "
       f"{detected} detected with their code, {cleared} cleared; "
-      + (f"{len(stalls)} stall(s) of the loop counted and not judged ({excused} of an injected fault); " if stalls else "")
+      + (f"{len(stall_spans)} stall(s) of the loop >= 1 s, {after_stalls} heartbeat-lost after them not "
+         f"judged ({excused} in place of an injected fault's code); " if stall_spans or after_stalls else "")
       + f"{checked - out}/{checked} windows in band "
       f"(worst {worst:.1f} rpm); {lp['overruns']} overruns, {lp['lost_feedback']} lost feedbacks")
 sys.exit(0 if not problems else 1)
