@@ -150,6 +150,10 @@ if checked == 0:
 say(f"band: {checked} windows judged, {out} out of band, largest deviation {worst:.1f} rpm")
 
 lp = end["loop"]
+# The recording ended before the final status (the daemon's shutdown is not judged).
+if rows and "period" in lp and int(rows[-1]["period"]) > lp["period"]:
+    problems.append(f"telemetry recorded up to period {rows[-1]['period']}, after the final status "
+                    f"at period {lp['period']}: the recording was not stopped before the end")
 # The end: running, nothing latched; or a heartbeat-lost the last stall latched.
 end_latched = end["faults"].get("latched") or {}
 if end["state"] != "running" or end_latched:

@@ -101,7 +101,10 @@ until ctl enable >/dev/null && ctl speed "$speed" --wait --timeout 30 >/dev/null
 done
 echo "start_trips $trips" >>"$out/run.txt"
 echo "frame_faults ${frame_faults:-none}" >>"$out/run.txt"
-ctl monitor --rate 50 --csv "$out/telemetry.csv" --lines >/dev/null 2>"$out/monitor.err" &
+# pmsmctl itself in the background (not the ctl function, whose subshell a SIGTERM would
+# end while pmsmctl went on recording): SIGTERM ends the recording cleanly.
+pmsmctl --socket "$sock" monitor --rate 50 --csv "$out/telemetry.csv" --lines >/dev/null \
+    2>"$out/monitor.err" &
 monitor=$!
 sleep 0.5
 
@@ -182,7 +185,7 @@ done
 
 sleep 0.2
 kill -TERM "$monitor"
-wait "$monitor"
+wait "$monitor" || fail "the telemetry monitor exited with $?: $(cat "$out/monitor.err")"
 monitor=
 ctl status --json >"$out/end.json" || fail "status at the end"
 kill -TERM "$daemon"
