@@ -66,6 +66,7 @@ impl Command {
     }
 
     /// The 8 data bytes of the frame with id `id`, CRC included.
+    #[inline]
     pub fn to_bytes(&self, id: u16) -> [u8; 8] {
         let mut data = [0u8; 8];
         data[0] = self.vector.index() | (self.enable as u8) << 3 | (self.fault_reset as u8) << 4;
@@ -76,6 +77,7 @@ impl Command {
 
     /// Decodes the 8 data bytes of the frame with id `id`: CRC, reserved
     /// bits, fields.
+    #[inline]
     pub fn from_bytes(id: u16, data: &[u8; 8]) -> Result<Command, DecodeError> {
         check_crc(id, data)?;
         reserved_zero(u32::from(data[0]), 0xE0)?;

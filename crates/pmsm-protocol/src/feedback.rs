@@ -111,6 +111,7 @@ impl Feedback {
     }
 
     /// The 8 data bytes.
+    #[inline]
     pub fn to_bytes(&self) -> [u8; 8] {
         let mut data = [0u8; 8];
         put_i16(&mut data, 0, self.i_a_raw);
@@ -125,6 +126,7 @@ impl Feedback {
     }
 
     /// Decodes 8 data bytes: reserved bits, fields.
+    #[inline]
     pub fn from_bytes(data: &[u8; 8]) -> Result<Feedback, DecodeError> {
         let word = u32::from_le_bytes([data[4], data[5], data[6], 0]);
         reserved_zero(word, 0b11 << 22)?;

@@ -37,6 +37,7 @@ impl Frame {
 
     /// The raw frame for `node`: id `function << 4 | node`, 8 bytes, the
     /// CRC-16 over id and payload in bytes 6..=7 (all but Feedback).
+    #[inline]
     pub fn encode(&self, node: NodeId) -> RawFrame {
         let id = can_id(self.function(), node);
         let data = match self {
@@ -55,6 +56,7 @@ impl Frame {
     }
 
     /// Total: any id, any length, any bytes give a message or a typed error.
+    #[inline]
     pub fn decode(raw: &RawFrame) -> Result<(NodeId, Frame), DecodeError> {
         if raw.id > MAX_STANDARD_ID {
             return Err(DecodeError::UnknownId(raw.id));

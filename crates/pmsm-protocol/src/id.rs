@@ -47,6 +47,7 @@ impl NodeId {
     }
 
     /// The node of an identifier (its low 4 bits).
+    #[inline]
     pub const fn of_id(id: u16) -> NodeId {
         NodeId((id & 0x0F) as u8)
     }
@@ -101,6 +102,7 @@ impl Function {
 
     /// The function of an identifier, `None` for ids this protocol does not use
     /// (including ids wider than 11 bits).
+    #[inline]
     pub const fn of_id(id: u16) -> Option<Function> {
         if id > crate::raw::MAX_STANDARD_ID {
             return None;
@@ -118,6 +120,7 @@ impl Function {
 }
 
 /// The 11-bit identifier of `function` for `node`.
+#[inline]
 pub const fn can_id(function: Function, node: NodeId) -> u16 {
     (function.code() as u16) << 4 | node.get() as u16
 }

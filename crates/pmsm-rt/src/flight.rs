@@ -157,10 +157,15 @@ impl FlightRing {
         }
     }
 
+    /// Whether the ring has slots to record into (0 periods: no recorder).
+    pub(crate) fn records(&self) -> bool {
+        !self.slots.is_empty()
+    }
+
     /// Stores the next sample (one writer only): atomic stores, nothing
     /// else. `sample.index` is ignored: the ring numbers them.
     pub(crate) fn record(&self, sample: &FlightSample) {
-        if self.slots.is_empty() {
+        if !self.records() {
             return;
         }
         let n = self.written.load(Ordering::Relaxed);
@@ -343,6 +348,11 @@ impl<B: CanBus> Core<'_, B> {
         sample: &Option<SensorSample>,
         output: &Option<DriveOutput>,
     ) {
+        // Without a recorder the sample would be built for nothing, every
+        // period (the HIL runner's loops keep none).
+        if !self.flight.records() {
+            return;
+        }
         let nan = f64::NAN;
         let o = output.as_ref();
         let s = sample.as_ref();
