@@ -43,7 +43,7 @@
 use crate::offline::ClosedLoopConfig;
 use crate::runner::{progress_stride, ClosedLoopRunner, ControllerKind, RunError};
 use crate::scenario::Scenario;
-use crate::trace::{Trace, TracePoint};
+use crate::trace::Trace;
 use pmsm_bus::{CanBus, InProcessBus, InProcessConfig, SocketCanBus};
 use pmsm_control::{ActuationDelay, DriveController};
 use pmsm_core::scaling::{torque_from_raw, torque_to_raw};
@@ -896,38 +896,40 @@ fn merge(
             run.dropped
         )));
     }
-    let mut trace = Trace::with_capacity(samples);
-    for (p, &tr) in run.points.iter().zip(torque_ref).take(samples) {
-        let point = TracePoint {
-            time_s: p.time_s,
-            speed_rpm: p.speed_rpm,
-            torque_em_nm: p.torque_em_nm,
-            torque_ref_nm: tr,
-            load_torque_nm: p.load_torque_nm,
-            flux_wb: p.flux_wb,
-        };
-        let finite = [
-            point.speed_rpm,
-            point.torque_em_nm,
-            point.torque_ref_nm,
-            point.flux_wb,
-        ]
+    let rows = samples.min(run.points.len()).min(torque_ref.len());
+    let (points, torque_ref) = (&run.points[..rows], &torque_ref[..rows]);
+    let diverged = points
         .iter()
-        .all(|v| v.is_finite());
-        if !finite {
-            return Err(RunError::Diverged {
-                controller: controller.key(),
-                t_s: p.time_s,
-                what: if tr.is_nan() {
-                    "torque reference (missing telemetry)"
-                } else {
-                    "true state"
-                },
-            });
-        }
-        trace.push(point);
+        .zip(torque_ref)
+        .find(|&(p, &tr)| !row_is_finite(p, tr));
+    if let Some((p, &tr)) = diverged {
+        return Err(RunError::Diverged {
+            controller: controller.key(),
+            t_s: p.time_s,
+            what: if tr.is_nan() {
+                "torque reference (missing telemetry)"
+            } else {
+                "true state"
+            },
+        });
     }
-    Ok(trace)
+    // Column by column: one pass per column instead of six pushes a row.
+    let column = |of: fn(&TruePoint) -> f64| points.iter().map(of).collect::<Vec<f64>>();
+    Ok(Trace {
+        time_s: column(|p| p.time_s),
+        speed_rpm: column(|p| p.speed_rpm),
+        torque_em_nm: column(|p| p.torque_em_nm),
+        torque_ref_nm: torque_ref.to_vec(),
+        load_torque_nm: column(|p| p.load_torque_nm),
+        flux_wb: column(|p| p.flux_wb),
+    })
+}
+
+/// Whether a merged row's speed, torques and flux are all finite.
+fn row_is_finite(p: &TruePoint, torque_ref_nm: f64) -> bool {
+    [p.speed_rpm, p.torque_em_nm, torque_ref_nm, p.flux_wb]
+        .iter()
+        .all(|v| v.is_finite())
 }
 
 #[cfg(test)]

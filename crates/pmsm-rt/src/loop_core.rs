@@ -5,7 +5,7 @@
 use crate::cadence::Every;
 use crate::clock::MonoClock;
 use crate::command::{Ack, CommandId, Envelope, Outcome, RtCommand, MAX_COMMANDS_PER_PERIOD};
-use crate::config::RtConfig;
+use crate::config::{RtConfig, RtMode};
 use crate::flight::FlightRing;
 use crate::policy::{Action, Event, PolicyLimits, Recovery};
 use crate::standstill::Standstill;
@@ -161,6 +161,12 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) period_s: f64,
 }
 
+/// Whether the loop times each Command's departure and its round trip:
+/// not in lockstep on a bus that answers inside `send` (nothing travels).
+pub(crate) fn times_round_trips<B: CanBus>(mode: RtMode, bus: &B) -> bool {
+    !(mode == RtMode::Lockstep && bus.answers_inline())
+}
+
 /// The channels and the status board the loop talks through.
 pub(crate) struct Channels<'m> {
     pub(crate) commands: Receiver<Envelope>,
@@ -177,6 +183,7 @@ impl<'m, B: CanBus> Core<'m, B> {
         controller: DriveController,
         channels: Channels<'m>,
     ) -> Self {
+        let timed_round_trips = times_round_trips(config.mode, &bus);
         Core {
             dc_bus_v: dc_bus_from_raw(dc_bus_to_raw(config.nominal_dc_bus_v)),
             recovery: Recovery::new(PolicyLimits::of(&config)),
@@ -190,6 +197,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             clock: MonoClock::new(),
             stats: LoopStats::for_loop(
                 config.mode == crate::config::RtMode::FreeRunning || config.pace.is_some(),
+                timed_round_trips,
             ),
             state: LoopState::Disabled,
             reference: Reference::default(),

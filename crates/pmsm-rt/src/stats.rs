@@ -162,23 +162,24 @@ pub struct LoopStats {
 }
 
 impl LoopStats {
-    /// Zero counters for a loop; its round trips are binned, and so are
-    /// its wake-ups where they are timed (`timed_wakeups`: free-running,
-    /// or lockstep with a pace). A lockstep loop without a pace never
-    /// wakes on a deadline: its wake-up histograms have no bins (nothing
-    /// to allocate and zero per loop: see [`LatencyHistogram::unbinned`]).
-    pub(crate) fn for_loop(timed_wakeups: bool) -> LoopStats {
-        let wake_histogram = || {
-            if timed_wakeups {
+    /// Zero counters for a loop; its wake-ups are binned where they are
+    /// timed (`timed_wakeups`: free-running, or lockstep with a pace), its
+    /// round trips where they are timed (`timed_round_trips`: on every bus
+    /// but one that answers inside `send` in lockstep). A histogram that
+    /// is never recorded into has no bins (nothing to allocate and zero
+    /// per loop: see [`LatencyHistogram::unbinned`]).
+    pub(crate) fn for_loop(timed_wakeups: bool, timed_round_trips: bool) -> LoopStats {
+        let histogram = |timed: bool| {
+            if timed {
                 LatencyHistogram::new()
             } else {
                 LatencyHistogram::unbinned()
             }
         };
         LoopStats {
-            wake_latency: wake_histogram(),
-            period_jitter: wake_histogram(),
-            round_trip: LatencyHistogram::new(),
+            wake_latency: histogram(timed_wakeups),
+            period_jitter: histogram(timed_wakeups),
+            round_trip: histogram(timed_round_trips),
             // The default's histograms are unbinned: nothing allocated.
             ..LoopStats::default()
         }
