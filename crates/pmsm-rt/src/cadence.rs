@@ -28,6 +28,13 @@ impl Every {
         if k < self.next {
             return false;
         }
+        // Due on the multiple it expected (no gap): the next one is `n`
+        // on, no division (a cadence of 1 is due every period). `next`
+        // is a multiple of `n` unless it saturated at u64::MAX.
+        if k == self.next && k != u64::MAX {
+            self.next = k.saturating_add(self.n);
+            return true;
+        }
         self.next = (k / self.n).saturating_add(1).saturating_mul(self.n);
         k.is_multiple_of(self.n)
     }
@@ -54,5 +61,11 @@ mod tests {
         let mut every = Every::new(200);
         assert!(!every.at(u64::MAX - 1));
         assert!(!every.at(u64::MAX));
+        for n in [1u32, 3] {
+            let mut every = Every::new(n);
+            let top = u64::MAX - u64::MAX % u64::from(n);
+            assert!(every.at(top));
+            assert_eq!(every.at(u64::MAX), u64::MAX.is_multiple_of(u64::from(n)));
+        }
     }
 }
