@@ -163,8 +163,8 @@ mod tests {
         assert_eq!(CRC16.checksum(b"123456789"), 0x29B1);
     }
 
-    /// The frame CRC by its slice tables is the bit-serial CRC crate's,
-    /// for every id and a spread of payloads.
+    /// The frame CRC by its slice tables is the crc crate's (its check
+    /// value is tested above), for every id and a spread of payloads.
     #[test]
     fn the_sliced_crc16_equals_the_crc_crate() {
         let reference = |id: u16, six: &[u8]| {
