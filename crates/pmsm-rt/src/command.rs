@@ -2,10 +2,10 @@
 //! body only ever sees values it can use.
 
 use crate::state::{DriveCommand, Refusal};
-use crossbeam_channel::{Sender, TrySendError};
 use pmsm_control::AnySpeedController;
 use pmsm_core::scaling::TORQUE_LSB_NM;
 pub use pmsm_protocol::LoadInstant;
+use std::sync::{Arc, Mutex, PoisonError};
 
 /// Most commands the loop takes off its channel in one period; the rest
 /// wait for the next period (bounded work per period).
@@ -106,7 +106,7 @@ pub(crate) enum RtCommand {
     Stop,
 }
 
-/// What travels on the command channel.
+/// What travels on the command ring.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Envelope {
     pub(crate) id: CommandId,
@@ -161,28 +161,56 @@ pub(crate) struct CommandLimits {
     pub(crate) max_acceleration_rpm_s: Option<f64>,
 }
 
+/// The commands' way into the loop: a wait-free single-producer,
+/// single-consumer ring ([`rtrb`]) whose one producer every commander
+/// shares behind a mutex, taken only on the senders' side.
+///
+/// Not a crossbeam channel: its bounded channel is lock-free but not
+/// wait-free for the receiver. A sender that has claimed a slot and is
+/// preempted before filling it makes `try_recv` spin until that sender
+/// runs again; on the loop's CPU that sender, of lower priority, runs
+/// again only when the kernel throttles the real-time class. The loop then
+/// spun for over a second (seen on a one-vCPU guest: a speed command from
+/// the daemon's tokio thread, preempted by the loop's wake-up). The ring's
+/// consumer sees a slot only once it is written, and never waits.
+pub(crate) fn command_queue(capacity: usize) -> (CommandQueue, rtrb::Consumer<Envelope>) {
+    let (producer, consumer) = rtrb::RingBuffer::new(capacity);
+    (CommandQueue(Arc::new(Mutex::new(producer))), consumer)
+}
+
+/// The senders' end of [`command_queue`]. Cheap to clone.
+#[derive(Debug, Clone)]
+pub(crate) struct CommandQueue(Arc<Mutex<rtrb::Producer<Envelope>>>);
+
+impl CommandQueue {
+    fn push(&self, envelope: Envelope) -> Result<(), CommandError> {
+        // A sender that panicked holding the lock left the ring whole (a
+        // push is one call): go on with it.
+        let mut producer = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        if producer.is_abandoned() {
+            return Err(CommandError::LoopEnded);
+        }
+        producer.push(envelope).map_err(|_| CommandError::QueueFull)
+    }
+}
+
 /// The checked way into the loop. Cheap to clone.
 #[derive(Debug, Clone)]
 pub struct RtCommander {
-    tx: Sender<Envelope>,
+    queue: CommandQueue,
     limits: CommandLimits,
 }
 
 impl RtCommander {
-    pub(crate) fn new(tx: Sender<Envelope>, limits: CommandLimits) -> RtCommander {
-        RtCommander { tx, limits }
+    pub(crate) fn new(queue: CommandQueue, limits: CommandLimits) -> RtCommander {
+        RtCommander { queue, limits }
     }
 
     /// Checks `request` and queues it under `id` (0: no ack). Refused
     /// (nothing queued) outside the configured limits.
     pub fn send(&self, id: CommandId, request: Request) -> Result<(), CommandError> {
         let command = self.check(request)?;
-        self.tx
-            .try_send(Envelope { id, command })
-            .map_err(|e| match e {
-                TrySendError::Full(_) => CommandError::QueueFull,
-                TrySendError::Disconnected(_) => CommandError::LoopEnded,
-            })
+        self.queue.push(Envelope { id, command })
     }
 
     fn check(&self, request: Request) -> Result<RtCommand, CommandError> {
@@ -334,8 +362,8 @@ fn check_load(
 mod tests {
     use super::*;
 
-    fn commander(capacity: usize) -> (RtCommander, crossbeam_channel::Receiver<Envelope>) {
-        let (tx, rx) = crossbeam_channel::bounded(capacity);
+    fn commander(capacity: usize) -> (RtCommander, rtrb::Consumer<Envelope>) {
+        let (tx, rx) = command_queue(capacity);
         let limits = CommandLimits {
             max_speed_rpm: 3000.0,
             max_acceleration_rpm_s: Some(5000.0),
@@ -345,6 +373,27 @@ mod tests {
 
     fn command(e: Envelope) -> RtCommand {
         e.command
+    }
+
+    #[test]
+    fn a_sender_stopped_in_the_middle_of_a_send_does_not_hold_up_the_loop() {
+        // A sender holding the queue (as one preempted inside `send`
+        // would): the loop's side takes what is queued and finds the rest
+        // empty at once; it takes no lock.
+        let (c, mut rx) = commander(4);
+        c.enable().unwrap();
+        let held = c.queue.0.lock().unwrap();
+        assert_eq!(
+            rx.pop().map(command),
+            Ok(RtCommand::Drive(DriveCommand::Enable))
+        );
+        assert!(rx.pop().is_err());
+        drop(held);
+        c.disable().unwrap();
+        assert_eq!(
+            rx.pop().map(command),
+            Ok(RtCommand::Drive(DriveCommand::Disable))
+        );
     }
 
     #[test]
@@ -382,6 +431,7 @@ mod tests {
             Err(CommandError::RiseTimeOutOfRange { .. })
         ));
         assert!(rx.is_empty());
+        let mut rx = rx;
         c.send(
             7,
             Request::SetSpeed {
@@ -393,7 +443,7 @@ mod tests {
         c.load_step_at(2.0, 0.0105, Some(7)).unwrap();
         let instant = LoadInstant::from_ns(18_500).unwrap();
         c.load_step_within(2.0, 0.0, Some(8), instant).unwrap();
-        let first = rx.try_recv().unwrap();
+        let first = rx.pop().unwrap();
         assert_eq!(first.id, 7);
         assert_eq!(
             first.command,
@@ -403,7 +453,7 @@ mod tests {
             }
         );
         assert_eq!(
-            command(rx.try_recv().unwrap()),
+            command(rx.pop().unwrap()),
             RtCommand::LoadStep {
                 torque_nm: 2.0,
                 rise_time_ms: 11,
@@ -412,7 +462,7 @@ mod tests {
             }
         );
         assert_eq!(
-            command(rx.try_recv().unwrap()),
+            command(rx.pop().unwrap()),
             RtCommand::LoadStep {
                 torque_nm: 2.0,
                 rise_time_ms: 0,

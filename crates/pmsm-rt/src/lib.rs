@@ -8,7 +8,9 @@
 //! vector for Command k+1 and publishes telemetry. With the controller's
 //! `ActuationDelay::TwoSample` it steps on Feedback k-1 instead (a one-cycle
 //! pipeline for round trips that do not fit in a period). It talks to the
-//! rest of the process only through bounded crossbeam channels.
+//! rest of the process only through bounded queues: commands in through a
+//! wait-free ring (`rtrb`), telemetry and acks out through crossbeam
+//! channels (`try_send`).
 //!
 //! What the controller does when a Feedback is lost or periods are missed
 //! is decided in one place, the pure [`policy`] module; the drive's states

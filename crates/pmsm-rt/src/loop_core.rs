@@ -14,7 +14,7 @@ use crate::stats::{LoopStats, StopReason};
 use crate::status::StatusBoard;
 use crate::supervisor::{FaultRecord, FaultSet, FaultSnapshot, FirstFault, Supervisor};
 use crate::telemetry::Telemetry;
-use crossbeam_channel::{Receiver, Sender, TryRecvError};
+use crossbeam_channel::Sender;
 use pmsm_bus::CanBus;
 use pmsm_control::{DriveController, DriveOutput, SpeedReference};
 use pmsm_core::scaling::{dc_bus_from_raw, dc_bus_to_raw};
@@ -96,7 +96,7 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) config: RtConfig,
     pub(crate) bus: B,
     pub(crate) controller: DriveController,
-    pub(crate) commands: Receiver<Envelope>,
+    pub(crate) commands: rtrb::Consumer<Envelope>,
     pub(crate) telemetry: Sender<Telemetry>,
     pub(crate) acks: Sender<Ack>,
     pub(crate) board: &'m StatusBoard,
@@ -169,7 +169,7 @@ pub(crate) fn times_round_trips<B: CanBus>(mode: RtMode, bus: &B) -> bool {
 
 /// The channels and the status board the loop talks through.
 pub(crate) struct Channels<'m> {
-    pub(crate) commands: Receiver<Envelope>,
+    pub(crate) commands: rtrb::Consumer<Envelope>,
     pub(crate) telemetry: Sender<Telemetry>,
     pub(crate) acks: Sender<Ack>,
     pub(crate) board: &'m StatusBoard,
@@ -330,13 +330,13 @@ impl<'m, B: CanBus> Core<'m, B> {
     /// and acknowledges each one that carries an id.
     pub(crate) fn drain_commands(&mut self) {
         for _ in 0..MAX_COMMANDS_PER_PERIOD {
-            let envelope = match self.commands.try_recv() {
-                Ok(e) => e,
-                Err(TryRecvError::Empty) => return,
-                Err(TryRecvError::Disconnected) => {
+            let Ok(envelope) = self.commands.pop() else {
+                // Empty. Every commander gone: nothing can come any more
+                // (what they queued was taken first).
+                if self.commands.is_abandoned() {
                     self.stop.get_or_insert(StopReason::CommandChannelClosed);
-                    return;
                 }
+                return;
             };
             self.stats.commands_received += 1;
             self.last_command_period = self.period;

@@ -1,6 +1,6 @@
 //! The loop: setup, the handle, shutdown.
 
-use crate::command::{Ack, CommandLimits, Envelope, RtCommander};
+use crate::command::{command_queue, Ack, CommandLimits, CommandQueue, Envelope, RtCommander};
 use crate::config::RtConfig;
 use crate::error::RtError;
 use crate::flight::{FlightReader, FlightRing};
@@ -31,8 +31,8 @@ pub struct RtLoop<B: CanBus + 'static> {
     config: RtConfig,
     bus: B,
     controller: DriveController,
-    commands_tx: Sender<Envelope>,
-    commands_rx: Receiver<Envelope>,
+    commands_tx: CommandQueue,
+    commands_rx: rtrb::Consumer<Envelope>,
     telemetry_tx: Sender<Telemetry>,
     telemetry_rx: Receiver<Telemetry>,
     acks_tx: Sender<Ack>,
@@ -97,7 +97,7 @@ impl<B: CanBus + 'static> RtLoop<B> {
         controller: DriveController,
         telemetry: TelemetryChannel,
     ) -> Result<RtLoop<B>, RtError> {
-        let (commands_tx, commands_rx) = crossbeam_channel::bounded(config.command_capacity);
+        let (commands_tx, commands_rx) = command_queue(config.command_capacity);
         let TelemetryChannel {
             tx: telemetry_tx,
             rx: telemetry_rx,
