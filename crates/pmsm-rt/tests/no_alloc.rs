@@ -284,9 +284,17 @@ fn run_window<B: CanBus + 'static>(
     (after - before, report, stats)
 }
 
-/// One test in this file: the counter is process-wide, and the test
-/// harness itself allocates when it reports a finished test.
-#[test]
+/// No test harness (`harness = false` in Cargo.toml): the counter is
+/// process-wide, and libtest's own thread allocates while a test runs (a
+/// test past 60 s goes on its list of slow tests, which a loaded host
+/// reached). Panics (exit code 101) on an allocation; on success prints
+/// libtest's summary line, which scripts/test.sh counts.
+fn main() {
+    loop_and_emulator_allocate_nothing_per_period();
+    println!("test loop_and_emulator_allocate_nothing_per_period ... ok");
+    println!("test result: ok. 1 passed; 0 failed; 0 ignored; 0 measured; 0 filtered out");
+}
+
 fn loop_and_emulator_allocate_nothing_per_period() {
     for delay in [ActuationDelay::OneSample, ActuationDelay::TwoSample] {
         lockstep(delay);
