@@ -7,10 +7,9 @@
 # latched fault or out of band); c: hand-made frames counted in bad_frames, none acted on;
 # d: under pmsm-emu --inject (1 % of the drive's frames dropped, 0.2 % another DLC) in band
 # with no fault for a second, lost_feedback and bad_frames rising.
-# A guest stall (the loop's thread held off for the drive-heartbeat timeout or longer,
-# counted in missed_periods) latches heartbeat-lost, as it must: a status that shows
-# that fault with such a stall counted since the status before it is accepted and
-# reported, never taken for a case's failure.
+# A stall of the loop for the drive-heartbeat timeout or longer (counted in
+# missed_periods) latches heartbeat-lost, as it must; it fails the check as one problem,
+# the stall, instead of the case's verdict it spoils.
 # Prints each case's detection time (periods, guest ms) and counters.
 # Usage: check-pmsmd-faults.sh <guest output dir>
 set -euo pipefail
@@ -42,14 +41,16 @@ GATES_OFF = ("fault", "disabled", "ready")
 # pmsm-rt's drive_heartbeat_timeout (1 s) in 50 us periods.
 HEARTBEAT_TIMEOUT_PERIODS = 20000
 def stalled(prev, s, case):
-    """s latched heartbeat-lost after a stall of the loop counted since prev."""
+    """s latched heartbeat-lost after a stall of the loop counted since prev: the stall is
+    the problem (reported once), not the case's own verdict."""
     latched = s["faults"].get("latched") or {}
     stall = s["loop"]["missed_periods"] - prev["loop"]["missed_periods"]
     if s["state"] != "fault" or latched.get("code") != HEARTBEAT_LOST or stall < HEARTBEAT_TIMEOUT_PERIODS:
         return False
-    say(f"{case}: the guest held the loop off for {stall} periods ({stall * 0.05:.0f} ms, counted as "
-        f"missed periods): heartbeat-lost latched at period {latched.get('period')}, the right reaction; "
-        f"this status is not judged")
+    say(f"{case}: the loop was held off for {stall} periods ({stall * 0.05:.0f} ms, counted as "
+        f"missed periods) and latched heartbeat-lost at period {latched.get('period')}")
+    problems.append(f"{case}: a stall of the loop of {stall} periods ({stall * 0.05:.0f} ms): a real-time "
+                    f"loop held off for the heartbeat timeout or longer")
     return True
 
 with open(f"{d}/start-trips.txt") as ft:
@@ -125,7 +126,7 @@ added = ca["loop"]["bad_frames"] - ba["loop"]["bad_frames"]
 # To pmsmd: 4 wrong lengths and 3 bad CRC-16s (the 0x011 ones go to the drive).
 check(added >= 7, f"c: bad_frames rose by {added}, expected at least 7")
 if stalled(rnd, ca, "c"):
-    verdict = "not judged (the stall above)"
+    verdict = "spoilt by the stall above"
 elif ca["state"] == "running":
     check(cf["latched_mask"] == 0 and abs(ca["speed_rpm"] - 1000.0) <= 50.0,
           f"c: running but {ca['speed_rpm']:.1f} rpm, latched {cf['latched_mask']:#x}")

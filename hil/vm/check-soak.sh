@@ -3,9 +3,9 @@
 # accounted for (each window's period advance = samples + lost + loop-dropped), each
 # injected fault detected with its expected code and cleared back to control, the speed
 # in its band (5 % of the set-point, at least 50 rpm) in every window outside the fault
-# and profile-change windows; prints the faults and the loop's statistics. A heartbeat-lost
-# fault in a step that counted a stall of the loop of at least the heartbeat timeout is
-# printed with the stall and the guest's kernel log, counted, and not judged. The last line
+# and profile-change windows; prints the faults and the loop's statistics. A stall of the
+# loop of at least the heartbeat timeout fails the run as one problem, printed with the
+# heartbeat-lost faults it caused and the guest's kernel log. The last line
 # is the verdict: `soak: PASS|FAIL ...`, exit status 0|1 to match.
 # Usage: check-soak.sh <dir>   (a VM output root holding soak/, or the soak's own dir)
 set -euo pipefail
@@ -50,19 +50,19 @@ say(f"telemetry: {len(rows)} windows over {span} periods: {received} received, {
 HEARTBEAT_LOST = "4"
 # pmsm-rt's drive_heartbeat_timeout (1 s) in 50 us periods.
 HEARTBEAT_TIMEOUT_PERIODS = 20000
-# Heartbeat-lost faults that a stall of the loop explains: printed, counted, not judged.
+# Heartbeat-lost faults that a stall of the loop caused: printed with the stall; the stall
+# is the problem (one, below), not each of its consequences.
 after_stalls = 0
 def stalled(kv, what):
     """A heartbeat-lost fault after a stall of the loop of at least the heartbeat timeout,
-    counted in missed_periods within the step: the loop's right reaction to being held off
-    (seen on a loaded host under the instruction clock), printed and not judged."""
+    counted in missed_periods within the step: the loop's right reaction to being held off."""
     stall = int(kv.get("stall", "0"))
     if kv["code"] != HEARTBEAT_LOST or stall < HEARTBEAT_TIMEOUT_PERIODS:
         return False
     global after_stalls
     after_stalls += 1
-    say(f"{what}: the guest held the loop off for {stall} periods ({stall * 0.05:.0f} ms, counted as "
-        f"missed periods): heartbeat-lost latched, the right reaction; not judged")
+    say(f"{what}: the loop was held off for {stall} periods ({stall * 0.05:.0f} ms, counted as "
+        f"missed periods) and latched heartbeat-lost")
     return True
 excluded = []
 faults = []
@@ -109,7 +109,7 @@ def latched_after_stall(p):
 
 # The band, outside the excluded windows; there, the drive must be running. A window in
 # heartbeat-lost that follows a stall (and every one after it until the drive runs again)
-# is the stall's, counted above, not judged.
+# is the stall's consequence: the stall is the problem.
 checked = out = not_running = 0
 worst = 0.0
 in_stall_fault = False
@@ -160,7 +160,7 @@ if end["state"] != "running" or end_latched:
     if str(end_latched.get("code")) == HEARTBEAT_LOST and latched_after_stall(end_latched.get("period", -1)):
         after_stalls += 1
         say(f"end: heartbeat-lost latched at period {end_latched.get('period')}, right after a stall of "
-            f"the loop counted in the telemetry; not judged")
+            f"the loop counted in the telemetry")
     else:
         problems.append(f"the run ended in state {end['state']} with {end_latched or 'nothing'} latched")
 lat = lp["wake_latency_us"]
@@ -177,9 +177,12 @@ if frame_faults != "none":
         f"feedbacks in all")
     if "length=" in frame_faults and frames.get("bad_length", 0) == 0:
         problems.append(f"{frame_faults} injected, yet the loop counted no frame of another length")
-if stall_spans:
-    say(f"stalls of the loop of at least the heartbeat timeout: "
-        + ", ".join(f"periods {a}..{b} ({(b - a) * 0.05:.0f} ms)" for a, b in stall_spans))
+if stall_spans or after_stalls:
+    # A real-time loop held off for a second is a failure, whatever held it (a drive
+    # controller would have lost its drive); its heartbeat-lost faults are its consequences.
+    problems.append(f"{len(stall_spans)} stall(s) of the loop of at least the heartbeat timeout: "
+                    + ", ".join(f"periods {a}..{b} ({(b - a) * 0.05:.0f} ms)" for a, b in stall_spans)
+                    + f"; {after_stalls} heartbeat-lost fault(s) after them")
     # What the guest kernel logged, to help explain a stall.
     try:
         kmsg = [l.rstrip() for l in open(f"{d}/dmesg.txt") if l.strip()]
@@ -196,8 +199,8 @@ verdict = "PASS" if not problems else "FAIL"
 print(f"soak: {verdict} seed {seed}, {duration} s: {span} periods, {received} samples received, "
       f"{lost + dropped} counted dropped, {unaccounted} unaccounted; {len(faults)} faults injected, "
       f"{detected} detected with their code, {cleared} cleared; "
-      + (f"{len(stall_spans)} stall(s) of the loop >= 1 s, {after_stalls} heartbeat-lost after them not "
-         f"judged ({excused} in place of an injected fault's code); " if stall_spans or after_stalls else "")
+      + (f"{len(stall_spans)} stall(s) of the loop >= 1 s ({after_stalls} heartbeat-lost after them, "
+         f"{excused} in place of an injected fault's code); " if stall_spans or after_stalls else "")
       + f"{checked - out}/{checked} windows in band "
       f"(worst {worst:.1f} rpm); {lp['overruns']} overruns, {lp['lost_feedback']} lost feedbacks")
 sys.exit(0 if not problems else 1)
