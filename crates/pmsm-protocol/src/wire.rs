@@ -30,13 +30,16 @@ const CRC16: Crc<u16> = Crc::<u16>::new(&CRC_16_IBM_3740);
 pub fn crc16(id: u16, first_six: &[u8]) -> u16 {
     match <&[u8; 6]>::try_from(first_six) {
         Ok(six) => crc16_of_frame(id, six),
-        Err(_) => {
-            let mut digest = CRC16.digest();
-            digest.update(&id.to_le_bytes());
-            digest.update(first_six);
-            digest.finalize()
-        }
+        Err(_) => crc16_bytewise(id, first_six),
     }
+}
+
+/// [`crc16`] byte by byte through the `crc` crate, for any length.
+fn crc16_bytewise(id: u16, bytes: &[u8]) -> u16 {
+    let mut digest = CRC16.digest();
+    digest.update(&id.to_le_bytes());
+    digest.update(bytes);
+    digest.finalize()
 }
 
 /// `CRC16_SLICES[k][b]`: what byte `b` followed by `k` zero bytes adds to
@@ -167,12 +170,7 @@ mod tests {
     /// value is tested above), for every id and a spread of payloads.
     #[test]
     fn the_sliced_crc16_equals_the_crc_crate() {
-        let reference = |id: u16, six: &[u8]| {
-            let mut digest = CRC16.digest();
-            digest.update(&id.to_le_bytes());
-            digest.update(six);
-            digest.finalize()
-        };
+        let reference = crc16_bytewise;
         let mut x: u64 = 0x9E37_79B9_7F4A_7C15;
         for id in 0..=crate::MAX_STANDARD_ID {
             for _ in 0..16 {
