@@ -6,9 +6,7 @@
 
 mod common;
 
-use pmsm_bus::{
-    FaultConfig, FaultyReceive, InProcessBus, InProcessConfig, InProcessEndpoint, SeededFaults,
-};
+use pmsm_bus::{FaultConfig, FaultyReceive, InProcessBus, InProcessEndpoint, SeededFaults};
 use pmsm_core::VoltageVector;
 use pmsm_emu::{DcBusInjection, EmuConfig, EmuLimits, FaultInjection, InlineBus};
 use pmsm_rt::{
@@ -218,17 +216,8 @@ fn rig_with_loop_bus(
     RtLoop<InProcessEndpoint>,
     pmsm_bus::BusFaultInjector,
 ) {
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
-    let emulator = pmsm_emu::Emulator::new(EmuConfig {
-        node: rt.node,
-        ..common::lockstep_emu()
-    })
-    .unwrap();
-    let emu_endpoint = bus.endpoint(&emulator.rx_filters());
-    let emu = emulator.spawn(emu_endpoint, EmuLimits::default()).unwrap();
+    let bus = common::bus();
+    let emu = common::spawn_emulator(&bus, rt.node, common::lockstep_emu(), EmuLimits::default());
     let endpoint = bus.endpoint(&controller_filters(rt.node));
     let injector = endpoint.fault_injector();
     let rt = RtLoop::new(rt, endpoint, common::drive_controller()).unwrap();

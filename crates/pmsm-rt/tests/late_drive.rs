@@ -9,7 +9,7 @@
 
 mod common;
 
-use pmsm_bus::{CanBus, InProcessBus, InProcessConfig};
+use pmsm_bus::{CanBus, InProcessBus};
 use pmsm_emu::{EmuHandle, EmuLimits, Emulator};
 use pmsm_rt::{controller_filters, FaultCode, LoopState, LoopStatus, RtConfig, RtHandle, RtLoop};
 use std::time::{Duration, Instant};
@@ -22,13 +22,6 @@ fn rt_config() -> RtConfig {
         shutdown_timeout: Duration::from_secs(2),
         ..RtConfig::lockstep()
     }
-}
-
-fn bus() -> InProcessBus {
-    InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    })
 }
 
 /// A drive that just started: its boot-up announcement, then it serves.
@@ -74,7 +67,7 @@ fn runs_the_motor(handle: &RtHandle) {
 
 #[test]
 fn a_drive_started_after_the_loop_joins_it() {
-    let bus = bus();
+    let bus = common::bus();
     let rt = rt_config();
     let endpoint = bus.endpoint(&controller_filters(rt.node));
     let lp = RtLoop::new(rt, endpoint, common::drive_controller()).expect("loop");
@@ -96,7 +89,7 @@ fn a_drive_started_after_the_loop_joins_it() {
 
 #[test]
 fn a_drive_restarted_under_an_enabled_loop_is_a_fault_until_cleared() {
-    let bus = bus();
+    let bus = common::bus();
     let first = start_drive(&bus);
     let rt = rt_config();
     let endpoint = bus.endpoint(&controller_filters(rt.node));

@@ -474,18 +474,12 @@ fn an_overrun_skips_period_indices_and_the_status_period_counts_them() {
         shutdown_timeout: Duration::from_secs(10),
         ..RtConfig::default()
     };
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
-    let emulator = pmsm_emu::Emulator::new(pmsm_emu::EmuConfig {
-        node: rt.node,
+    let bus = common::bus();
+    let free_running = pmsm_emu::EmuConfig {
         mode: pmsm_emu::EmuMode::FreeRunning,
         ..pmsm_emu::EmuConfig::default()
-    })
-    .unwrap();
-    let emu_endpoint = bus.endpoint(&emulator.rx_filters());
-    let emu = emulator.spawn(emu_endpoint, EmuLimits::default()).unwrap();
+    };
+    let emu = common::spawn_emulator(&bus, rt.node, free_running, EmuLimits::default());
     let mut commands = 0u32;
     let stall_once = move |f: &mut pmsm_bus::RawFrame| {
         if matches!(

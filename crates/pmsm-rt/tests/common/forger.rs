@@ -2,7 +2,7 @@
 //! drive's own frames as it sends them, and a thread of the test's sends
 //! what it makes of the Feedbacks and DriveStatus it hears.
 
-use pmsm_bus::{CanBus, FaultAction, FaultyBus, IdFilter, InProcessBus, InProcessConfig, RawFrame};
+use pmsm_bus::{CanBus, FaultAction, FaultyBus, IdFilter, RawFrame};
 use pmsm_emu::{EmuLimits, Emulator};
 use pmsm_protocol::{can_id, Frame, Function};
 use pmsm_rt::{controller_filters, LoopState, LoopStats, LoopStatus, RtConfig, RtLoop};
@@ -32,10 +32,7 @@ pub fn run_with_forger(
         shutdown_timeout: Duration::from_millis(50),
         ..RtConfig::lockstep()
     };
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
+    let bus = super::bus();
     let emulator = Emulator::new(super::lockstep_emu()).expect("emulator");
     let emu_endpoint = FaultyBus::new(bus.endpoint(&emulator.rx_filters()), hook);
     let emu = emulator

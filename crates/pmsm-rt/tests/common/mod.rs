@@ -7,6 +7,7 @@ pub mod forger;
 use pmsm_bus::{InProcessBus, InProcessConfig, InProcessEndpoint};
 use pmsm_control::{ActuationDelay, DriveConfig, DriveController, FtcFtdo, FtcFtdoConfig};
 use pmsm_emu::{EmuConfig, EmuHandle, EmuLimits, EmuMode, Emulator};
+use pmsm_protocol::NodeId;
 use pmsm_rt::{controller_filters, LoopStats, RtConfig, RtLoop, Telemetry};
 
 pub fn drive_controller() -> DriveController {
@@ -31,22 +32,31 @@ pub fn rig(rt: RtConfig, emu: EmuConfig, limits: EmuLimits) -> Rig {
     rig_with(rt, emu, limits, ActuationDelay::OneSample)
 }
 
-/// [`rig`] with a controller for `delay`.
-pub fn rig_with(rt: RtConfig, emu: EmuConfig, limits: EmuLimits, delay: ActuationDelay) -> Rig {
-    let bus = InProcessBus::new(InProcessConfig {
+/// The in-process bus of the loop tests (room for 4096 frames a node).
+pub fn bus() -> InProcessBus {
+    InProcessBus::new(InProcessConfig {
         queue_capacity: 4096,
         ..InProcessConfig::default()
-    });
-    let emulator = Emulator::new(EmuConfig {
-        node: rt.node,
-        ..emu
     })
-    .expect("emulator");
-    let emu_endpoint = bus.endpoint(&emulator.rx_filters());
+}
+
+/// An emulator thread of `node` in `emu` on `bus`, within `limits`.
+pub fn spawn_emulator(
+    bus: &InProcessBus,
+    node: NodeId,
+    emu: EmuConfig,
+    limits: EmuLimits,
+) -> EmuHandle {
+    let emulator = Emulator::new(EmuConfig { node, ..emu }).expect("emulator");
+    let endpoint = bus.endpoint(&emulator.rx_filters());
+    emulator.spawn(endpoint, limits).expect("emulator thread")
+}
+
+/// [`rig`] with a controller for `delay`.
+pub fn rig_with(rt: RtConfig, emu: EmuConfig, limits: EmuLimits, delay: ActuationDelay) -> Rig {
+    let bus = bus();
     let loop_endpoint = bus.endpoint(&controller_filters(rt.node));
-    let emu = emulator
-        .spawn(emu_endpoint, limits)
-        .expect("emulator thread");
+    let emu = spawn_emulator(&bus, rt.node, emu, limits);
     // No wait for the emulator to park once: crossbeam's one-time
     // allocations of a first park (a thread's wait context, a receiver's
     // waiter list) are made by pmsm-bus at set-up (endpoint creation and
@@ -69,10 +79,7 @@ pub fn rig_dropping_feedbacks(
     dropped: std::ops::RangeInclusive<u32>,
     delay: ActuationDelay,
 ) -> Rig {
-    let bus = InProcessBus::new(InProcessConfig {
-        queue_capacity: 4096,
-        ..InProcessConfig::default()
-    });
+    let bus = bus();
     let emulator = Emulator::new(EmuConfig {
         node: rt.node,
         ..lockstep_emu()
