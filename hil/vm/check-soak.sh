@@ -3,9 +3,9 @@
 # accounted for (each window's period advance = samples + lost + loop-dropped), each
 # injected fault detected with its expected code and cleared back to control, the speed
 # in its band (5 % of the set-point, at least 50 rpm) in every window outside the fault
-# and profile-change windows; prints the faults and the loop's statistics. A stall of the
-# loop of at least the heartbeat timeout fails the run as one problem, printed with the
-# heartbeat-lost faults it caused and the guest's kernel log. The last line
+# and profile-change windows, the drive running outside them and at the end; prints the
+# faults and the loop's statistics. A stall of the loop of at least the heartbeat timeout
+# fails the run, printed with the guest's kernel log. The last line
 # is the verdict: `soak: PASS|FAIL ...`, exit status 0|1 to match.
 # Usage: check-soak.sh <dir>   (a VM output root holding soak/, or the soak's own dir)
 set -euo pipefail
@@ -47,23 +47,13 @@ say(f"telemetry: {len(rows)} windows over {span} periods: {received} received, {
 
 # Faults and the windows excluded from the band. Event periods are the loop's period index
 # (status loop.period), the index the telemetry windows carry.
-HEARTBEAT_LOST = "4"
 # pmsm-rt's drive_heartbeat_timeout (1 s) in 50 us periods.
 HEARTBEAT_TIMEOUT_PERIODS = 20000
-# Heartbeat-lost faults that a stall of the loop caused: printed with the stall; the stall
-# is the problem (one, below), not each of its consequences.
-after_stalls = 0
-def stalled(kv, what):
-    """A heartbeat-lost fault after a stall of the loop of at least the heartbeat timeout,
-    counted in missed_periods within the step: the loop's right reaction to being held off."""
+def missed_in_step(kv):
+    """The periods the loop missed in the event's step (status missed_periods), if any: a
+    stall there explains the fault the step met."""
     stall = int(kv.get("stall", "0"))
-    if kv["code"] != HEARTBEAT_LOST or stall < HEARTBEAT_TIMEOUT_PERIODS:
-        return False
-    global after_stalls
-    after_stalls += 1
-    say(f"{what}: the loop was held off for {stall} periods ({stall * 0.05:.0f} ms, counted as "
-        f"missed periods) and latched heartbeat-lost")
-    return True
+    return f"; the loop missed {stall} periods ({stall * 0.05:.0f} ms) in this step" if stall else ""
 excluded = []
 faults = []
 for e in events:
@@ -73,13 +63,12 @@ for e in events:
         kv = dict(x.split("=", 1) for x in e[3:])
         doing = "back to" if kv.get("during") == "recovery" else "at a change to"
         where = f"{doing} {kv['speed']} rpm, {kv['load']} N m (periods {p0}..{p1})"
-        if not stalled(kv, f"fault code {kv['code']} {where}"):
-            problems.append(f"a fault nobody injected: code {kv['code']} {where}")
+        problems.append(f"a fault nobody injected: code {kv['code']} {where}{missed_in_step(kv)}")
         continue
     if kind == "fault":
         kv = dict(x.split("=", 1) for x in e[3:])
         faults.append(kv | {"p0": p0, "p1": p1})
-detected = cleared = excused = 0
+detected = cleared = 0
 for f in faults:
     ok_code = f["code"] == f["expect"]
     detected += ok_code
@@ -89,10 +78,8 @@ for f in faults:
     say(f"fault {f['kind']} (held {f['hold_ms']} ms): code {f['code']} (expected {f['expect']}), latched "
         f"<= {periods} periods after the status before it, seen {f['detect_ms']} ms after the injection, "
         f"back in band {f['recover_ms']} ms later")
-    if not ok_code and stalled(f, f"fault {f['kind']} (periods {f['p0']}..{f['p1']})"):
-        excused += 1
-    elif not ok_code:
-        problems.append(f"{f['kind']}: code {f['code']}, expected {f['expect']}")
+    if not ok_code:
+        problems.append(f"{f['kind']}: code {f['code']}, expected {f['expect']}{missed_in_step(f)}")
     if not back:
         problems.append(f"{f['kind']}: no fault seen (state {f['state']})")
 if not faults:
@@ -103,30 +90,19 @@ if not faults:
 # timeout of them spans one long hold-off, from its period on.
 stall_spans = [(int(r["period"]), int(r["period"]) + int(r["loop_dropped"])) for r in rows
                if int(r["loop_dropped"]) >= HEARTBEAT_TIMEOUT_PERIODS]
-def latched_after_stall(p):
-    """A heartbeat-lost latched at period p, within 800 periods after a stall's end."""
-    return any(end <= p <= end + 800 for _, end in stall_spans)
 
-# The band, outside the excluded windows; there, the drive must be running. A window in
-# heartbeat-lost that follows a stall (and every one after it until the drive runs again)
-# is the stall's consequence: the stall is the problem.
+# The band, outside the excluded windows; there, the drive must be running.
 checked = out = not_running = 0
 worst = 0.0
-in_stall_fault = False
 for row in rows:
     p = int(row["period"])
-    if row["state"] == "running":
-        in_stall_fault = False
-    elif row["fault_code"] == HEARTBEAT_LOST and latched_after_stall(p):
-        in_stall_fault = True
     if any(a <= p <= b + 1000 for a, b in excluded):
         continue
     if row["state"] != "running":
-        if not in_stall_fault:
-            not_running += 1
-            if not_running <= 5:
-                say(f"not running at period {p}, outside the steps: state {row['state']}, "
-                    f"fault code {row['fault_code']}")
+        not_running += 1
+        if not_running <= 5:
+            say(f"not running at period {p}, outside the steps: state {row['state']}, "
+                f"fault code {row['fault_code']}")
         continue
     try:
         ref = float(row["speed_ref_rpm"])
@@ -154,15 +130,10 @@ lp = end["loop"]
 if rows and "period" in lp and int(rows[-1]["period"]) > lp["period"]:
     problems.append(f"telemetry recorded up to period {rows[-1]['period']}, after the final status "
                     f"at period {lp['period']}: the recording was not stopped before the end")
-# The end: running, nothing latched; or a heartbeat-lost the last stall latched.
+# The end: running, nothing latched.
 end_latched = end["faults"].get("latched") or {}
 if end["state"] != "running" or end_latched:
-    if str(end_latched.get("code")) == HEARTBEAT_LOST and latched_after_stall(end_latched.get("period", -1)):
-        after_stalls += 1
-        say(f"end: heartbeat-lost latched at period {end_latched.get('period')}, right after a stall of "
-            f"the loop counted in the telemetry")
-    else:
-        problems.append(f"the run ended in state {end['state']} with {end_latched or 'nothing'} latched")
+    problems.append(f"the run ended in state {end['state']} with {end_latched or 'nothing'} latched")
 lat = lp["wake_latency_us"]
 say(f"loop: {lp['periods']} periods, {lp['overruns']} overruns, {lp['missed_periods']} missed, "
     f"{lp['lost_feedback']} lost and {lp['late_feedback']} late feedbacks, {lp['bad_frames']} bad frames, "
@@ -177,12 +148,11 @@ if frame_faults != "none":
         f"feedbacks in all")
     if "length=" in frame_faults and frames.get("bad_length", 0) == 0:
         problems.append(f"{frame_faults} injected, yet the loop counted no frame of another length")
-if stall_spans or after_stalls:
+if stall_spans:
     # A real-time loop held off for a second is a failure, whatever held it (a drive
-    # controller would have lost its drive); its heartbeat-lost faults are its consequences.
+    # controller would have lost its drive).
     problems.append(f"{len(stall_spans)} stall(s) of the loop of at least the heartbeat timeout: "
-                    + ", ".join(f"periods {a}..{b} ({(b - a) * 0.05:.0f} ms)" for a, b in stall_spans)
-                    + f"; {after_stalls} heartbeat-lost fault(s) after them")
+                    + ", ".join(f"periods {a}..{b} ({(b - a) * 0.05:.0f} ms)" for a, b in stall_spans))
     # What the guest kernel logged, to help explain a stall.
     try:
         kmsg = [l.rstrip() for l in open(f"{d}/dmesg.txt") if l.strip()]
@@ -199,8 +169,7 @@ verdict = "PASS" if not problems else "FAIL"
 print(f"soak: {verdict} seed {seed}, {duration} s: {span} periods, {received} samples received, "
       f"{lost + dropped} counted dropped, {unaccounted} unaccounted; {len(faults)} faults injected, "
       f"{detected} detected with their code, {cleared} cleared; "
-      + (f"{len(stall_spans)} stall(s) of the loop >= 1 s ({after_stalls} heartbeat-lost after them, "
-         f"{excused} in place of an injected fault's code); " if stall_spans or after_stalls else "")
+      + (f"{len(stall_spans)} stall(s) of the loop >= 1 s; " if stall_spans else "")
       + f"{checked - out}/{checked} windows in band "
       f"(worst {worst:.1f} rpm); {lp['overruns']} overruns, {lp['lost_feedback']} lost feedbacks")
 sys.exit(0 if not problems else 1)
