@@ -159,12 +159,10 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) drive_heartbeat_timeout_periods: u64,
     /// The period, s (`config.period_s()`, kept: a division each call).
     pub(crate) period_s: f64,
-}
-
-/// Whether the loop times each Command's departure and its round trip:
-/// not in lockstep on a bus that answers inside `send` (nothing travels).
-pub(crate) fn times_round_trips<B: CanBus>(mode: RtMode, bus: &B) -> bool {
-    !(mode == RtMode::Lockstep && bus.answers_inline())
+    /// Whether the loop times each Command's departure and its round trip:
+    /// not in lockstep on a bus that answers inside `send` (nothing
+    /// travels). Fixed for the loop's life.
+    pub(crate) times_round_trips: bool,
 }
 
 /// The channels and the status board the loop talks through.
@@ -183,7 +181,7 @@ impl<'m, B: CanBus> Core<'m, B> {
         controller: DriveController,
         channels: Channels<'m>,
     ) -> Self {
-        let timed_round_trips = times_round_trips(config.mode, &bus);
+        let times_round_trips = !(config.mode == RtMode::Lockstep && bus.answers_inline());
         Core {
             dc_bus_v: dc_bus_from_raw(dc_bus_to_raw(config.nominal_dc_bus_v)),
             recovery: Recovery::new(PolicyLimits::of(&config)),
@@ -197,7 +195,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             clock: MonoClock::new(),
             stats: LoopStats::for_loop(
                 config.mode == crate::config::RtMode::FreeRunning || config.pace.is_some(),
-                timed_round_trips,
+                times_round_trips,
             ),
             state: LoopState::Disabled,
             reference: Reference::default(),
@@ -240,6 +238,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             drive_heartbeat_timeout_periods: config.drive_heartbeat_timeout.as_nanos() as u64
                 / config.period_ns(),
             period_s: config.period_s(),
+            times_round_trips,
         }
     }
 

@@ -3,7 +3,7 @@
 //! Allocation-, lock- and log-free.
 
 use crate::config::RtMode;
-use crate::loop_core::{times_round_trips, Core, Due};
+use crate::loop_core::{Core, Due};
 use crate::policy::Event;
 use crate::state::{on_quick_stop_done, FaultCode, LoopState};
 use crate::stats::StopReason;
@@ -340,8 +340,7 @@ impl<B: CanBus> Core<'_, B> {
             command = command.with_fault_reset();
         }
         self.guard.sent(sequence, vector, enabled);
-        let timed = times_round_trips(self.config.mode, &self.bus);
-        let sent_ns = timed.then(|| self.clock.now_ns());
+        let sent_ns = self.times_round_trips.then(|| self.clock.now_ns());
         self.send(Frame::Command(command), self.node());
         if self.heartbeat_due.at(k) {
             self.send_heartbeat(NodeState::Operational);
