@@ -33,13 +33,17 @@ fn a_forged_drive_status_saying_100_v_is_implausible_and_a_fault() {
         |_| FaultAction::Deliver,
         |mut ep| {
             // Wait for the drive's second status (the run is under way),
-            // then forge the next one: right sequence, valid CRC, 100 V.
+            // then forge one: a fresh sequence, valid CRC, 100 V. 64
+            // ahead, not 1: this thread runs free of the lockstep loop, and
+            // the drive's own next status may reach the loop first (its +1
+            // would make ours stale). Were ours taken, every later real
+            // status (behind it) would be stale.
             let _ = hear(&mut ep, Function::DriveStatus);
             let Some((_, Frame::DriveStatus(real))) = hear(&mut ep, Function::DriveStatus) else {
                 return;
             };
             let mut forged = DriveStatus {
-                sequence: real.sequence.wrapping_add(1),
+                sequence: real.sequence.wrapping_add(64),
                 ..real
             };
             forged.set_dc_bus_v(100.0);

@@ -51,9 +51,12 @@ fn forge(mut ep: pmsm_bus::InProcessEndpoint) {
     // A sealed heartbeat of another node: not ours to act on.
     let other = NodeId::new(9).expect("node 9");
     let _ = ep.send(&Frame::Heartbeat(pmsm_protocol::Heartbeat::default()).encode(other));
-    // A fresh sequence with the DC bus 211 V away: implausible.
+    // A fresh sequence with the DC bus 211 V away: implausible. 64 ahead,
+    // not 1: the forger runs free of the lockstep loop, and the drive's
+    // own next status may reach the loop first (its +1 would make ours
+    // stale); no more than 8 statuses come in the whole run.
     let mut low = DriveStatus {
-        sequence: status.sequence.wrapping_add(1),
+        sequence: status.sequence.wrapping_add(64),
         ..status
     };
     low.set_dc_bus_v(100.0);
