@@ -8,9 +8,9 @@
 //! vector for Command k+1 and publishes telemetry. With the controller's
 //! `ActuationDelay::TwoSample` it steps on Feedback k-1 instead (a one-cycle
 //! pipeline for round trips that do not fit in a period). It talks to the
-//! rest of the process only through bounded queues: commands in through a
-//! wait-free ring (`rtrb`), telemetry and acks out through crossbeam
-//! channels (`try_send`).
+//! rest of the process only through bounded wait-free rings (`rtrb`, see
+//! [`ring`]): commands in, telemetry and acks out; the loop never waits
+//! on a reader or a commander.
 //!
 //! What the controller does when a Feedback is lost or periods are missed
 //! is decided in one place, the pure [`policy`] module; the drive's states
@@ -105,6 +105,7 @@ mod histogram;
 mod loop_core;
 mod period;
 pub mod policy;
+pub mod ring;
 mod run;
 mod sched;
 mod standstill;
@@ -128,7 +129,8 @@ pub use flight::{
 };
 pub use histogram::{LatencyHistogram, Percentiles};
 pub use policy::MAX_SAFE_COAST_PERIODS;
-pub use run::{controller_filters, RtHandle, RtLoop};
+pub use ring::{RecvTimeoutError, RingReceiver, TryRecvError};
+pub use run::{controller_filters, AckReceiver, RtHandle, RtLoop};
 pub use sched::{RealtimeOutcome, RealtimeSetup};
 pub use state::{DriveCommand, FaultCode, LoopState, Refusal};
 pub use stats::{LoopStats, StopReason};
@@ -137,5 +139,5 @@ pub use supervisor::{
     FaultLimits, FaultRecord, FaultSet, FaultSnapshot, Findings, FirstFault, OutputSignals,
     Signals, Supervisor, Warning, Warnings,
 };
-pub use telemetry::{Telemetry, TelemetryChannel};
+pub use telemetry::{Telemetry, TelemetryChannel, TelemetryReceiver};
 pub use wire::shutdown_wait;

@@ -8,13 +8,13 @@ use crate::command::{Ack, CommandId, Envelope, Outcome, RtCommand, MAX_COMMANDS_
 use crate::config::{RtConfig, RtMode};
 use crate::flight::FlightRing;
 use crate::policy::{Action, Event, PolicyLimits, Recovery};
+use crate::ring::RingSender;
 use crate::standstill::Standstill;
 use crate::state::{on_command, on_trip, DriveCommand, FaultCode, LoopState, Refusal};
 use crate::stats::{LoopStats, StopReason};
 use crate::status::StatusBoard;
 use crate::supervisor::{FaultRecord, FaultSet, FaultSnapshot, FirstFault, Supervisor};
 use crate::telemetry::Telemetry;
-use crossbeam_channel::Sender;
 use pmsm_bus::CanBus;
 use pmsm_control::{DriveController, DriveOutput, SpeedReference};
 use pmsm_core::scaling::{dc_bus_from_raw, dc_bus_to_raw};
@@ -97,8 +97,8 @@ pub(crate) struct Core<'m, B: CanBus> {
     pub(crate) bus: B,
     pub(crate) controller: DriveController,
     pub(crate) commands: rtrb::Consumer<Envelope>,
-    pub(crate) telemetry: Sender<Telemetry>,
-    pub(crate) acks: Sender<Ack>,
+    pub(crate) telemetry: RingSender<Telemetry>,
+    pub(crate) acks: RingSender<Ack>,
     pub(crate) board: &'m StatusBoard,
     /// The flight recorder's ring (one sample per period).
     pub(crate) flight: &'m FlightRing,
@@ -168,8 +168,8 @@ pub(crate) struct Core<'m, B: CanBus> {
 /// The channels and the status board the loop talks through.
 pub(crate) struct Channels<'m> {
     pub(crate) commands: rtrb::Consumer<Envelope>,
-    pub(crate) telemetry: Sender<Telemetry>,
-    pub(crate) acks: Sender<Ack>,
+    pub(crate) telemetry: RingSender<Telemetry>,
+    pub(crate) acks: RingSender<Ack>,
     pub(crate) board: &'m StatusBoard,
     pub(crate) flight: &'m FlightRing,
 }

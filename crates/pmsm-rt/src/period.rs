@@ -5,13 +5,13 @@
 use crate::config::RtMode;
 use crate::loop_core::{Core, Due};
 use crate::policy::Event;
+use crate::ring::TrySendError;
 use crate::state::{on_quick_stop_done, FaultCode, LoopState};
 use crate::stats::StopReason;
 use crate::status::{BusCounters, LoopStatus};
 use crate::supervisor::{OutputSignals, Signals};
 use crate::telemetry::Telemetry;
 use crate::wire::{Deadline, Wait};
-use crossbeam_channel::TrySendError;
 use pmsm_bus::CanBus;
 use pmsm_control::{ActuationDelay, DriveOutput};
 use pmsm_core::{SensorSample, VoltageVector};
@@ -446,7 +446,7 @@ impl<B: CanBus> Core<'_, B> {
     }
 
     /// Telemetry of every `telemetry_decimation`-th period by `try_send`
-    /// (a full channel drops it, counted, unless `telemetry_hold` lets a
+    /// (a full ring drops it, counted, unless `telemetry_hold` lets a
     /// lockstep loop wait for room), and the period count for the handle.
     fn publish(
         &mut self,

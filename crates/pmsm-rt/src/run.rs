@@ -5,12 +5,15 @@ use crate::config::RtConfig;
 use crate::error::RtError;
 use crate::flight::{FlightReader, FlightRing};
 use crate::loop_core::{Channels, Core};
+use crate::ring::{ring, RingReceiver, RingSender};
 use crate::sched::{LoopScheduling, RealtimeSetup};
 use crate::state::LoopState;
 use crate::stats::LoopStats;
 use crate::status::{LoopStatus, StatusBoard, StatusReader};
-use crate::telemetry::{Telemetry, TelemetryChannel};
-use crossbeam_channel::{Receiver, Sender};
+
+/// The reading end of the loop's ack ring (`crate::ring`).
+pub type AckReceiver = RingReceiver<Ack>;
+use crate::telemetry::{Telemetry, TelemetryChannel, TelemetryReceiver};
 use pmsm_bus::{CanBus, IdFilter};
 use pmsm_control::DriveController;
 use pmsm_protocol::{controller_rx_filters, BusBudget, BusKind, NodeId, TrafficPlan};
@@ -33,10 +36,10 @@ pub struct RtLoop<B: CanBus + 'static> {
     controller: DriveController,
     commands_tx: CommandQueue,
     commands_rx: rtrb::Consumer<Envelope>,
-    telemetry_tx: Sender<Telemetry>,
-    telemetry_rx: Receiver<Telemetry>,
-    acks_tx: Sender<Ack>,
-    acks_rx: Receiver<Ack>,
+    telemetry_tx: RingSender<Telemetry>,
+    telemetry_rx: TelemetryReceiver,
+    acks_tx: RingSender<Ack>,
+    acks_rx: AckReceiver,
     board: Arc<StatusBoard>,
     flight: Arc<FlightRing>,
 }
@@ -44,8 +47,8 @@ pub struct RtLoop<B: CanBus + 'static> {
 /// A running loop.
 pub struct RtHandle {
     commander: RtCommander,
-    telemetry: Receiver<Telemetry>,
-    acks: Receiver<Ack>,
+    telemetry: TelemetryReceiver,
+    acks: AckReceiver,
     status: StatusReader,
     flight: FlightReader,
     thread: JoinHandle<Result<LoopStats, RtError>>,
@@ -60,8 +63,8 @@ impl<B: CanBus + 'static> RtLoop<B> {
         controller: DriveController,
     ) -> Result<RtLoop<B>, RtError> {
         config.validate()?;
-        let telemetry = TelemetryChannel::bounded(config.telemetry_capacity);
-        Self::build(config, bus, controller, telemetry)
+        let (tx, rx) = ring(config.telemetry_capacity);
+        Self::build(config, bus, controller, tx, rx)
     }
 
     /// As [`RtLoop::new`], publishing into `telemetry`, a channel the
@@ -75,34 +78,32 @@ impl<B: CanBus + 'static> RtLoop<B> {
         telemetry: &TelemetryChannel,
     ) -> Result<RtLoop<B>, RtError> {
         config.validate()?;
-        if !telemetry.rx.is_empty() {
+        if !telemetry.receiver().is_empty() {
             return Err(RtError::Config(
                 "the telemetry channel still holds samples of an earlier loop",
             ));
         }
-        let channel = TelemetryChannel {
-            tx: telemetry.tx.clone(),
-            rx: telemetry.rx.clone(),
+        let Some(tx) = telemetry.ring.sender() else {
+            return Err(RtError::Config(
+                "the telemetry channel serves another loop (one at a time)",
+            ));
         };
         let config = RtConfig {
-            telemetry_capacity: channel.capacity(),
+            telemetry_capacity: telemetry.capacity(),
             ..config
         };
-        Self::build(config, bus, controller, channel)
+        Self::build(config, bus, controller, tx, telemetry.receiver().clone())
     }
 
     fn build(
         config: RtConfig,
         bus: B,
         controller: DriveController,
-        telemetry: TelemetryChannel,
+        telemetry_tx: RingSender<Telemetry>,
+        telemetry_rx: TelemetryReceiver,
     ) -> Result<RtLoop<B>, RtError> {
         let (commands_tx, commands_rx) = command_queue(config.command_capacity);
-        let TelemetryChannel {
-            tx: telemetry_tx,
-            rx: telemetry_rx,
-        } = telemetry;
-        let (acks_tx, acks_rx) = crossbeam_channel::bounded(config.ack_capacity);
+        let (acks_tx, acks_rx) = ring(config.ack_capacity);
         let initial = LoopStatus::initial(controller.speed_controller().kind());
         Ok(RtLoop {
             config,
@@ -133,15 +134,15 @@ impl<B: CanBus + 'static> RtLoop<B> {
         RtCommander::new(self.commands_tx.clone(), limits)
     }
 
-    /// The loop's telemetry (bounded; a full channel drops samples,
+    /// The loop's telemetry (bounded; a full ring drops samples,
     /// counted in `LoopStats::telemetry_dropped`).
-    pub fn telemetry(&self) -> Receiver<Telemetry> {
+    pub fn telemetry(&self) -> TelemetryReceiver {
         self.telemetry_rx.clone()
     }
 
     /// The outcome of every command sent with an id (bounded; a full
-    /// channel drops acks, counted in `LoopStats::acks_dropped`).
-    pub fn acks(&self) -> Receiver<Ack> {
+    /// ring drops acks, counted in `LoopStats::acks_dropped`).
+    pub fn acks(&self) -> AckReceiver {
         self.acks_rx.clone()
     }
 
@@ -279,12 +280,12 @@ impl RtHandle {
     }
 
     /// The loop's telemetry.
-    pub fn telemetry(&self) -> &Receiver<Telemetry> {
+    pub fn telemetry(&self) -> &TelemetryReceiver {
         &self.telemetry
     }
 
     /// The outcome of every command sent with an id.
-    pub fn acks(&self) -> &Receiver<Ack> {
+    pub fn acks(&self) -> &AckReceiver {
         &self.acks
     }
 

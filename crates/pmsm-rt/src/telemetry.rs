@@ -1,9 +1,9 @@
 //! What the loop publishes each (decimated) period.
 
 use crate::command::CommandId;
+use crate::ring::{KeptRing, RingReceiver};
 use crate::state::LoopState;
 use crate::supervisor::{FaultSet, FirstFault, Warnings};
-use crossbeam_channel::{Receiver, Sender};
 use pmsm_control::DriveOutput;
 use pmsm_core::units::rad_s_to_rpm;
 use pmsm_core::{SensorSample, VoltageVector};
@@ -91,32 +91,34 @@ impl Telemetry {
     }
 }
 
-/// A bounded telemetry channel that outlives the loops it serves, one
-/// loop at a time ([`crate::RtLoop::with_telemetry`]). Building a bounded
-/// channel writes every one of its slots, so a channel sized to hold a
-/// whole run costs a page fault per few slots each time it is built; one
-/// that is kept costs that once.
+/// The reading end of the loop's telemetry ring (`crate::ring`).
+pub type TelemetryReceiver = RingReceiver<Telemetry>;
+
+/// A telemetry ring that outlives the loops it serves, one loop at a time
+/// ([`crate::RtLoop::with_telemetry`]). Building a ring touches every one
+/// of its slots, so a ring sized to hold a whole run costs a page fault per
+/// few slots each time it is built; one that is kept costs that once.
 #[derive(Debug)]
 pub struct TelemetryChannel {
-    pub(crate) tx: Sender<Telemetry>,
-    pub(crate) rx: Receiver<Telemetry>,
+    pub(crate) ring: KeptRing<Telemetry>,
 }
 
 impl TelemetryChannel {
-    /// A channel of `capacity` samples (at least 1). Setup only: this
+    /// A ring of `capacity` samples (at least 1). Setup only: this
     /// allocates.
     pub fn bounded(capacity: usize) -> TelemetryChannel {
-        let (tx, rx) = crossbeam_channel::bounded(capacity.max(1));
-        TelemetryChannel { tx, rx }
+        TelemetryChannel {
+            ring: KeptRing::new(capacity),
+        }
     }
 
     /// How many samples it holds.
     pub fn capacity(&self) -> usize {
-        self.rx.capacity().unwrap_or(usize::MAX)
+        self.ring.receiver().capacity()
     }
 
     /// The receiving side (samples of the loop it serves).
-    pub fn receiver(&self) -> &Receiver<Telemetry> {
-        &self.rx
+    pub fn receiver(&self) -> &TelemetryReceiver {
+        self.ring.receiver()
     }
 }

@@ -11,8 +11,8 @@ use pmsm_api::{ErrorCode, RequestError};
 use pmsm_bus::CanBus;
 use pmsm_control::{AnySpeedController, ControllerKind, DriveConfig, DriveController, TorqueLimit};
 use pmsm_rt::{
-    Ack, CommandError, CommandId, FlightReader, LoopStats, Outcome, Request, RtCommander, RtConfig,
-    RtHandle, RtLoop, StatusReader, Telemetry,
+    Ack, AckReceiver, CommandError, CommandId, FlightReader, LoopStats, Outcome, RecvTimeoutError,
+    Request, RtCommander, RtConfig, RtHandle, RtLoop, StatusReader, TelemetryReceiver,
 };
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -39,7 +39,7 @@ pub struct LoopLink {
     commander: RtCommander,
     status: StatusReader,
     flight: FlightReader,
-    telemetry: crossbeam_channel::Receiver<Telemetry>,
+    telemetry: TelemetryReceiver,
     pending: Pending,
     next_internal: AtomicU64,
     acks_stop: Arc<AtomicBool>,
@@ -207,7 +207,7 @@ impl LoopLink {
     }
 
     /// The loop's telemetry channel (every period).
-    pub fn telemetry(&self) -> crossbeam_channel::Receiver<Telemetry> {
+    pub fn telemetry(&self) -> TelemetryReceiver {
         self.telemetry.clone()
     }
 
@@ -287,7 +287,7 @@ pub fn client_id(id: CommandId) -> Option<u64> {
     (id != 0 && id < INTERNAL_ID).then_some(id)
 }
 
-fn deliver_acks(acks: &crossbeam_channel::Receiver<Ack>, pending: &Pending, stop: &AtomicBool) {
+fn deliver_acks(acks: &AckReceiver, pending: &Pending, stop: &AtomicBool) {
     while !stop.load(Ordering::Relaxed) {
         match acks.recv_timeout(Duration::from_millis(50)) {
             Ok(ack) => {
@@ -295,8 +295,8 @@ fn deliver_acks(acks: &crossbeam_channel::Receiver<Ack>, pending: &Pending, stop
                     let _ = tx.send(ack);
                 }
             }
-            Err(crossbeam_channel::RecvTimeoutError::Timeout) => {}
-            Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return,
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => return,
         }
     }
 }

@@ -1,4 +1,4 @@
-//! From the loop's crossbeam channel into tokio: a plain thread takes every
+//! From the loop's telemetry ring into tokio: a plain thread takes every
 //! sample the loop publishes, in batches of at most a millisecond, and
 //! broadcasts them (`tokio::sync::broadcast`). A slow receiver loses whole
 //! batches (the broadcast overwrites them) and is told how many samples;
@@ -8,8 +8,7 @@
 //! which is fresher than the loop's status snapshot.
 
 use crate::sample::Sample;
-use crossbeam_channel::{Receiver, RecvTimeoutError};
-use pmsm_rt::Telemetry;
+use pmsm_rt::{RecvTimeoutError, TelemetryReceiver};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
@@ -71,7 +70,7 @@ impl Fanout {
     /// a full broadcast waits up to that long for its slowest receiver
     /// before it overwrites a batch.
     pub fn start(
-        rx: Receiver<Telemetry>,
+        rx: TelemetryReceiver,
         capacity: usize,
         hold: Option<Duration>,
         loop_cpu: Option<usize>,
@@ -143,7 +142,7 @@ impl Drop for Fanout {
 }
 
 fn run(
-    rx: Receiver<Telemetry>,
+    rx: TelemetryReceiver,
     tx: broadcast::Sender<Arc<Batch>>,
     view: Arc<Mutex<LoopView>>,
     stop: Arc<AtomicBool>,

@@ -145,10 +145,7 @@ fn a_prepared_runner_reuses_its_buffers_and_runs_the_same() {
     let kind = ControllerKind::FtcFtdo;
     let trace = prepared.run(&scenario, kind, &|_| {}).unwrap();
     let kept = prepared.telemetry.0.as_ref().unwrap().receiver();
-    assert!(
-        kept.same_channel(&receiver),
-        "the prepared channel was kept"
-    );
+    assert!(kept.same_ring(&receiver), "the prepared channel was kept");
     let unprepared = HilRunner::new(config())
         .run(&scenario, kind, &|_| {})
         .unwrap();
