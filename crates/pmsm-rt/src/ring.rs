@@ -180,9 +180,12 @@ impl<T> RingReceiver<T> {
         }
     }
 
-    /// Every value waiting now, oldest first.
-    pub fn try_iter(&self) -> impl Iterator<Item = T> + '_ {
-        std::iter::from_fn(move || self.try_recv().ok())
+    /// Every value waiting, oldest first, until the ring is empty; other
+    /// readers wait while it lasts (one lock for the lot).
+    pub fn try_iter(&self) -> TryIter<'_, T> {
+        TryIter {
+            consumer: lock(&self.consumer),
+        }
     }
 
     /// How many values are waiting.
@@ -203,6 +206,19 @@ impl<T> RingReceiver<T> {
     /// Whether `other` reads the same ring.
     pub fn same_ring(&self, other: &RingReceiver<T>) -> bool {
         Arc::ptr_eq(&self.consumer, &other.consumer)
+    }
+}
+
+/// [`RingReceiver::try_iter`]: the values waiting, under one lock.
+pub struct TryIter<'a, T> {
+    consumer: MutexGuard<'a, Consumer<T>>,
+}
+
+impl<T> Iterator for TryIter<'_, T> {
+    type Item = T;
+
+    fn next(&mut self) -> Option<T> {
+        self.consumer.pop().ok()
     }
 }
 
