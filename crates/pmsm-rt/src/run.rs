@@ -10,9 +10,6 @@ use crate::sched::{LoopScheduling, RealtimeSetup};
 use crate::state::LoopState;
 use crate::stats::LoopStats;
 use crate::status::{LoopStatus, StatusBoard, StatusReader};
-
-/// The reading end of the loop's ack ring (`crate::ring`).
-pub type AckReceiver = RingReceiver<Ack>;
 use crate::telemetry::{Telemetry, TelemetryChannel, TelemetryReceiver};
 use pmsm_bus::{CanBus, IdFilter};
 use pmsm_control::DriveController;
@@ -27,6 +24,9 @@ use std::time::Instant;
 pub fn controller_filters(node: NodeId) -> [IdFilter; 4] {
     controller_rx_filters(node)
 }
+
+/// The reading end of the loop's ack ring (`crate::ring`).
+pub type AckReceiver = RingReceiver<Ack>;
 
 /// A loop, configured but not started: commands sent through its
 /// [`RtCommander`] now are taken at period 0.
