@@ -38,14 +38,14 @@ def say(*a):
 INTERFACE_DOWN = 19
 HEARTBEAT_LOST = 4
 GATES_OFF = ("fault", "disabled", "ready")
-# pmsm-rt's drive_heartbeat_timeout (1 s) in 50 us periods.
-HEARTBEAT_TIMEOUT_PERIODS = 20000
 def stalled(prev, s, case):
     """s latched heartbeat-lost after a stall of the loop counted since prev: the stall is
     the problem (reported once), not the case's own verdict."""
     latched = s["faults"].get("latched") or {}
     stall = s["loop"]["missed_periods"] - prev["loop"]["missed_periods"]
-    if s["state"] != "fault" or latched.get("code") != HEARTBEAT_LOST or stall < HEARTBEAT_TIMEOUT_PERIODS:
+    # The loop's configured drive heartbeat timeout, in periods (status loop.*).
+    timeout = s["loop"]["drive_heartbeat_timeout_periods"]
+    if s["state"] != "fault" or latched.get("code") != HEARTBEAT_LOST or stall < timeout:
         return False
     say(f"{case}: the loop was held off for {stall} periods ({stall * 0.05:.0f} ms, counted as "
         f"missed periods) and latched heartbeat-lost at period {latched.get('period')}")

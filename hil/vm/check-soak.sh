@@ -27,7 +27,11 @@ try:
     events = [l.split() for l in open(f"{d}/events.txt") if l.strip()]
     rows = list(csv.DictReader(open(f"{d}/telemetry.csv")))
     end = json.load(open(f"{d}/end.json"))
-except (OSError, IndexError, ValueError) as e:
+    # The loop's configured drive heartbeat timeout, in periods (status loop.*).
+    heartbeat_timeout_periods = int(end["loop"]["drive_heartbeat_timeout_periods"])
+    if heartbeat_timeout_periods <= 0:
+        raise ValueError(f"loop.drive_heartbeat_timeout_periods is {heartbeat_timeout_periods}")
+except (OSError, IndexError, KeyError, ValueError) as e:
     print(f"soak: FAIL the run left no usable files in {d}: {e}")
     sys.exit(1)
 
@@ -47,8 +51,6 @@ say(f"telemetry: {len(rows)} windows over {span} periods: {received} received, {
 
 # Faults and the windows excluded from the band. Event periods are the loop's period index
 # (status loop.period), the index the telemetry windows carry.
-# pmsm-rt's drive_heartbeat_timeout (1 s) in 50 us periods.
-HEARTBEAT_TIMEOUT_PERIODS = 20000
 def missed_in_step(kv):
     """The periods the loop missed in the event's step (status missed_periods), if any: a
     stall there explains the fault the step met."""
@@ -89,7 +91,7 @@ if not faults:
 # are counted in the window's loop_dropped, so a window with at least the heartbeat
 # timeout of them spans one long hold-off, from its period on.
 stall_spans = [(int(r["period"]), int(r["period"]) + int(r["loop_dropped"])) for r in rows
-               if int(r["loop_dropped"]) >= HEARTBEAT_TIMEOUT_PERIODS]
+               if int(r["loop_dropped"]) >= heartbeat_timeout_periods]
 
 # The band, outside the excluded windows; there, the drive must be running.
 checked = out = not_running = 0
@@ -169,7 +171,8 @@ verdict = "PASS" if not problems else "FAIL"
 print(f"soak: {verdict} seed {seed}, {duration} s: {span} periods, {received} samples received, "
       f"{lost + dropped} counted dropped, {unaccounted} unaccounted; {len(faults)} faults injected, "
       f"{detected} detected with their code, {cleared} cleared; "
-      + (f"{len(stall_spans)} stall(s) of the loop >= 1 s; " if stall_spans else "")
+      + (f"{len(stall_spans)} stall(s) of the loop >= the heartbeat timeout "
+         f"({heartbeat_timeout_periods} periods); " if stall_spans else "")
       + f"{checked - out}/{checked} windows in band "
       f"(worst {worst:.1f} rpm); {lp['overruns']} overruns, {lp['lost_feedback']} lost feedbacks")
 sys.exit(0 if not problems else 1)

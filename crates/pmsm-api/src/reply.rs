@@ -302,8 +302,13 @@ pub struct LoopStatus {
     pub lag_ms: f64,
     /// Paced simulation: the most it fell behind, ms.
     pub max_lag_ms: f64,
-    /// Telemetry samples the loop could not publish (channel full).
+    /// Telemetry samples the loop could not publish (ring full).
     pub telemetry_dropped: u64,
+    /// The drive's silence, in periods, after which the loop latches
+    /// `heartbeat-lost` (its configured heartbeat timeout): a stall of the
+    /// loop this long or longer is one no drive can be blamed for.
+    #[serde(default)]
+    pub drive_heartbeat_timeout_periods: u64,
 }
 
 /// What the loop rejected or set aside of the frames it received, class by

@@ -313,11 +313,30 @@ impl RtConfig {
     pub fn period_s(&self) -> f64 {
         self.period.as_secs_f64()
     }
+
+    /// `drive_heartbeat_timeout` in whole periods: the silence of the
+    /// drive after which the loop latches `heartbeat-lost`.
+    pub fn drive_heartbeat_timeout_periods(&self) -> u64 {
+        (self.drive_heartbeat_timeout.as_nanos() / self.period.as_nanos().max(1)) as u64
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_heartbeat_timeout_in_periods_is_whole_periods_of_it() {
+        assert_eq!(
+            RtConfig::default().drive_heartbeat_timeout_periods(),
+            20_000
+        );
+        let odd = RtConfig {
+            drive_heartbeat_timeout: Duration::from_micros(1_070),
+            ..RtConfig::default()
+        };
+        assert_eq!(odd.drive_heartbeat_timeout_periods(), 21);
+    }
 
     #[test]
     fn defaults_are_valid_and_bad_values_are_refused() {

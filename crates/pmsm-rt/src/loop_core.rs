@@ -235,8 +235,7 @@ impl<'m, B: CanBus> Core<'m, B> {
             heartbeat_due: Every::new(config.heartbeat_every_periods),
             telemetry_due: Every::new(config.telemetry_decimation),
             status_due: Every::new(config.status_every_periods),
-            drive_heartbeat_timeout_periods: config.drive_heartbeat_timeout.as_nanos() as u64
-                / config.period_ns(),
+            drive_heartbeat_timeout_periods: config.drive_heartbeat_timeout_periods(),
             period_s: config.period_s(),
             times_round_trips,
         }

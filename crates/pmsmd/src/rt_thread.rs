@@ -44,6 +44,7 @@ pub struct LoopLink {
     next_internal: AtomicU64,
     acks_stop: Arc<AtomicBool>,
     acks_thread: Mutex<Option<JoinHandle<()>>>,
+    drive_heartbeat_timeout_periods: u64,
 }
 
 /// The speed controller `kind` with the configured gains and torque limit.
@@ -193,6 +194,7 @@ impl LoopLink {
             next_internal: AtomicU64::new(1),
             acks_stop,
             acks_thread: Mutex::new(Some(acks_thread)),
+            drive_heartbeat_timeout_periods: rt.drive_heartbeat_timeout_periods(),
         })
     }
 
@@ -209,6 +211,11 @@ impl LoopLink {
     /// The loop's telemetry channel (every period).
     pub fn telemetry(&self) -> TelemetryReceiver {
         self.telemetry.clone()
+    }
+
+    /// The loop's drive heartbeat timeout, in periods.
+    pub fn drive_heartbeat_timeout_periods(&self) -> u64 {
+        self.drive_heartbeat_timeout_periods
     }
 
     /// Periods run: the loop's heartbeat.

@@ -95,6 +95,8 @@ fn enable_speed_load_status_subscribe_quick_stop_disable() {
     assert_eq!(st.state, "disabled");
     assert_eq!(st.mode, "sim");
     assert!(st.loop_status.periods > 0);
+    // The loop's 1 s drive heartbeat timeout, in 50 us periods.
+    assert_eq!(st.loop_status.drive_heartbeat_timeout_periods, 20_000);
 
     c.request(Action::Enable).unwrap();
     let reply = c

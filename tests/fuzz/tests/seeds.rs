@@ -272,6 +272,7 @@ fn status() -> Status {
             lag_ms: 0.0,
             max_lag_ms: 0.5,
             telemetry_dropped: 0,
+            drive_heartbeat_timeout_periods: 20_000,
         },
         bus: BusStatus {
             interface: "vcan0".into(),

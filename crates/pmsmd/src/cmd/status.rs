@@ -103,6 +103,7 @@ pub fn build(shared: &Shared) -> Status {
             lag_ms: rt.lag_ns as f64 * 1e-6,
             max_lag_ms: rt.max_lag_ns as f64 * 1e-6,
             telemetry_dropped: rt.telemetry_dropped,
+            drive_heartbeat_timeout_periods: shared.link.drive_heartbeat_timeout_periods(),
         },
         bus: BusStatus {
             interface: shared.bus.interface.clone(),
