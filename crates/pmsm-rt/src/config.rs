@@ -317,8 +317,14 @@ impl RtConfig {
     /// `drive_heartbeat_timeout` in whole periods: the silence of the
     /// drive after which the loop latches `heartbeat-lost`.
     pub fn drive_heartbeat_timeout_periods(&self) -> u64 {
-        (self.drive_heartbeat_timeout.as_nanos() / self.period.as_nanos().max(1)) as u64
+        whole_periods(self.drive_heartbeat_timeout, self.period)
     }
+}
+
+/// How many whole periods of `period` fit in `d` (rounded down): how the
+/// loop counts every time limit it is given as a duration.
+pub(crate) fn whole_periods(d: Duration, period: Duration) -> u64 {
+    u64::try_from(d.as_nanos() / period.as_nanos().max(1)).unwrap_or(u64::MAX)
 }
 
 #[cfg(test)]

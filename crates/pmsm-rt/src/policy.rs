@@ -58,7 +58,7 @@ impl PolicyLimits {
     /// The limits `config` sets.
     pub fn of(config: &RtConfig) -> PolicyLimits {
         PolicyLimits {
-            max_coast_periods: config.max_coast.as_nanos() as u64 / config.period_ns(),
+            max_coast_periods: crate::config::whole_periods(config.max_coast, config.period),
             max_consecutive_lost: config.max_consecutive_lost,
             auto_reenable: config.auto_reenable,
         }

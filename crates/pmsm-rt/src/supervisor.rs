@@ -323,8 +323,7 @@ impl Supervisor {
         max_consecutive_lost: u32,
         max_bus_error_periods: u32,
     ) -> Supervisor {
-        let period_ns = period.as_nanos().max(1);
-        let periods = |d: Duration| (d.as_nanos() / period_ns) as u64;
+        let periods = |d: Duration| crate::config::whole_periods(d, period);
         Supervisor {
             limits,
             tracking_limit_periods: periods(limits.tracking_error_time).max(1),
