@@ -5,7 +5,7 @@ use crate::state::{DriveCommand, Refusal};
 use pmsm_control::AnySpeedController;
 use pmsm_core::scaling::TORQUE_LSB_NM;
 pub use pmsm_protocol::LoadInstant;
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::{Arc, Mutex};
 
 /// Most commands the loop takes off its channel in one period; the rest
 /// wait for the next period (bounded work per period).
@@ -184,9 +184,7 @@ pub(crate) struct CommandQueue(Arc<Mutex<rtrb::Producer<Envelope>>>);
 
 impl CommandQueue {
     fn push(&self, envelope: Envelope) -> Result<(), CommandError> {
-        // A sender that panicked holding the lock left the ring whole (a
-        // push is one call): go on with it.
-        let mut producer = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        let mut producer = crate::ring::lock(&self.0);
         if producer.is_abandoned() {
             return Err(CommandError::LoopEnded);
         }

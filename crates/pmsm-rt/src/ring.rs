@@ -297,9 +297,10 @@ fn receiver<T>(consumer: Consumer<T>) -> RingReceiver<T> {
     }
 }
 
-/// A reader that panicked left nothing half-done in the ring (rtrb's
-/// consumer is consistent between calls): take it over.
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+/// The lock of a ring's shared end (the readers' consumer, the commanders'
+/// producer, a kept ring's home). A holder that panicked left nothing
+/// half-done (rtrb's ends are consistent between calls): take it over.
+pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
