@@ -151,8 +151,8 @@ if frame_faults != "none":
     if "length=" in frame_faults and frames.get("bad_length", 0) == 0:
         problems.append(f"{frame_faults} injected, yet the loop counted no frame of another length")
 if stall_spans:
-    # A real-time loop held off for a second is a failure, whatever held it (a drive
-    # controller would have lost its drive).
+    # A real-time loop held off for its drive heartbeat timeout is a failure, whatever
+    # held it (a drive controller would have lost its drive).
     problems.append(f"{len(stall_spans)} stall(s) of the loop of at least the heartbeat timeout: "
                     + ", ".join(f"periods {a}..{b} ({(b - a) * 0.05:.0f} ms)" for a, b in stall_spans))
     # What the guest kernel logged, to help explain a stall.
