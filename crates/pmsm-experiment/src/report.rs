@@ -226,6 +226,10 @@ pub struct PerformanceReport {
     /// Simulated seconds per wall-clock second of one run, the slowest
     /// run's.
     pub throughput_x: f64,
+    /// The same, the median run's (the mean of the middle two for an even
+    /// number of runs). On a shared host the slowest run is the one the
+    /// host's other work hit hardest; the median says what a run costs.
+    pub throughput_x_median: f64,
     /// Wall-clock time of a run per simulated period, over all runs (the
     /// cost of one period on one core, whatever the number of workers), ns.
     pub ns_per_period: f64,
@@ -248,13 +252,21 @@ impl PerformanceReport {
         };
         let periods: u64 = runs().map(|r| r.periods).sum();
         let run_wall_s: f64 = runs().map(|r| r.wall_s).sum();
-        let throughput_x = runs()
+        let mut throughputs: Vec<f64> = runs()
             .map(|r| r.periods as f64 * sample_period_s / r.wall_s)
-            .fold(f64::INFINITY, f64::min);
+            .collect();
+        throughputs.sort_by(f64::total_cmp);
+        let throughput_x = throughputs.first().copied().unwrap_or(f64::INFINITY);
+        let throughput_x_median = match throughputs.len() {
+            0 => f64::INFINITY,
+            n if n % 2 == 1 => throughputs[n / 2],
+            n => (throughputs[n / 2 - 1] + throughputs[n / 2]) / 2.0,
+        };
         PerformanceReport {
             wall_s,
             periods,
             throughput_x,
+            throughput_x_median,
             ns_per_period: if periods > 0 {
                 run_wall_s / periods as f64 * 1e9
             } else {
@@ -517,8 +529,8 @@ impl ExperimentReport {
             let _ = writeln!(
                 out,
                 "performance: {:.3} s wall for {} simulated periods ({:.0} ns per period and \
-                 core), slowest run at {:.1}x real time",
-                p.wall_s, p.periods, p.ns_per_period, p.throughput_x
+                 core), slowest run at {:.1}x real time, median run at {:.1}x",
+                p.wall_s, p.periods, p.ns_per_period, p.throughput_x, p.throughput_x_median
             );
         }
         out

@@ -79,12 +79,22 @@ fn paper_run_writes_table_json_and_plots() {
     // Two variants of 4 controllers x 8 load instants x 12 000 periods.
     let p = &report["performance"];
     assert_eq!(p["periods"], 2 * 4 * 8 * 12_000);
-    for key in ["wall_s", "throughput_x", "ns_per_period"] {
+    for key in [
+        "wall_s",
+        "throughput_x",
+        "throughput_x_median",
+        "ns_per_period",
+    ] {
         assert!(
             p[key].as_f64().is_some_and(|v| v.is_finite() && v > 0.0),
             "{key}"
         );
     }
+    let (slowest, median) = (
+        p["throughput_x"].as_f64(),
+        p["throughput_x_median"].as_f64(),
+    );
+    assert!(slowest <= median, "{slowest:?} {median:?}");
     assert!(table.contains("delay-compensated DTC") && table.contains("performance:"));
     assert_eq!(report["scenario"]["samples"], 12_000);
     assert_eq!(report["scenario"]["torque_limit_nm"], 4.0);

@@ -155,14 +155,24 @@ fn performance_counts_every_run_and_takes_the_slowest_throughput() {
     assert_eq!(p.wall_s, 0.5);
     // Runs of 0.6 s simulated took 0.01, 0.02, 0.01, 0.01 s: the slowest 30x.
     assert!((p.throughput_x - 30.0).abs() < 1e-9, "{}", p.throughput_x);
+    // ... and the median of 30, 60, 60, 60 is 60.
+    assert!(
+        (p.throughput_x_median - 60.0).abs() < 1e-9,
+        "{}",
+        p.throughput_x_median
+    );
     assert!((p.ns_per_period - 0.05 / 48_000.0 * 1e9).abs() < 1e-6);
     let r = report().with_compensated(&compensated).with_performance(p);
     let table = r.render_table();
     assert!(table.contains("delay-compensated DTC"), "{table}");
     assert!(table.contains("classic DTC"), "{table}");
-    assert!(table.contains("30.0x real time"), "{table}");
+    assert!(
+        table.contains("30.0x real time, median run at 60.0x"),
+        "{table}"
+    );
     let json: serde_json::Value = serde_json::from_str(&r.to_json().unwrap()).unwrap();
     assert_eq!(json["performance"]["periods"], 48_000);
+    assert_eq!(json["performance"]["throughput_x_median"], 60.0);
     assert!(json["compensated"]["pi"]["drop_rpm"].is_number());
     // Without them, neither key appears.
     let plain: serde_json::Value = serde_json::from_str(&report().to_json().unwrap()).unwrap();
