@@ -107,17 +107,22 @@ impl Function {
         if id > crate::raw::MAX_STANDARD_ID {
             return None;
         }
-        match id >> 4 {
-            0x01 => Some(Function::Command),
-            0x02 => Some(Function::Feedback),
-            0x03 => Some(Function::LoadCommand),
-            0x04 => Some(Function::LoadFeedback),
-            0x05 => Some(Function::DriveStatus),
-            0x70 => Some(Function::Heartbeat),
-            _ => None,
-        }
+        // One load instead of a chain of compares (every frame passes here).
+        FUNCTION_OF_CODE[(id >> 4) as usize]
     }
 }
+
+/// The function of each 7-bit function code.
+const FUNCTION_OF_CODE: [Option<Function>; 128] = {
+    let mut table = [None; 128];
+    let mut i = 0;
+    while i < Function::ALL.len() {
+        let f = Function::ALL[i];
+        table[f.code() as usize] = Some(f);
+        i += 1;
+    }
+    table
+};
 
 /// The 11-bit identifier of `function` for `node`.
 #[inline]
