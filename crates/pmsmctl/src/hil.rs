@@ -3,7 +3,7 @@
 
 use crate::cmd::experiment::{BusSpec, PaperArgs};
 use anyhow::{bail, Result};
-use pmsm_experiment::hil::{HilBus, HilConfig, HilRunner};
+use pmsm_experiment::hil::{HilBus, HilConfig, HilRunSummary, HilRunner};
 use pmsm_experiment::offline::ClosedLoopConfig;
 use pmsm_experiment::{ClosedLoopRunner, ControllerKind, RunError, Scenario, Trace};
 use std::sync::{Arc, Mutex};
@@ -54,29 +54,85 @@ pub fn init_logging() {
         .try_init();
 }
 
-/// One HIL runner for the whole experiment (one drive: runs one after
-/// another), shared by the runner factory so its figures outlive the runs.
+/// The HIL runners of an experiment, and the transport figures of every
+/// run they made.
+///
+/// One drive on a SocketCAN bus, or one trace file that the in-process
+/// emulators number their runs in (`--emu-trace`): one runner, its runs one
+/// after another. In-process drives without a trace file: each worker
+/// builds a runner of its own (an emulator, a loop and buffers of its own),
+/// so the runs go side by side as the offline ones do.
 #[derive(Clone)]
-pub struct SharedHil(Arc<Mutex<HilRunner>>);
+pub struct HilRunners {
+    mode: Mode,
+    /// Every successful run's controller and figures, in the order the
+    /// runs ended.
+    history: Arc<Mutex<Vec<(ControllerKind, HilRunSummary)>>>,
+}
 
-impl SharedHil {
-    pub fn new(bus: HilBus, closed_loop: ClosedLoopConfig) -> SharedHil {
-        SharedHil(Arc::new(Mutex::new(HilRunner::new(HilConfig {
+#[derive(Clone)]
+enum Mode {
+    /// One runner, every run on it in turn.
+    Shared(Arc<Mutex<HilRunner>>),
+    /// The settings each worker builds its own runner from.
+    PerWorker(Arc<Mutex<HilConfig>>),
+}
+
+impl HilRunners {
+    pub fn new(bus: HilBus, closed_loop: ClosedLoopConfig) -> HilRunners {
+        let one_at_a_time = match &bus {
+            HilBus::Sim { emu_trace } | HilBus::SimThreaded { emu_trace } => emu_trace.is_some(),
+            HilBus::SocketCan { .. } => true,
+        };
+        let config = HilConfig {
             closed_loop,
             ..HilConfig::paper(bus)
-        }))))
+        };
+        let mode = if one_at_a_time {
+            Mode::Shared(Arc::new(Mutex::new(HilRunner::new(config))))
+        } else {
+            Mode::PerWorker(Arc::new(Mutex::new(config)))
+        };
+        HilRunners {
+            mode,
+            history: Arc::default(),
+        }
+    }
+
+    /// Why the runs must go one after another, if they must.
+    pub fn one_at_a_time(&self) -> Option<&'static str> {
+        match &self.mode {
+            Mode::PerWorker(_) => None,
+            Mode::Shared(shared) => Some(match lock(shared).config().bus {
+                HilBus::SocketCan { .. } => "one drive on the bus runs one run at a time",
+                _ => "the runs are written one after another into one --emu-trace file",
+            }),
+        }
     }
 
     /// The next runs use `closed_loop` (see `HilRunner::set_closed_loop`).
     pub fn set_closed_loop(&self, closed_loop: ClosedLoopConfig) {
-        let mut runner = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        runner.set_closed_loop(closed_loop);
+        match &self.mode {
+            Mode::Shared(shared) => lock(shared).set_closed_loop(closed_loop),
+            Mode::PerWorker(config) => lock(config).closed_loop = closed_loop,
+        }
+    }
+
+    /// A runner for one worker.
+    pub fn runner(&self) -> Box<dyn ClosedLoopRunner + Send> {
+        let runner = match &self.mode {
+            Mode::Shared(shared) => Runner::Shared(shared.clone()),
+            Mode::PerWorker(config) => Runner::Own(Box::new(HilRunner::new(lock(config).clone()))),
+        };
+        Box::new(WorkerHil {
+            runner,
+            history: self.history.clone(),
+        })
     }
 
     /// Per run: transport counts and lockstep throughput.
     pub fn print_summary(&self) {
-        let runner = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        for (kind, s) in runner.history() {
+        for (kind, s) in lock(&self.history).iter() {
             let round_trip = match s.round_trip_p50_ns {
                 Some(ns) => format!("round trip p50 {:.1} us", ns as f64 / 1e3),
                 None => "round trip not timed (drive served inline)".to_string(),
@@ -96,19 +152,52 @@ impl SharedHil {
     }
 }
 
-impl ClosedLoopRunner for SharedHil {
+/// Taken over if poisoned: a worker that panicked ends the experiment with
+/// its panic anyway (the workers' scope passes it on), before anything is
+/// printed.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// What one worker runs on.
+enum Runner {
+    Shared(Arc<Mutex<HilRunner>>),
+    Own(Box<HilRunner>),
+}
+
+/// One worker's runner, filing each run's figures in the common history.
+struct WorkerHil {
+    runner: Runner,
+    history: Arc<Mutex<Vec<(ControllerKind, HilRunSummary)>>>,
+}
+
+impl WorkerHil {
+    fn with_runner<R>(&mut self, f: impl FnOnce(&mut HilRunner) -> R) -> R {
+        match &mut self.runner {
+            Runner::Shared(shared) => f(&mut lock(shared)),
+            Runner::Own(own) => f(own),
+        }
+    }
+}
+
+impl ClosedLoopRunner for WorkerHil {
     fn run(
         &mut self,
         scenario: &Scenario,
         controller: ControllerKind,
         progress: &dyn Fn(f64),
     ) -> Result<Trace, RunError> {
-        let mut runner = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        runner.run(scenario, controller, progress)
+        let (trace, summary) = self.with_runner(|runner| {
+            let trace = runner.run(scenario, controller, progress)?;
+            Ok::<_, RunError>((trace, runner.last_run()))
+        })?;
+        if let Some(summary) = summary {
+            lock(&self.history).push((controller, summary));
+        }
+        Ok(trace)
     }
 
     fn prepare(&mut self, scenario: &Scenario) {
-        let mut runner = self.0.lock().unwrap_or_else(|p| p.into_inner());
-        runner.prepare(scenario);
+        self.with_runner(|runner| runner.prepare(scenario));
     }
 }

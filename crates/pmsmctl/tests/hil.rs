@@ -53,17 +53,27 @@ fn read_json(p: &std::path::Path) -> Value {
 }
 
 /// The default run (`--bus sim`, the full 4 x 8 sweep through the real-time
-/// loop and the emulated drive) and the offline run (`--bus none`) give
-/// the same report: every key, every value, but the path's own.
+/// loop and the emulated drive, here on two workers, each with a drive and
+/// a loop of its own) and the offline run (`--bus none`) give the same
+/// report: every key, every value, but the path's own.
 #[test]
 fn bus_none_and_bus_sim_reports_agree_on_every_key_but_the_paths_own() {
     let dir = scratch("hil");
     let hil_json = dir.join("hil.json");
     let offline_json = dir.join("offline.json");
-    let out = pmsmctl(&["experiment", "paper", "--json", hil_json.to_str().unwrap()]);
+    let out = pmsmctl(&[
+        "experiment",
+        "paper",
+        "--jobs",
+        "2",
+        "--json",
+        hil_json.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let stdout = stdout(&out);
     assert!(stdout.contains("hil-sim"), "{stdout}");
+    // Every run's transport figures, whichever worker ran it.
+    assert_eq!(stdout.matches("\nhil ").count(), 2 * 4 * 8, "{stdout}");
     assert!(stdout.contains("throughput"), "{stdout}");
     // The budget of the bus in use, once: the in-process bus has no bit
     // rate, so nothing to warn about.
@@ -113,7 +123,9 @@ fn bus_none_and_bus_sim_reports_agree_on_every_key_but_the_paths_own() {
 }
 
 /// `--sweep nominal` runs one load instant per controller on the bus,
-/// and the emulator's trace holds exactly those runs.
+/// and the emulator's trace holds exactly those runs, numbered in order:
+/// with one trace file the runs go one after another, whatever `--jobs`
+/// asks (and it says so).
 #[test]
 fn a_nominal_sweep_over_the_bus_writes_one_emulator_run_per_controller_and_variant() {
     let dir = scratch("hil-nominal");
@@ -124,12 +136,19 @@ fn a_nominal_sweep_over_the_bus_writes_one_emulator_run_per_controller_and_varia
         "paper",
         "--sweep",
         "nominal",
+        "--jobs",
+        "2",
         "--json",
         json.to_str().unwrap(),
         "--emu-trace",
         emu_trace.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
+    let log = stderr(&out);
+    assert!(
+        log.contains("--jobs ignored, one worker: the runs are written one after another"),
+        "{log}"
+    );
     let report = read_json(&json);
     let controllers = report["controllers"].as_object().unwrap();
     for (name, c) in controllers {
@@ -143,6 +162,13 @@ fn a_nominal_sweep_over_the_bus_writes_one_emulator_run_per_controller_and_varia
     // 12 000 rows each.
     let csv = std::fs::read_to_string(&emu_trace).unwrap();
     assert_eq!(csv.lines().count(), 1 + 2 * controllers.len() * 12_000);
+    let runs: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .step_by(12_000)
+        .map(|row| row.split(',').next().unwrap())
+        .collect();
+    assert_eq!(runs, ["0", "1", "2", "3", "4", "5", "6", "7"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

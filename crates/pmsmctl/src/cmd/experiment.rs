@@ -1,7 +1,7 @@
 //! `pmsmctl experiment paper`: the paper's experiment in this process
 //! (offline or through the real-time loop on a bus), no daemon involved.
 
-use crate::hil::SharedHil;
+use crate::hil::HilRunners;
 use crate::progress::Progress;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
@@ -74,7 +74,10 @@ pub struct PaperArgs {
     /// pipeline, with the DTC's delay compensation on; docs/control.md).
     #[arg(long, value_name = "1|2", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
     pub actuation_delay: u8,
-    /// Worker threads for the runs (default: the machine's cores).
+    /// Worker threads for the runs (default: the machine's cores), each with
+    /// its own runner (with `sim`, its own emulated drive and loop). One on a
+    /// SocketCAN bus (one drive) and with --emu-trace (one file), where the
+    /// runs go one after another.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=256))]
     pub jobs: Option<u16>,
 }
@@ -170,7 +173,7 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
         },
         ..config
     };
-    let hil = crate::hil::hil_bus(args)?.map(|bus| SharedHil::new(bus, config));
+    let hil = crate::hil::hil_bus(args)?.map(|bus| HilRunners::new(bus, config));
     // One plan whatever the bus: every key of the report means one thing.
     let plan = match args.sweep {
         SweepSpec::Full => ExperimentPlan::paper(),
@@ -181,10 +184,14 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     };
     let limits =
         physical_limits(&plan.scenario, &config).context("cannot compute the physical limits")?;
-    let workers = match &hil {
-        // One drive on the bus: its runs go one after another.
-        Some(_) => {
-            crate::hil::init_logging();
+    if hil.is_some() {
+        crate::hil::init_logging();
+    }
+    let workers = match hil.as_ref().and_then(HilRunners::one_at_a_time) {
+        Some(why) => {
+            if args.jobs.is_some_and(|n| n > 1) {
+                eprintln!("note: --jobs ignored, one worker: {why}");
+            }
             1
         }
         None => args
@@ -195,13 +202,13 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     // The table as configured (the paper's classic DTC by default), then
     // the same on the delay-compensated DTC.
     let run_variant = |config: ClosedLoopConfig, what: &str| -> Result<Vec<ControllerOutcome>> {
-        if let Some(shared) = &hil {
-            shared.set_closed_loop(config);
+        if let Some(hil) = &hil {
+            hil.set_closed_loop(config);
         }
         let hil_for_runs = hil.clone();
         let make_runner = move || -> Result<Box<dyn ClosedLoopRunner + Send>, RunError> {
             Ok(match &hil_for_runs {
-                Some(shared) => Box::new(shared.clone()),
+                Some(hil) => hil.runner(),
                 None => Box::new(OfflineRunner::new(config)),
             })
         };
@@ -222,8 +229,8 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     );
     let report = report.with_performance(performance);
     print!("{}", report.render_table());
-    if let Some(shared) = &hil {
-        shared.print_summary();
+    if let Some(hil) = &hil {
+        hil.print_summary();
     }
     if let Some(path) = &args.json {
         let json = report.to_json().context("cannot serialise the report")?;
