@@ -164,8 +164,6 @@ pub struct HilRunSummary {
 pub struct HilRunner {
     config: HilConfig,
     last: Option<HilRunSummary>,
-    /// Every successful run's controller and transport figures.
-    history: Vec<(ControllerKind, HilRunSummary)>,
     /// Runs the in-process emulators appended to `emu_trace` so far
     /// (numbered as one emulator process would number them).
     sim_runs_written: u32,
@@ -224,7 +222,6 @@ impl HilRunner {
         HilRunner {
             config,
             last: None,
-            history: Vec::new(),
             sim_runs_written: 0,
             next_run_id: first_run_id(),
             telemetry: KeptTelemetry::default(),
@@ -278,8 +275,8 @@ impl HilRunner {
     }
 
     /// Run the next runs with other plant, drive or gain settings (e.g. the
-    /// delay-compensated DTC), on the same bus and drive: the history and
-    /// the emulator's run numbering go on.
+    /// delay-compensated DTC), on the same bus and drive: the emulator's
+    /// run numbering goes on.
     pub fn set_closed_loop(&mut self, closed_loop: ClosedLoopConfig) {
         self.config.closed_loop = closed_loop;
     }
@@ -287,11 +284,6 @@ impl HilRunner {
     /// The transport figures of the last successful run.
     pub fn last_run(&self) -> Option<HilRunSummary> {
         self.last
-    }
-
-    /// Every successful run so far, in order.
-    pub fn history(&self) -> &[(ControllerKind, HilRunSummary)] {
-        &self.history
     }
 }
 
@@ -495,7 +487,6 @@ impl HilRunner {
                 .then(|| stats.round_trip.quantile_ns(0.5)),
         };
         self.last = Some(summary);
-        self.history.push((plan.controller, summary));
         progress(1.0);
         Ok(trace)
     }

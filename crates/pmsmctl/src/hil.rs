@@ -65,6 +65,8 @@ pub fn init_logging() {
 #[derive(Clone)]
 pub struct HilRunners {
     mode: Mode,
+    /// Why the runs go one after another (`None`: a runner per worker).
+    one_at_a_time: Option<&'static str>,
     /// Every successful run's controller and figures, in the order the
     /// runs ended.
     history: Arc<Mutex<Vec<(ControllerKind, HilRunSummary)>>>,
@@ -81,33 +83,30 @@ enum Mode {
 impl HilRunners {
     pub fn new(bus: HilBus, closed_loop: ClosedLoopConfig) -> HilRunners {
         let one_at_a_time = match &bus {
-            HilBus::Sim { emu_trace } | HilBus::SimThreaded { emu_trace } => emu_trace.is_some(),
-            HilBus::SocketCan { .. } => true,
+            HilBus::Sim { emu_trace } | HilBus::SimThreaded { emu_trace } => emu_trace
+                .is_some()
+                .then_some("the runs are written one after another into one --emu-trace file"),
+            HilBus::SocketCan { .. } => Some("one drive on the bus runs one run at a time"),
         };
         let config = HilConfig {
             closed_loop,
             ..HilConfig::paper(bus)
         };
-        let mode = if one_at_a_time {
+        let mode = if one_at_a_time.is_some() {
             Mode::Shared(Arc::new(Mutex::new(HilRunner::new(config))))
         } else {
             Mode::PerWorker(Arc::new(Mutex::new(config)))
         };
         HilRunners {
             mode,
+            one_at_a_time,
             history: Arc::default(),
         }
     }
 
     /// Why the runs must go one after another, if they must.
     pub fn one_at_a_time(&self) -> Option<&'static str> {
-        match &self.mode {
-            Mode::PerWorker(_) => None,
-            Mode::Shared(shared) => Some(match lock(shared).config().bus {
-                HilBus::SocketCan { .. } => "one drive on the bus runs one run at a time",
-                _ => "the runs are written one after another into one --emu-trace file",
-            }),
-        }
+        self.one_at_a_time
     }
 
     /// The next runs use `closed_loop` (see `HilRunner::set_closed_loop`).
