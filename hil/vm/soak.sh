@@ -12,7 +12,8 @@
 # pmsm-emu --inject spec, e.g. drop=0.002,length=0.001,reorder=0.001; default: none), the
 # drive's own frames meet random frame faults from the same seed all through the run:
 # losses, frames of another length and reordered Feedbacks that the loop must reject or
-# ride through, without a fault.
+# ride through, without a fault. With PMSM_SOAK_FLIGHT_DUMP=1, a flight-recorder dump of
+# the first seconds goes to flight.csv.
 # Runs under busybox sh in the VM (hil/vm/suite-soak.txt) or natively on a machine with
 # vcan (scripts/soak.sh), with pmsm-emu, pmsmd, pmsmctl, canplayer on PATH.
 set -u
@@ -107,6 +108,11 @@ pmsmctl --socket "$sock" monitor --rate 50 --csv "$out/telemetry.csv" --lines >/
     2>"$out/monitor.err" &
 monitor=$!
 sleep 0.5
+if [ -n "${PMSM_SOAK_FLIGHT_DUMP:-}" ]; then
+    # The flight recorder's last 2.4 s, 1.3 s into the profile: every period's sample, for
+    # scripts/flight_speed_jumps.py (docs/testing.md, "Soak run").
+    ( sleep 1.3; ctl dump "$out/flight.csv" --seconds 2.4 >"$out/flight.log" 2>&1 ) &
+fi
 
 end_ms=$(($(now_ms) + duration * 1000))
 step=0

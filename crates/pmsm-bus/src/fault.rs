@@ -526,6 +526,10 @@ impl<B: CanBus, H: FaultHook> CanBus for FaultyBus<B, H> {
         self.inner.condition()
     }
 
+    fn last_arrival(&self) -> Option<Instant> {
+        self.inner.last_arrival()
+    }
+
     fn answers_inline(&self) -> bool {
         self.inner.answers_inline()
     }
@@ -659,6 +663,9 @@ impl<B: CanBus> CanBus for FaultyReceive<B> {
     fn condition(&self) -> crate::BusCondition {
         self.inner.condition()
     }
+
+    // No `last_arrival`: a frame held back comes out after later ones, so
+    // the inner bus's last arrival is not the returned frame's.
 
     fn answers_inline(&self) -> bool {
         self.inner.answers_inline()

@@ -110,6 +110,14 @@ pub trait CanBus: Send {
     fn answers_inline(&self) -> bool {
         false
     }
+    /// When the last frame `try_recv` or `recv_deadline` returned reached
+    /// this node, if the bus knows (SocketCAN: the kernel's receive stamp,
+    /// taken when the frame was queued to the socket, however late the
+    /// reader ran). A drive takes its sample at a Command's arrival, not
+    /// at the moment its process got to read it.
+    fn last_arrival(&self) -> Option<Instant> {
+        None
+    }
 }
 
 impl<B: CanBus + ?Sized> CanBus for Box<B> {
@@ -136,6 +144,9 @@ impl<B: CanBus + ?Sized> CanBus for Box<B> {
     }
     fn answers_inline(&self) -> bool {
         (**self).answers_inline()
+    }
+    fn last_arrival(&self) -> Option<Instant> {
+        (**self).last_arrival()
     }
 }
 

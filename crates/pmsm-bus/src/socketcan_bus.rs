@@ -13,7 +13,9 @@
 //! [`BusError::InterfaceDown`], ENOBUFS [`BusError::TxOverrun`]. Frames
 //! are read with `recvmsg` into stack buffers, so that the socket's drop
 //! counter (`SO_RXQ_OVFL`, the frames the kernel lost because the receive
-//! queue was full) comes with them, allocation-free.
+//! queue was full) and the frame's arrival stamp (`SO_TIMESTAMPNS`, taken
+//! when the kernel queued it: on vcan, the sender's write) come with them,
+//! allocation-free.
 
 use crate::events::{err, HealthTracker};
 use crate::{
@@ -40,6 +42,8 @@ pub struct SocketCanBus {
     health: HealthTracker,
     /// The socket's cumulative drop count at the last frame that carried it.
     kernel_drops_seen: u32,
+    /// When the last data frame received reached the socket.
+    last_arrival: Option<Instant>,
 }
 
 /// `SO_RXQ_OVFL` (asm-generic/socket.h: every architecture this runs on
@@ -48,28 +52,69 @@ const SO_RXQ_OVFL: libc::c_int = 40;
 
 /// What one `recvmsg` gave.
 enum Received {
-    /// A kernel CAN frame, with the socket's drop counter if it came along.
-    Frame(libc::can_frame, Option<u32>),
+    /// A kernel CAN frame, with the socket's drop counter if it came along
+    /// and its arrival.
+    Frame(libc::can_frame, Option<u32>, Option<Instant>),
     /// A datagram that is not a classical CAN frame (truncated or of
     /// another size).
     Malformed(Option<u32>),
 }
 
-/// The drop counter in a received message's ancillary data, if any.
-fn drop_counter(msg: &libc::msghdr) -> Option<u32> {
+/// What a received message's ancillary data carried.
+#[derive(Default)]
+struct Ancillary {
+    /// The socket's cumulative drop counter.
+    drops: Option<u32>,
+    /// When the kernel queued the frame, on `CLOCK_REALTIME`.
+    stamp: Option<libc::timespec>,
+}
+
+/// The drop counter and the arrival stamp in a received message's
+/// ancillary data, if any.
+fn ancillary(msg: &libc::msghdr) -> Ancillary {
+    let mut found = Ancillary::default();
     // SAFETY: `msg` was filled by recvmsg; the CMSG macros walk its
     // control buffer within `msg_controllen`.
     unsafe {
         let mut cmsg = libc::CMSG_FIRSTHDR(msg);
         while !cmsg.is_null() {
-            if (*cmsg).cmsg_level == libc::SOL_SOCKET && (*cmsg).cmsg_type == SO_RXQ_OVFL {
-                let data = libc::CMSG_DATA(cmsg) as *const u32;
-                return Some(std::ptr::read_unaligned(data));
+            if (*cmsg).cmsg_level == libc::SOL_SOCKET {
+                let data = libc::CMSG_DATA(cmsg);
+                match (*cmsg).cmsg_type {
+                    SO_RXQ_OVFL => {
+                        found.drops = Some(std::ptr::read_unaligned(data as *const u32));
+                    }
+                    libc::SCM_TIMESTAMPNS => {
+                        found.stamp = Some(std::ptr::read_unaligned(data as *const libc::timespec));
+                    }
+                    _ => {}
+                }
             }
             cmsg = libc::CMSG_NXTHDR(msg, cmsg);
         }
     }
-    None
+    found
+}
+
+/// The instant on this process's monotonic clock of a `CLOCK_REALTIME`
+/// stamp in the past: the stamp's age, read off the realtime clock now,
+/// taken back from `Instant::now()` (the two clocks tick alike; a step of
+/// the realtime clock between the frame's arrival and its read is the
+/// only error, and a stamp "in the future" is taken as now).
+fn arrival_of(stamp: &libc::timespec) -> Option<Instant> {
+    let mut now = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: a valid clock id and a valid timespec to fill.
+    if unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut now) } != 0 {
+        return None;
+    }
+    let mono_now = Instant::now();
+    let ns = |t: &libc::timespec| i128::from(t.tv_sec) * 1_000_000_000 + i128::from(t.tv_nsec);
+    let age_ns = (ns(&now) - ns(stamp)).max(0);
+    let age = std::time::Duration::from_nanos(u64::try_from(age_ns).unwrap_or(u64::MAX));
+    mono_now.checked_sub(age)
 }
 
 /// One `recvmsg` on a nonblocking CAN socket, into stack buffers.
@@ -80,8 +125,8 @@ fn recv_frame(fd: libc::c_int) -> io::Result<Received> {
         iov_base: (&mut frame as *mut libc::can_frame).cast(),
         iov_len: frame_size,
     };
-    // Room for one u32 control message, 8-byte aligned.
-    let mut control = [0u64; 8];
+    // Room for a u32 and a timespec control message, 8-byte aligned.
+    let mut control = [0u64; 12];
     // SAFETY: an all-zero msghdr is a valid empty header.
     let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
     msg.msg_iov = &mut iov;
@@ -93,11 +138,12 @@ fn recv_frame(fd: libc::c_int) -> io::Result<Received> {
     if n < 0 {
         return Err(io::Error::last_os_error());
     }
-    let drops = drop_counter(&msg);
+    let found = ancillary(&msg);
     if n as usize != frame_size || msg.msg_flags & libc::MSG_TRUNC != 0 {
-        return Ok(Received::Malformed(drops));
+        return Ok(Received::Malformed(found.drops));
     }
-    Ok(Received::Frame(frame, drops))
+    let arrival = found.stamp.as_ref().and_then(arrival_of);
+    Ok(Received::Frame(frame, found.drops, arrival))
 }
 
 /// An errno that means the interface is down or gone.
@@ -270,6 +316,8 @@ impl SocketCanBus {
             .map_err(|e| BusError::io("subscribing to error frames", e))?;
         enable_drop_counter(socket.as_raw_fd())
             .map_err(|e| BusError::io("enabling SO_RXQ_OVFL", e))?;
+        enable_arrival_stamps(socket.as_raw_fd())
+            .map_err(|e| BusError::io("enabling SO_TIMESTAMPNS", e))?;
         socket
             .set_recv_own_msgs(false)
             .map_err(|e| BusError::io("disabling own messages", e))?;
@@ -284,6 +332,7 @@ impl SocketCanBus {
             stats: BusStats::default(),
             health: HealthTracker::default(),
             kernel_drops_seen: 0,
+            last_arrival: None,
         })
     }
 
@@ -392,7 +441,7 @@ impl CanBus for SocketCanBus {
     fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
         loop {
             match recv_frame(self.socket.as_raw_fd()) {
-                Ok(Received::Frame(raw, drops)) => {
+                Ok(Received::Frame(raw, drops, arrival)) => {
                     self.note_drop_counter(drops);
                     self.health.traffic_ok();
                     if raw.can_id & libc::CAN_ERR_FLAG != 0 {
@@ -405,6 +454,7 @@ impl CanBus for SocketCanBus {
                         Some(frame) => {
                             self.stats.frames_received += 1;
                             self.stats.bits_received += u64::from(crate::frame_bits(&frame));
+                            self.last_arrival = arrival;
                             return Ok(Some(frame));
                         }
                         None => self.stats.rx_skipped_frames += 1,
@@ -443,6 +493,30 @@ impl CanBus for SocketCanBus {
     fn condition(&self) -> BusCondition {
         self.health.condition()
     }
+
+    fn last_arrival(&self) -> Option<Instant> {
+        self.last_arrival
+    }
+}
+
+/// Asks the kernel to stamp every frame received with the time it queued
+/// it (`SO_TIMESTAMPNS`).
+fn enable_arrival_stamps(fd: libc::c_int) -> io::Result<()> {
+    let on: libc::c_int = 1;
+    // SAFETY: setsockopt with a valid int option value.
+    let r = unsafe {
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_TIMESTAMPNS,
+            (&on as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+    if r < 0 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
 }
 
 /// Asks the kernel to attach the socket's drop counter to every frame
@@ -542,7 +616,7 @@ mod tests {
             let deadline = Instant::now() + std::time::Duration::from_secs(5);
             loop {
                 match recv_frame(fd) {
-                    Ok(Received::Frame(raw, d)) => {
+                    Ok(Received::Frame(raw, d, _)) => {
                         frames += 1;
                         drops = d.or(drops);
                         let f = classical_from_raw(&raw).unwrap();
@@ -577,6 +651,69 @@ mod tests {
                 other => panic!("expected Malformed, got {}", other.is_ok()),
             }
         }
+    }
+
+    /// The arrival stamp, on a loopback UDP socket (`SO_TIMESTAMPNS` is a
+    /// socket-level option UDP honours the same way): a frame read 30 ms
+    /// after it was sent is stamped when it arrived, not when it was read.
+    /// The kernel turns stamping at arrival on a moment after the first
+    /// socket asks (deferred work); until then a frame is stamped when it is
+    /// read, so the first tries may see that.
+    #[test]
+    fn a_frame_carries_its_arrival_not_its_read() {
+        use std::net::UdpSocket;
+        use std::time::Duration;
+        let rx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        rx.set_nonblocking(true).unwrap();
+        let fd = rx.as_raw_fd();
+        enable_drop_counter(fd).unwrap();
+        enable_arrival_stamps(fd).unwrap();
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut datagram = [0u8; 16];
+        datagram[..4].copy_from_slice(&0x011u32.to_ne_bytes());
+        let mut stamped_at_arrival = false;
+        for _ in 0..100 {
+            let before_send = Instant::now();
+            tx.send_to(&datagram, rx.local_addr().unwrap()).unwrap();
+            std::thread::sleep(Duration::from_millis(30));
+            let read_at = Instant::now();
+            let arrival = loop {
+                match recv_frame(fd) {
+                    Ok(Received::Frame(_, _, arrival)) => break arrival,
+                    Err(e) if is_would_block(&e) => std::thread::sleep(Duration::from_millis(1)),
+                    Err(e) => panic!("{e}"),
+                    Ok(Received::Malformed(_)) => panic!("a 16-byte datagram is a frame"),
+                }
+            };
+            let arrival = arrival.expect("SO_TIMESTAMPNS stamps the frame");
+            // The realtime-to-monotonic conversion is good to far better
+            // than a millisecond (the two clocks are read back to back).
+            assert!(
+                arrival + Duration::from_millis(1) >= before_send,
+                "stamped {:?} before the send",
+                before_send.saturating_duration_since(arrival)
+            );
+            if read_at.saturating_duration_since(arrival) >= Duration::from_millis(30) {
+                stamped_at_arrival = true;
+                break;
+            }
+        }
+        assert!(
+            stamped_at_arrival,
+            "100 frames read 30 ms after their send were all stamped at the read"
+        );
+        // A stamp of now or of the future is now, never later.
+        let mut now = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: a valid clock id and timespec.
+        assert_eq!(
+            unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut now) },
+            0
+        );
+        now.tv_sec += 10;
+        assert!(arrival_of(&now).unwrap() <= Instant::now());
     }
 
     #[test]

@@ -434,7 +434,8 @@ impl Emulator {
     }
 
     /// Free-running: advance the plant from its clock time to `now_ns` with
-    /// the latched command (and its expiry stages), then latch `next`.
+    /// the latched command (and its expiry stages), then latch `next`. A
+    /// `now_ns` before the plant's time advances nothing.
     fn advance_to(&mut self, now_ns: u64, next: InverterCommand) -> Result<(), EmuError> {
         let dt_s = match self.run.plant_at_ns {
             Some(at) => now_ns.saturating_sub(at) as f64 * 1e-9,
@@ -456,7 +457,9 @@ impl Emulator {
             }
             Err(e) => return Err(self.plant_failed(e)),
         }
-        self.run.plant_at_ns = Some(now_ns);
+        // A frame served at its arrival may come after housekeeping that
+        // ran later: the plant's time never goes back.
+        self.run.plant_at_ns = Some(self.run.plant_at_ns.map_or(now_ns, |at| at.max(now_ns)));
         Ok(())
     }
 
@@ -799,6 +802,44 @@ mod tests {
 
     fn command(seq: u8) -> RawFrame {
         Frame::Command(Command::new(VoltageVector::V2, true, seq)).encode(EmuConfig::default().node)
+    }
+
+    /// Free-running, frames are served at their arrival, which may be
+    /// before housekeeping that ran later: such a frame advances nothing,
+    /// and the next advance starts where the plant is, not at the stamp.
+    #[test]
+    fn an_arrival_before_the_plant_time_advances_nothing() {
+        let mut e = Emulator::new(EmuConfig {
+            mode: EmuMode::FreeRunning,
+            ..EmuConfig::default()
+        })
+        .unwrap();
+        let mut send = |_: &RawFrame| true;
+        let boot = Frame::Heartbeat(Heartbeat {
+            state: NodeState::BootUp,
+            counter: 0,
+            run_id: 1,
+            faults: FaultFlags::NONE,
+        })
+        .encode(NodeId::CONTROLLER);
+        e.handle_frame(&boot, 0, &mut send).unwrap();
+        let period_ns = 50_000;
+        e.handle_frame(&command(0), 10 * period_ns, &mut send)
+            .unwrap();
+        e.handle_frame(&command(1), 12 * period_ns, &mut send)
+            .unwrap();
+        let at_s = e.plant().time_s();
+        assert!((at_s - 2.0 * SAMPLE_PERIOD_S).abs() < 1e-12, "{at_s}");
+        // Stamped before the last advance ended: no time passes.
+        e.handle_frame(&command(2), 11 * period_ns, &mut send)
+            .unwrap();
+        assert_eq!(e.plant().time_s(), at_s);
+        // The next one advances from the plant's time (12 periods), once.
+        e.handle_frame(&command(3), 13 * period_ns, &mut send)
+            .unwrap();
+        let after_s = e.plant().time_s();
+        assert!((after_s - 3.0 * SAMPLE_PERIOD_S).abs() < 1e-12, "{after_s}");
+        assert_eq!(e.stats().commands, 4);
     }
 
     #[test]

@@ -58,6 +58,17 @@ impl Emulator {
         pmsm_bus::prepare_thread_for_realtime();
         let base = Instant::now();
         let now_ns = || u64::try_from(base.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        // When the frame just received reached the drive: the bus's
+        // arrival stamp (SocketCAN), else now. A drive samples at its
+        // SYNC's arrival; the moment this process got to read the frame
+        // (on a loaded or one-CPU host, after the sender's whole period)
+        // is no instant of the drive's.
+        let arrival_ns = |bus: &B| match bus.last_arrival() {
+            Some(at) => {
+                u64::try_from(at.saturating_duration_since(base).as_nanos()).unwrap_or(u64::MAX)
+            }
+            None => now_ns(),
+        };
         let free_running = self.config().mode == EmuMode::FreeRunning;
         let wake_every = if free_running {
             Duration::from_secs_f64(SAMPLE_PERIOD_S)
@@ -121,30 +132,31 @@ impl Emulator {
                 // Free-running, a drive acts on the newest Command: after a
                 // stall, Commands queued behind a newer one are skipped
                 // (counted), else the drive would answer each one a backlog
-                // late, for ever, at one Command per period.
+                // late, for ever, at one Command per period. Each frame is
+                // served at its arrival, where the bus knows it.
                 let mut command = None;
-                let mut next = Some(raw);
-                while let Some(raw) = next {
+                let mut next = Some((raw, arrival_ns(bus)));
+                while let Some((raw, at_ns)) = next {
                     if free_running && self.is_own_command(&raw) {
-                        if command.replace(raw).is_some() {
+                        if command.replace((raw, at_ns)).is_some() {
                             self.note_stale_command();
                         }
                     } else {
                         // Order is kept: a Command queued before this
                         // frame (the run's last one before "stopped")
                         // is served first.
-                        if let Some(held) = command.take() {
-                            if let Err(e) = self.serve(bus, &held, now_ns()) {
+                        if let Some((held, held_at_ns)) = command.take() {
+                            if let Err(e) = self.serve(bus, &held, held_at_ns) {
                                 break 'serve Err(e);
                             }
                         }
-                        if let Err(e) = self.serve(bus, &raw, now_ns()) {
+                        if let Err(e) = self.serve(bus, &raw, at_ns) {
                             break 'serve Err(e);
                         }
                     }
                     next = if free_running && command.is_some() {
                         match bus.try_recv() {
-                            Ok(r) => r,
+                            Ok(r) => r.map(|raw| (raw, arrival_ns(bus))),
                             Err(BusError::Closed) => None,
                             Err(BusError::InterfaceDown { .. }) => {
                                 self.note_interface_down();
@@ -156,8 +168,8 @@ impl Emulator {
                         None
                     };
                 }
-                if let Some(raw) = command {
-                    if let Err(e) = self.serve(bus, &raw, now_ns()) {
+                if let Some((raw, at_ns)) = command {
+                    if let Err(e) = self.serve(bus, &raw, at_ns) {
                         break Err(e);
                     }
                 }

@@ -212,6 +212,10 @@ impl<B: CanBus> CanBus for SimBus<B> {
         self.inner.condition()
     }
 
+    fn last_arrival(&self) -> Option<std::time::Instant> {
+        self.inner.last_arrival()
+    }
+
     fn answers_inline(&self) -> bool {
         self.inner.answers_inline()
     }
