@@ -213,6 +213,10 @@ pub struct ScenarioReport {
     /// Which closed loop ran: "offline", "hil-sim", "hil-sim-threaded" or
     /// "hil-socketcan".
     pub runner: String,
+    /// RK4 sub-steps per period of the plant the runs integrated; `None`
+    /// where the plant is not this process's (a drive on a SocketCAN bus
+    /// integrates with its own settings).
+    pub plant_substeps: Option<u32>,
 }
 
 /// How fast the experiment ran on this machine.
@@ -307,6 +311,7 @@ impl ExperimentReport {
         outcomes: &[ControllerOutcome],
         limits: PhysicalLimits,
         runner: &str,
+        plant_substeps: Option<u32>,
     ) -> ExperimentReport {
         let s = &plan.scenario;
         let controllers = controller_reports(outcomes);
@@ -327,6 +332,7 @@ impl ExperimentReport {
                 ripple_window_s: [s.ripple_window_start_s, s.load_step_at_s],
                 load_sweep_offsets_s: plan.sweep.offsets_s.clone(),
                 runner: runner.to_string(),
+                plant_substeps,
             },
             controllers,
             compensated: None,
@@ -484,9 +490,12 @@ impl ExperimentReport {
         let s = &self.scenario;
         let _ = writeln!(
             out,
-            "model: true speed of the {} plant; band +-{:.0} % of {:.0} rpm; ripple over {:.2}..{:.2} s; \
+            "model: true speed of the {} plant{}; band +-{:.0} % of {:.0} rpm; ripple over {:.2}..{:.2} s; \
              drop over {} load instants",
-            s.runner, s.band_pct, s.speed_ref_rpm, s.ripple_window_s[0], s.ripple_window_s[1],
+            s.runner,
+            s.plant_substeps
+                .map_or(String::new(), |n| format!(" (RK4, {n} sub-steps a period)")),
+            s.band_pct, s.speed_ref_rpm, s.ripple_window_s[0], s.ripple_window_s[1],
             s.load_sweep_offsets_s.len()
         );
         if any_below_limit {

@@ -53,7 +53,7 @@ pub mod load;
 pub mod plant;
 
 pub use clock::{time_s_to_ps, MAX_TIME_S};
-pub use config::{CurrentSensorModel, EncoderModel, PlantConfig};
+pub use config::{CurrentSensorModel, EncoderModel, PlantConfig, MAX_SUBSTEPS_PER_PERIOD};
 pub use error::{LimitsError, LoadError, PlantError};
 pub use inverter::{gates_off_limit_speed_rad_s, InverterCommand};
 pub use load::{LoadCharacteristic, LoadEvent, LoadStand};

@@ -98,6 +98,7 @@ fn paper_run_writes_table_json_and_plots() {
     assert!(table.contains("delay-compensated DTC") && table.contains("performance:"));
     assert_eq!(report["scenario"]["samples"], 12_000);
     assert_eq!(report["scenario"]["torque_limit_nm"], 4.0);
+    assert_eq!(report["scenario"]["plant_substeps"], 2);
 
     assert!(is_png(&plots.join("speed.png")));
     assert!(is_png(&plots.join("torque.png")));
@@ -150,6 +151,26 @@ fn unknown_bus_is_refused_with_a_message() {
     assert_eq!(out.status.code(), Some(2));
     let out = pmsmctl(&["experiment", "paper", "--actuation-delay", "3"]);
     assert_eq!(out.status.code(), Some(2));
+    for n in ["0", "4097", "two"] {
+        let out = pmsmctl(&["experiment", "paper", "--plant-substeps", n]);
+        assert_eq!(out.status.code(), Some(2), "--plant-substeps {n}");
+    }
+    // A drive on an interface integrates with its own settings: refused
+    // before any interface is opened or any run made.
+    let out = pmsmctl(&[
+        "experiment",
+        "paper",
+        "--bus",
+        "vcan0",
+        "--plant-substeps",
+        "4",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = stderr(&out);
+    assert!(
+        err.contains("--plant-substeps sets the plant of this process"),
+        "{err}"
+    );
 }
 
 /// A fault dump as pmsmd writes one: header line, columns, rows, a gap.

@@ -212,3 +212,47 @@ fn each_bus_takes_its_own_trace_option_and_says_which() {
     assert!(err.contains("--emu-trace PATH"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
 }
+
+/// `--plant-substeps` reaches the plant of both paths: with 1 sub-step the
+/// HIL path still gives the offline metrics exactly, the report states the
+/// count, and the metrics are not those of the default 2.
+#[test]
+fn plant_substeps_reach_both_paths_and_the_report() {
+    let dir = scratch("substeps");
+    let run = |bus: &str, substeps: Option<&str>| -> serde_json::Value {
+        let path = dir.join(format!("{bus}-{}.json", substeps.unwrap_or("default")));
+        let mut args = vec![
+            "experiment",
+            "paper",
+            "--sweep",
+            "nominal",
+            "--bus",
+            bus,
+            "--json",
+            path.to_str().unwrap(),
+        ];
+        if let Some(n) = substeps {
+            args.extend(["--plant-substeps", n]);
+        }
+        let out = pmsmctl(&args);
+        assert!(out.status.success(), "{}", stderr(&out));
+        let table = String::from_utf8(out.stdout).unwrap();
+        let want = format!("(RK4, {} sub-steps a period)", substeps.unwrap_or("2"));
+        assert!(table.contains(&want), "{want} missing from\n{table}");
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
+    };
+    let offline = run("none", Some("1"));
+    let hil = run("sim", Some("1"));
+    let default = run("none", None);
+    assert_eq!(offline["scenario"]["plant_substeps"], 1);
+    assert_eq!(hil["scenario"]["plant_substeps"], 1);
+    assert_eq!(default["scenario"]["plant_substeps"], 2);
+    for variant in ["controllers", "compensated"] {
+        assert_eq!(offline[variant], hil[variant], "{variant}: HIL != offline");
+    }
+    assert_ne!(
+        offline["controllers"], default["controllers"],
+        "1 sub-step gave the default's metrics: the option did not reach the plant"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

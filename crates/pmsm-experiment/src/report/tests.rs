@@ -70,7 +70,13 @@ fn report() -> ExperimentReport {
             &[None, Some(5.0), Some(6.0)],
         ),
     ];
-    ExperimentReport::new(&ExperimentPlan::paper(), &outcomes, limits(), "offline")
+    ExperimentReport::new(
+        &ExperimentPlan::paper(),
+        &outcomes,
+        limits(),
+        "offline",
+        Some(2),
+    )
 }
 
 #[test]

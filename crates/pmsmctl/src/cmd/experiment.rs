@@ -80,6 +80,13 @@ pub struct PaperArgs {
     /// runs go one after another.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=256))]
     pub jobs: Option<u16>,
+    /// RK4 sub-steps per period of the plant (default 2; 8 is the
+    /// reference of the plant's accuracy test, docs/performance.md), to see
+    /// what the integrator does to the results. With `none`, `sim` and
+    /// `sim-threaded` only: a drive on a SocketCAN bus integrates with its
+    /// own settings.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=i64::from(pmsm_plant::MAX_SUBSTEPS_PER_PERIOD)))]
+    pub plant_substeps: Option<u32>,
 }
 
 /// Which load instants each controller runs.
@@ -162,7 +169,21 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     let delay = ActuationDelay::from_periods(usize::from(args.actuation_delay))
         .context("--actuation-delay must be 1 or 2")?;
     let started = Instant::now();
-    let config = ClosedLoopConfig::paper_with_delay(delay);
+    let mut config = ClosedLoopConfig::paper_with_delay(delay);
+    if let Some(n) = args.plant_substeps {
+        if matches!(args.bus, BusSpec::Interface(_)) {
+            anyhow::bail!(
+                "--plant-substeps sets the plant of this process (--bus none, sim or sim-threaded); \
+                 the drive on {} integrates with its own settings",
+                args.bus.runner_name()
+            );
+        }
+        config.plant.substeps_per_period = n;
+    }
+    let plant_substeps = match args.bus {
+        BusSpec::Interface(_) => None,
+        _ => Some(config.plant.substeps_per_period),
+    };
     let compensated_config = ClosedLoopConfig {
         drive: DriveConfig {
             dtc: DtcConfig {
@@ -220,8 +241,14 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     let outcomes = run_variant(config, "classic DTC")?;
     let compensated = run_variant(compensated_config, "delay-compensated DTC")?;
 
-    let report = ExperimentReport::new(&plan, &outcomes, limits, args.bus.runner_name())
-        .with_compensated(&compensated);
+    let report = ExperimentReport::new(
+        &plan,
+        &outcomes,
+        limits,
+        args.bus.runner_name(),
+        plant_substeps,
+    )
+    .with_compensated(&compensated);
     let performance = PerformanceReport::of_runs(
         started.elapsed().as_secs_f64(),
         plan.scenario.sample_period_s,
