@@ -494,7 +494,10 @@ impl ExperimentReport {
              drop over {} load instants",
             s.runner,
             s.plant_substeps
-                .map_or(String::new(), |n| format!(" (RK4, {n} sub-steps a period)")),
+                .map_or(String::new(), |n| format!(
+                    " (RK4, {n} sub-step{} a period)",
+                    if n == 1 { "" } else { "s" }
+                )),
             s.band_pct, s.speed_ref_rpm, s.ripple_window_s[0], s.ripple_window_s[1],
             s.load_sweep_offsets_s.len()
         );

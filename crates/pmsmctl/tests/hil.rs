@@ -237,7 +237,10 @@ fn plant_substeps_reach_both_paths_and_the_report() {
         let out = pmsmctl(&args);
         assert!(out.status.success(), "{}", stderr(&out));
         let table = String::from_utf8(out.stdout).unwrap();
-        let want = format!("(RK4, {} sub-steps a period)", substeps.unwrap_or("2"));
+        let want = match substeps {
+            Some("1") => "(RK4, 1 sub-step a period)".to_string(),
+            n => format!("(RK4, {} sub-steps a period)", n.unwrap_or("2")),
+        };
         assert!(table.contains(&want), "{want} missing from\n{table}");
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap()
     };
