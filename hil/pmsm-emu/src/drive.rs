@@ -5,7 +5,8 @@
 //!
 //! Per Command k (the period's SYNC, docs/protocol.md): (1) advance the
 //! plant to "now" with the vector latched by Command k-1 (lockstep: exactly
-//! one period; free-running: the wall-clock time since the last advance),
+//! one period; free-running: the wall-clock time from the last advance to
+//! the Command's arrival, [`pmsm_bus::CanBus::last_arrival`]),
 //! (2) latch Command k's vector (the gates off when disabled or tripped),
 //! (3) sample, answer Feedback k, record the true state. A LoadCommand takes
 //! effect its instant (`LoadCommand::instant`, inside the period) after the
@@ -269,7 +270,8 @@ impl Emulator {
         self.stats.interface_down_events += 1;
     }
 
-    /// Handles one received frame at CLOCK_MONOTONIC time `now_ns`. An
+    /// Handles one received frame that arrived at CLOCK_MONOTONIC time
+    /// `now_ns` (its arrival where the bus stamps it, else now). An
     /// error means the model could not follow (the plant refused to
     /// advance): the emulation is no longer true and must end.
     pub fn handle_frame(
