@@ -502,33 +502,24 @@ impl CanBus for SocketCanBus {
 /// Asks the kernel to stamp every frame received with the time it queued
 /// it (`SO_TIMESTAMPNS`).
 fn enable_arrival_stamps(fd: libc::c_int) -> io::Result<()> {
-    let on: libc::c_int = 1;
-    // SAFETY: setsockopt with a valid int option value.
-    let r = unsafe {
-        libc::setsockopt(
-            fd,
-            libc::SOL_SOCKET,
-            libc::SO_TIMESTAMPNS,
-            (&on as *const libc::c_int).cast(),
-            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
-        )
-    };
-    if r < 0 {
-        return Err(io::Error::last_os_error());
-    }
-    Ok(())
+    enable_socket_flag(fd, libc::SO_TIMESTAMPNS)
 }
 
 /// Asks the kernel to attach the socket's drop counter to every frame
 /// received (`SO_RXQ_OVFL`).
 fn enable_drop_counter(fd: libc::c_int) -> io::Result<()> {
+    enable_socket_flag(fd, SO_RXQ_OVFL)
+}
+
+/// Turns a boolean `SOL_SOCKET` option on.
+fn enable_socket_flag(fd: libc::c_int, option: libc::c_int) -> io::Result<()> {
     let on: libc::c_int = 1;
     // SAFETY: setsockopt with a valid int option value.
     let r = unsafe {
         libc::setsockopt(
             fd,
             libc::SOL_SOCKET,
-            SO_RXQ_OVFL,
+            option,
             (&on as *const libc::c_int).cast(),
             std::mem::size_of::<libc::c_int>() as libc::socklen_t,
         )

@@ -806,17 +806,13 @@ mod tests {
         Frame::Command(Command::new(VoltageVector::V2, true, seq)).encode(EmuConfig::default().node)
     }
 
-    /// Free-running, frames are served at their arrival, which may be
-    /// before housekeeping that ran later: such a frame advances nothing,
-    /// and the next advance starts where the plant is, not at the stamp.
-    #[test]
-    fn an_arrival_before_the_plant_time_advances_nothing() {
+    /// A free-running drive the controller's boot-up has opened run 1 on.
+    fn free_running_in_a_run() -> Emulator {
         let mut e = Emulator::new(EmuConfig {
             mode: EmuMode::FreeRunning,
             ..EmuConfig::default()
         })
         .unwrap();
-        let mut send = |_: &RawFrame| true;
         let boot = Frame::Heartbeat(Heartbeat {
             state: NodeState::BootUp,
             counter: 0,
@@ -824,7 +820,17 @@ mod tests {
             faults: FaultFlags::NONE,
         })
         .encode(NodeId::CONTROLLER);
-        e.handle_frame(&boot, 0, &mut send).unwrap();
+        e.handle_frame(&boot, 0, &mut |_: &RawFrame| true).unwrap();
+        e
+    }
+
+    /// Free-running, frames are served at their arrival, which may be
+    /// before housekeeping that ran later: such a frame advances nothing,
+    /// and the next advance starts where the plant is, not at the stamp.
+    #[test]
+    fn an_arrival_before_the_plant_time_advances_nothing() {
+        let mut e = free_running_in_a_run();
+        let mut send = |_: &RawFrame| true;
         let period_ns = 50_000;
         e.handle_frame(&command(0), 10 * period_ns, &mut send)
             .unwrap();
@@ -846,20 +852,8 @@ mod tests {
 
     #[test]
     fn a_plant_that_cannot_advance_fails_the_frame_and_is_counted() {
-        let mut e = Emulator::new(EmuConfig {
-            mode: EmuMode::FreeRunning,
-            ..EmuConfig::default()
-        })
-        .unwrap();
+        let mut e = free_running_in_a_run();
         let mut send = |_: &RawFrame| true;
-        let boot = Frame::Heartbeat(Heartbeat {
-            state: NodeState::BootUp,
-            counter: 0,
-            run_id: 1,
-            faults: FaultFlags::NONE,
-        })
-        .encode(NodeId::CONTROLLER);
-        e.handle_frame(&boot, 0, &mut send).unwrap();
         e.handle_frame(&command(0), 0, &mut send).unwrap();
         // A lifetime the configuration would refuse makes the plant refuse
         // the expiry's first stage, as its clock at its end would.
