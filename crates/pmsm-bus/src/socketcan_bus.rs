@@ -42,8 +42,10 @@ pub struct SocketCanBus {
     health: HealthTracker,
     /// The socket's cumulative drop count at the last frame that carried it.
     kernel_drops_seen: u32,
-    /// When the last data frame received reached the socket.
-    last_arrival: Option<Instant>,
+    /// The kernel's stamp (`CLOCK_REALTIME`) of the last data frame
+    /// received, turned into an instant only when asked for: the loop, which
+    /// never asks, pays no clock reads for it.
+    last_stamp: Option<libc::timespec>,
 }
 
 /// `SO_RXQ_OVFL` (asm-generic/socket.h: every architecture this runs on
@@ -52,9 +54,9 @@ const SO_RXQ_OVFL: libc::c_int = 40;
 
 /// What one `recvmsg` gave.
 enum Received {
-    /// A kernel CAN frame, with the socket's drop counter if it came along
-    /// and its arrival.
-    Frame(libc::can_frame, Option<u32>, Option<Instant>),
+    /// A kernel CAN frame, with the socket's drop counter and its arrival
+    /// stamp if they came along.
+    Frame(libc::can_frame, Option<u32>, Option<libc::timespec>),
     /// A datagram that is not a classical CAN frame (truncated or of
     /// another size).
     Malformed(Option<u32>),
@@ -99,7 +101,7 @@ fn ancillary(msg: &libc::msghdr) -> Ancillary {
 /// The instant on this process's monotonic clock of a `CLOCK_REALTIME`
 /// stamp in the past: the stamp's age, read off the realtime clock now,
 /// taken back from `Instant::now()` (the two clocks tick alike; a step of
-/// the realtime clock between the frame's arrival and its read is the
+/// the realtime clock between the frame's arrival and this call is the
 /// only error, and a stamp "in the future" is taken as now).
 fn arrival_of(stamp: &libc::timespec) -> Option<Instant> {
     let mut now = libc::timespec {
@@ -142,8 +144,7 @@ fn recv_frame(fd: libc::c_int) -> io::Result<Received> {
     if n as usize != frame_size || msg.msg_flags & libc::MSG_TRUNC != 0 {
         return Ok(Received::Malformed(found.drops));
     }
-    let arrival = found.stamp.as_ref().and_then(arrival_of);
-    Ok(Received::Frame(frame, found.drops, arrival))
+    Ok(Received::Frame(frame, found.drops, found.stamp))
 }
 
 /// An errno that means the interface is down or gone.
@@ -332,7 +333,7 @@ impl SocketCanBus {
             stats: BusStats::default(),
             health: HealthTracker::default(),
             kernel_drops_seen: 0,
-            last_arrival: None,
+            last_stamp: None,
         })
     }
 
@@ -441,7 +442,7 @@ impl CanBus for SocketCanBus {
     fn try_recv(&mut self) -> Result<Option<RawFrame>, BusError> {
         loop {
             match recv_frame(self.socket.as_raw_fd()) {
-                Ok(Received::Frame(raw, drops, arrival)) => {
+                Ok(Received::Frame(raw, drops, stamp)) => {
                     self.note_drop_counter(drops);
                     self.health.traffic_ok();
                     if raw.can_id & libc::CAN_ERR_FLAG != 0 {
@@ -454,7 +455,7 @@ impl CanBus for SocketCanBus {
                         Some(frame) => {
                             self.stats.frames_received += 1;
                             self.stats.bits_received += u64::from(crate::frame_bits(&frame));
-                            self.last_arrival = arrival;
+                            self.last_stamp = stamp;
                             return Ok(Some(frame));
                         }
                         None => self.stats.rx_skipped_frames += 1,
@@ -495,7 +496,7 @@ impl CanBus for SocketCanBus {
     }
 
     fn last_arrival(&self) -> Option<Instant> {
-        self.last_arrival
+        self.last_stamp.as_ref().and_then(arrival_of)
     }
 }
 
@@ -670,7 +671,7 @@ mod tests {
             let read_at = Instant::now();
             let arrival = loop {
                 match recv_frame(fd) {
-                    Ok(Received::Frame(_, _, arrival)) => break arrival,
+                    Ok(Received::Frame(_, _, stamp)) => break stamp.as_ref().and_then(arrival_of),
                     Err(e) if is_would_block(&e) => std::thread::sleep(Duration::from_millis(1)),
                     Err(e) => panic!("{e}"),
                     Ok(Received::Malformed(_)) => panic!("a 16-byte datagram is a frame"),

@@ -170,19 +170,20 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
         .context("--actuation-delay must be 1 or 2")?;
     let started = Instant::now();
     let mut config = ClosedLoopConfig::paper_with_delay(delay);
-    if let Some(n) = args.plant_substeps {
-        if matches!(args.bus, BusSpec::Interface(_)) {
-            anyhow::bail!(
-                "--plant-substeps sets the plant of this process (--bus none, sim or sim-threaded); \
-                 the drive on {} integrates with its own settings",
-                args.bus.runner_name()
-            );
+    // The sub-steps of the plant in this process, as the report states
+    // them; a drive on an interface integrates with its own.
+    let plant_substeps = match (&args.bus, args.plant_substeps) {
+        (BusSpec::Interface(_), Some(_)) => bail!(
+            "--plant-substeps sets the plant of this process (--bus none, sim or sim-threaded); \
+             the drive on {} integrates with its own settings",
+            args.bus.runner_name()
+        ),
+        (BusSpec::Interface(_), None) => None,
+        (_, n) => {
+            let n = n.unwrap_or(config.plant.substeps_per_period);
+            config.plant.substeps_per_period = n;
+            Some(n)
         }
-        config.plant.substeps_per_period = n;
-    }
-    let plant_substeps = match args.bus {
-        BusSpec::Interface(_) => None,
-        _ => Some(config.plant.substeps_per_period),
     };
     let compensated_config = ClosedLoopConfig {
         drive: DriveConfig {
